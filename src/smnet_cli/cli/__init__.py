@@ -1,0 +1,1 @@
+"""The command-line layer: thin Typer commands over the library. Only this layer exits the process."""

@@ -1,0 +1,163 @@
+"""Conventions shared by every command: options, logging, progress, JSON output, errors -> exit codes.
+
+- stdout carries data only (CSV, JSON); logs, warnings and progress go to stderr.
+- Progress bars show only when stderr is a terminal and `--quiet` is off.
+- Errors print one line (`Error: ...`, then `  hint: ...`) and exit with the error's code
+  (1 data/runtime, 2 usage, 3 missing optional dependency, 130 interrupted); `--debug` adds the
+  traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import json
+import os
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from ..errors import SmnetError
+
+# ---------------------------------------------------------------------------------------------
+# Shared options: add them to a command's signature; `@command` reads quiet/debug from them.
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No logs, warnings or progress on stderr.")]
+Debug = Annotated[bool, typer.Option("--debug", help="Print the full traceback on errors.")]
+Json = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
+Force = Annotated[bool, typer.Option("--force", "-f", help="Overwrite an existing output file.")]
+Seed = Annotated[int, typer.Option("--seed", help="Random seed (recorded in the output).")]
+Jobs = Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")]
+
+
+class _State:
+    quiet: bool = False
+    debug: bool = bool(os.environ.get("SMNET_DEBUG"))
+
+
+STATE = _State()
+_console: Console | None = None
+
+
+def console() -> Console:
+    """The stderr console (created lazily so tests that swap sys.stderr see their own stream)."""
+    global _console
+    if _console is None or _console.file is not sys.stderr:
+        _console = Console(file=sys.stderr, highlight=False, soft_wrap=True)
+    return _console
+
+
+def info(message: str) -> None:
+    """A log line on stderr (silenced by --quiet)."""
+    if not STATE.quiet:
+        console().print(message, markup=False)
+
+
+def warn(message: str) -> None:
+    """A warning line on stderr (silenced by --quiet; put warnings in the JSON summary too)."""
+    if not STATE.quiet:
+        console().print(f"Warning: {message}", style="yellow", markup=False)
+
+
+def progress_enabled() -> bool:
+    return not STATE.quiet and sys.stderr.isatty()
+
+
+@contextlib.contextmanager
+def progress(description: str, total: int | None) -> Iterator[Callable[[int], None]]:
+    """`with progress("Ingesting", total=n) as advance: advance(1)`; a no-op off a terminal."""
+    if not progress_enabled():
+        yield lambda n=1: None
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console(),
+        transient=True,
+    ) as bar:
+        task = bar.add_task(description, total=total)
+        yield lambda n=1: bar.advance(task, n)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "tolist"):  # numpy scalars and arrays
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def emit_json(obj: Any) -> None:
+    """Write a JSON document on stdout (the data channel)."""
+    sys.stdout.write(json.dumps(obj, indent=2, default=_jsonable) + "\n")
+    sys.stdout.flush()
+
+
+def fail(err: SmnetError) -> None:
+    """Print the one-line error (and hint) on stderr, then exit with the error's code."""
+    c = console()
+    c.print(f"Error: {err}", style="bold red", markup=False)
+    if err.hint:
+        c.print(f"  hint: {err.hint}", markup=False)
+    raise typer.Exit(err.exit_code)
+
+
+def command(fn: Callable) -> Callable:
+    """Wrap a command: apply --quiet/--debug, map exceptions to one-line errors and exit codes."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        STATE.quiet = bool(kwargs.get("quiet", False))
+        STATE.debug = bool(kwargs.get("debug", False)) or bool(os.environ.get("SMNET_DEBUG"))
+        try:
+            return fn(*args, **kwargs)
+        except (typer.Exit, typer.Abort, SystemExit):
+            raise
+        except SmnetError as err:
+            if STATE.debug:
+                console().print_exception()
+            fail(err)
+        except KeyboardInterrupt:
+            console().print("Interrupted.", style="red")
+            raise typer.Exit(130) from None
+        except Exception as exc:  # a bug, not the user's fault: say so, keep it one line
+            if STATE.debug:
+                console().print_exception()
+            fail(
+                SmnetError(
+                    f"internal error: {type(exc).__name__}: {exc}",
+                    hint="run again with --debug for the traceback, and report it",
+                )
+            )
+
+    return wrapper
+
+
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """`--shard K/N` (1-based K) -> (K-1, N); None passes through."""
+    if text is None:
+        return None
+    from ..errors import UsageError
+
+    try:
+        k, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise UsageError(f"--shard {text!r}: expected K/N, e.g. 3/8") from None
+    if not (n >= 1 and 1 <= k <= n):
+        raise UsageError(f"--shard {text!r}: need 1 <= K <= N")
+    return k - 1, n

@@ -1,0 +1,1 @@
+"""Readers and writers: one module per format, plus the HDF5 dataset API (`io.hdf5`)."""

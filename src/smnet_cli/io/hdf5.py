@@ -1,0 +1,359 @@
+"""The raw dataset (HDF5): rest node positions, per-trial displacements and commands, provenance.
+
+Written by `smnet ingest` and `smnet simulate`, read by `preprocess`, `fit-forward` and notebooks.
+Layout (documented in docs/dataset-format.md; `SCHEMA`, `SCHEMA_VERSION` in the root attributes):
+
+    /rest            (n_nodes, 3)           float64, metres, undeformed positions
+    /displacement    (n_trials, n_nodes, 3) float32, metres, chunked one trial per chunk, gzip
+    /commands        (n_trials, n_actuators) float64
+    /trial_id        (n_trials,)            str
+    /node_instance   (n_nodes,)             str   (Abaqus instance / COMSOL "" / device name)
+    /node_label      (n_nodes,)             int64 (label within the instance)
+    /provenance/source_path, /provenance/source_sha256   (n_sources,) str
+    attrs: schema, schema_version, device, device_spec (JSON), n_actuators, command_range,
+           length_unit ("m"), surface_only, fixed_node_order, software_version, command_line,
+           created, and a free JSON `extra` (frame used, seed, shard, ...).
+
+Displacements are read lazily (`RawDataset.displacement(i)` or `.iter_chunks()`), so 20,000 trials x
+7,000 nodes never sit in memory.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import sys
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from .. import __version__
+from ..atomic import atomic_path
+from ..errors import InputError
+
+SCHEMA = "smnet-raw"
+SCHEMA_VERSION = 1
+_STR = h5py.string_dtype("utf-8")
+
+
+@dataclass
+class RawMeta:
+    """What a raw dataset says about itself, besides the arrays."""
+
+    device: str
+    n_actuators: int
+    command_range: tuple[float, float] = (-1.0, 1.0)
+    device_spec: dict[str, Any] | None = None  # the full device description, when known
+    length_unit: str = "m"
+    surface_only: bool = False  # True when nodes are already the outer surface (built-in devices)
+    fixed_node_order: bool = True  # every trial has the same nodes in the same order
+    sources: list[tuple[str, str]] = field(default_factory=list)  # (path, sha256)
+    command_line: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def sha256_file(path: str | os.PathLike, bufsize: int = 1 << 20) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(bufsize):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def current_command_line() -> str:
+    import shlex
+
+    return " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name, *sys.argv[1:]])
+
+
+class RawDatasetWriter:
+    """Create a raw dataset atomically; trials are written in blocks as they are produced.
+
+    with RawDatasetWriter(path, rest, node_instance, node_label, n_trials, meta) as w:
+        w.write(start, displacement_block, commands_block, trial_ids_block)
+
+    The file appears at `path` only when the block exits cleanly (and every trial was written).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        rest: np.ndarray,
+        node_instance: Sequence[str],
+        node_label: Sequence[int] | np.ndarray,
+        n_trials: int,
+        meta: RawMeta,
+        force: bool = False,
+        compression: str | None = "gzip",
+    ):
+        rest = np.asarray(rest, dtype=np.float64)
+        if rest.ndim != 2 or rest.shape[1] != 3:
+            raise ValueError(f"rest must be (n_nodes, 3), got {rest.shape}")
+        self.path, self.force = Path(path), force
+        self.rest, self.n_trials, self.meta = rest, int(n_trials), meta
+        self.node_instance = [str(s) for s in node_instance]
+        self.node_label = np.asarray(node_label, dtype=np.int64)
+        self.compression = compression
+        self._written = np.zeros(self.n_trials, dtype=bool)
+        self._ctx = None
+
+    def __enter__(self) -> RawDatasetWriter:
+        self._ctx = atomic_path(self.path, self.force)
+        tmp = self._ctx.__enter__()
+        try:
+            self._f = h5py.File(tmp, "w")
+            self._layout()
+        except BaseException:
+            self._ctx.__exit__(*sys.exc_info())
+            raise
+        return self
+
+    def _layout(self) -> None:
+        f, m, n = self._f, self.meta, self.rest.shape[0]
+        f.attrs.update(
+            schema=SCHEMA,
+            schema_version=SCHEMA_VERSION,
+            device=m.device,
+            device_spec=json.dumps(m.device_spec or {}),
+            n_actuators=int(m.n_actuators),
+            command_range=np.asarray(m.command_range, dtype=np.float64),
+            length_unit=m.length_unit,
+            surface_only=bool(m.surface_only),
+            fixed_node_order=bool(m.fixed_node_order),
+            software_version=__version__,
+            command_line=m.command_line or current_command_line(),
+            created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            extra=json.dumps(m.extra),
+        )
+        f.create_dataset("rest", data=self.rest)
+        f.create_dataset("node_instance", data=np.array(self.node_instance, dtype=object), dtype=_STR)
+        f.create_dataset("node_label", data=self.node_label)
+        t = max(self.n_trials, 0)
+        comp = {"compression": self.compression} if self.compression else {}
+        f.create_dataset(
+            "displacement",
+            shape=(t, n, 3),
+            dtype=np.float32,
+            chunks=(1, n, 3) if t else None,
+            **(comp if t else {}),
+        )
+        f.create_dataset("commands", shape=(t, int(m.n_actuators)), dtype=np.float64)
+        f.create_dataset("trial_id", shape=(t,), dtype=_STR)
+        g = f.create_group("provenance")
+        paths = [s[0] for s in m.sources]
+        shas = [s[1] for s in m.sources]
+        g.create_dataset("source_path", data=np.array(paths, dtype=object), dtype=_STR)
+        g.create_dataset("source_sha256", data=np.array(shas, dtype=object), dtype=_STR)
+
+    def write(
+        self,
+        start: int,
+        displacement: np.ndarray,
+        commands: np.ndarray,
+        trial_ids: Sequence[str],
+    ) -> None:
+        """Write trials [start, start + len) : displacement (b, n_nodes, 3), commands (b, n_act)."""
+        d = np.asarray(displacement, dtype=np.float32)
+        c = np.asarray(commands, dtype=np.float64)
+        b = d.shape[0]
+        if d.shape[1:] != self.rest.shape or c.shape != (b, self.meta.n_actuators):
+            raise ValueError(f"block shapes {d.shape}, {c.shape} do not fit the dataset")
+        if len(trial_ids) != b:
+            raise ValueError("one trial id per trial")
+        self._f["displacement"][start : start + b] = d
+        self._f["commands"][start : start + b] = c
+        self._f["trial_id"][start : start + b] = np.array([str(t) for t in trial_ids], dtype=object)
+        self._written[start : start + b] = True
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            self._f.close()
+        finally:
+            if exc_type is None and not self._written.all():
+                missing = int((~self._written).sum())
+                err = RuntimeError(f"{missing} of {self.n_trials} trials were never written")
+                self._ctx.__exit__(RuntimeError, err, None)
+                raise err
+            self._ctx.__exit__(exc_type, exc, tb)
+
+
+class RawDataset:
+    """Lazy read access to a raw dataset. Use as a context manager or call `close()`."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise InputError("no such file", self.path, hint="check the path")
+        try:
+            self._f = h5py.File(self.path, "r")
+        except OSError:
+            raise InputError(
+                "not an HDF5 file", self.path, hint="give a dataset written by smnet ingest/simulate"
+            ) from None
+        a = self._f.attrs
+        if a.get("schema") != SCHEMA:
+            self._f.close()
+            found = a.get("schema", "no schema attribute")
+            raise InputError(
+                f"not a raw smnet dataset (schema: {found})",
+                self.path,
+                hint="raw datasets come from smnet ingest or smnet simulate",
+            )
+        if int(a["schema_version"]) > SCHEMA_VERSION:
+            self._f.close()
+            raise InputError(
+                f"schema version {int(a['schema_version'])} is newer than this smnet reads",
+                self.path,
+                hint="upgrade smnet-cli",
+            )
+        self.meta = RawMeta(
+            device=str(a["device"]),
+            n_actuators=int(a["n_actuators"]),
+            command_range=tuple(float(x) for x in a["command_range"]),
+            device_spec=json.loads(a["device_spec"]) or None,
+            length_unit=str(a["length_unit"]),
+            surface_only=bool(a["surface_only"]),
+            fixed_node_order=bool(a["fixed_node_order"]),
+            sources=list(
+                zip(
+                    self._f["provenance/source_path"].asstr()[:],
+                    self._f["provenance/source_sha256"].asstr()[:],
+                    strict=True,
+                )
+            ),
+            command_line=str(a["command_line"]),
+            extra=json.loads(a["extra"]),
+        )
+        self.created = str(a["created"])
+        self.software_version = str(a["software_version"])
+
+    # -- small arrays, loaded on demand --------------------------------------------------------
+    @property
+    def n_trials(self) -> int:
+        return int(self._f["displacement"].shape[0])
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self._f["rest"].shape[0])
+
+    @property
+    def rest(self) -> np.ndarray:
+        return self._f["rest"][:]
+
+    @property
+    def commands(self) -> np.ndarray:
+        return self._f["commands"][:]
+
+    @property
+    def trial_ids(self) -> list[str]:
+        return list(self._f["trial_id"].asstr()[:])
+
+    @property
+    def node_instance(self) -> list[str]:
+        return list(self._f["node_instance"].asstr()[:])
+
+    @property
+    def node_label(self) -> np.ndarray:
+        return self._f["node_label"][:]
+
+    # -- per-trial arrays, read lazily ---------------------------------------------------------
+    def displacement(self, index: int | slice) -> np.ndarray:
+        """(n_nodes, 3) for an int, (b, n_nodes, 3) for a slice; float32 metres."""
+        return self._f["displacement"][index]
+
+    def positions(self, index: int | slice) -> np.ndarray:
+        """Deformed positions rest + displacement, float64."""
+        return self.rest + self.displacement(index)
+
+    def iter_chunks(self, size: int = 256, start: int = 0, stop: int | None = None) -> Iterator:
+        """Yield (start, displacement (b, n, 3), commands (b, n_act)) blocks."""
+        stop = self.n_trials if stop is None else min(stop, self.n_trials)
+        for s in range(start, stop, size):
+            e = min(s + size, stop)
+            yield s, self._f["displacement"][s:e], self._f["commands"][s:e]
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> RawDataset:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "path": str(self.path),
+            "trials": self.n_trials,
+            "nodes": self.n_nodes,
+            "instances": sorted(set(self.node_instance)),
+            "device": self.meta.device,
+            "actuators": self.meta.n_actuators,
+            "length_unit": self.meta.length_unit,
+        }
+
+
+def merge_raw(inputs: Sequence[str | os.PathLike], output: str | os.PathLike, force: bool = False,
+              chunk: int = 256) -> dict[str, Any]:
+    """Concatenate raw datasets that share rest geometry, node ids and device (shards of one job)."""
+    if not inputs:
+        raise InputError("nothing to merge")
+    dss = [RawDataset(p) for p in inputs]
+    try:
+        first = dss[0]
+        rest, inst, lab = first.rest, first.node_instance, first.node_label
+        for ds in dss[1:]:
+            same = (
+                ds.n_nodes == first.n_nodes
+                and ds.meta.device == first.meta.device
+                and ds.meta.n_actuators == first.meta.n_actuators
+                and np.array_equal(ds.node_label, lab)
+                and ds.node_instance == inst
+                and np.allclose(ds.rest, rest, rtol=0, atol=1e-12)
+            )
+            if not same:
+                raise InputError(
+                    "rest geometry, node ids or device differ from the first input; "
+                    "only shards of one job can be merged",
+                    ds.path,
+                )
+        total = sum(ds.n_trials for ds in dss)
+        extra = dict(first.meta.extra)
+        extra.pop("shard", None)
+        extra["merged_from"] = [str(ds.path) for ds in dss]
+        meta = RawMeta(
+            device=first.meta.device,
+            n_actuators=first.meta.n_actuators,
+            command_range=first.meta.command_range,
+            device_spec=first.meta.device_spec,
+            length_unit=first.meta.length_unit,
+            surface_only=first.meta.surface_only,
+            fixed_node_order=first.meta.fixed_node_order,
+            sources=[s for ds in dss for s in ds.meta.sources],
+            extra=extra,
+        )
+        ids_seen: set[str] = set()
+        with RawDatasetWriter(output, rest, inst, lab, total, meta, force=force) as w:
+            at = 0
+            for ds in dss:
+                ids = ds.trial_ids
+                dup = ids_seen.intersection(ids)
+                if dup:
+                    raise InputError(
+                        f"trial id {sorted(dup)[0]!r} appears in more than one input", ds.path
+                    )
+                ids_seen.update(ids)
+                for s, d, c in ds.iter_chunks(chunk):
+                    w.write(at + s, d, c, ids[s : s + len(d)])
+                at += ds.n_trials
+        return {"output": str(output), "trials": total, "inputs": len(dss)}
+    finally:
+        for ds in dss:
+            ds.close()
