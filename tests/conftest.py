@@ -1,0 +1,33 @@
+"""Shared fixtures. `cli` runs the Typer app in-process and returns (exit_code, stdout, stderr)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # 2-core CI: one thread per test process is faster
+
+FIXTURES = Path(__file__).parent / "fixtures"
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+
+
+@pytest.fixture
+def fixtures() -> Path:
+    return FIXTURES
+
+
+@pytest.fixture
+def cli():
+    from typer.testing import CliRunner
+
+    from smnet_cli.cli.app import app
+
+    runner = CliRunner()
+
+    def run(*args: str, input: str | bytes | None = None):
+        r = runner.invoke(app, [str(a) for a in args], input=input, catch_exceptions=False)
+        return r.exit_code, r.stdout, r.stderr
+
+    return run
