@@ -26,6 +26,7 @@ app = typer.Typer(
 # (name, "module:function") for single commands; (name, "module:app") for command groups.
 # Register a command here only when it works.
 COMMANDS: list[tuple[str, str]] = [
+    ("fit-forward", ".fit_forward:fit_forward"),
 ]
 GROUPS: list[tuple[str, str]] = [
 ]

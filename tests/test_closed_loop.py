@@ -1,0 +1,130 @@
+"""Forward surrogates (fit-forward) and closed-loop refinement (refine)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from smnet_cli.devices.forward import ForwardModel
+from smnet_cli.forward_fit import fit_forward
+from smnet_cli.io.hdf5 import RawDatasetWriter, RawMeta
+from smnet_cli.refine import chamfer, refine, sphere_frame
+
+
+def _toy_device(n=1500, a=24, seed=0):
+    """A sphere whose nodes bulge radially around each actuator's centre (Gaussian footprint)."""
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    cent = rng.normal(size=(a, 3))
+    cent /= np.linalg.norm(cent, axis=1, keepdims=True)
+    w = np.exp(-((p[None] - cent[:, None]) ** 2).sum(-1) / 0.1)  # (A, n)
+    basis = (w[..., None] * p[None]) * 0.05  # (A, n, 3)
+    return p, cent, basis
+
+
+def _raw(path, rest, cent, basis, trials=300, quad=0.0, seed=1):
+    rng = np.random.default_rng(seed)
+    c = rng.uniform(-1, 1, (trials, len(basis)))
+    d = np.einsum("ta,anx->tnx", c, basis) + quad * np.einsum("ta,anx->tnx", c**2, basis)
+    spec = {"name": "toy", "actuators": [{"centre": list(x)} for x in cent]}
+    meta = RawMeta(device="toy", n_actuators=len(basis), device_spec=spec, surface_only=True)
+    n = len(rest)
+    with RawDatasetWriter(path, rest, ["toy"] * n, np.arange(n), trials, meta) as w:
+        w.write(0, d, c, [str(i) for i in range(trials)])
+    return c, d
+
+
+def test_linear_fit_recovers_the_basis(tmp_path):
+    rest, cent, basis = _toy_device()
+    _raw(tmp_path / "raw.h5", rest, cent, basis)
+    model, report = fit_forward(tmp_path / "raw.h5", method="linear", test=0.2)
+    assert np.allclose(model.basis, basis, atol=1e-5)  # float32 storage of the displacements
+    assert np.allclose(model.rest, rest, atol=1e-6)
+    assert report.r2 > 0.99999 and report.test_trials == 60
+
+
+def test_quadratic_fit_beats_linear_on_a_nonlinear_device(tmp_path):
+    rest, cent, basis = _toy_device(a=12)
+    _raw(tmp_path / "raw.h5", rest, cent, basis, trials=400, quad=0.5)
+    model, report = fit_forward(tmp_path / "raw.h5", method="quadratic", test=0.2, neighbours=3)
+    assert report.r2 > 0.9999
+    assert report.linear_r2 is not None and report.linear_r2 < report.r2
+    c = np.full(12, 0.7)
+    truth = rest + np.einsum("a,anx->nx", c + 0.5 * c**2, basis)
+    assert np.abs(model.shape(c) - truth).max() < 1e-4
+
+
+def test_fit_forward_refuses_too_few_trials(tmp_path):
+    from smnet_cli.errors import InputError
+
+    rest, cent, basis = _toy_device(a=24)
+    _raw(tmp_path / "raw.h5", rest, cent, basis, trials=20)
+    with pytest.raises(InputError, match="cannot determine"):
+        fit_forward(tmp_path / "raw.h5")
+
+
+def test_fit_forward_cli(tmp_path, cli):
+    rest, cent, basis = _toy_device()
+    _raw(tmp_path / "raw.h5", rest, cent, basis)
+    out = tmp_path / "fwd.npz"
+    code, stdout, _ = cli("fit-forward", tmp_path / "raw.h5", "-o", out, "--json")
+    assert code == 0, stdout
+    assert json.loads(stdout)["r2"] > 0.9999
+    assert ForwardModel.load(out).n_actuators == 24
+    code, _, err = cli("fit-forward", tmp_path / "raw.h5", "-o", out)  # exists: not clobbered
+    assert code == 2 and "exists" in err
+
+
+def _target(model, c, m, seed=0):
+    y = model.shape(c).astype(float)
+    mu, s = sphere_frame(y)
+    y = (y - mu) / s
+    return y[np.random.default_rng(seed).choice(len(y), m, replace=False)]
+
+
+def test_refine_recovers_true_commands_from_a_perturbed_start():
+    rest, _, basis = _toy_device()
+    model = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
+    rng = np.random.default_rng(3)
+    truth = rng.uniform(-0.9, 0.9, basis.shape[0])
+    target = _target(model, truth, len(rest))  # every node: the true commands reach Chamfer 0
+    start = np.clip(truth + rng.normal(0, 0.3, truth.shape), -1, 1)
+    res = refine(model, target, start)
+    # with every node observed the optimum is exact; 1e-3 leaves room for the damping's bias
+    assert np.abs(res.commands - truth).max() < 1e-3
+    assert res.chamfer_after < 1e-8 < res.chamfer_before
+
+
+def test_refine_respects_bounds_and_reports_unreachable_targets():
+    rest, _, basis = _toy_device()
+    model = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
+    # a target the device cannot reach: one actuator at 3 (outside [-1, 1]). A uniform command on
+    # every actuator would not do: in the normalised frame a uniform bulge is only a change of scale.
+    c = np.zeros(basis.shape[0])
+    c[4] = 3.0
+    target = _target(model, c, 1000)
+    res = refine(model, target, np.zeros(basis.shape[0]))
+    assert np.all(res.commands <= 1.0 + 1e-12) and np.all(res.commands >= -1.0 - 1e-12)
+    assert res.converged and res.chamfer_after < res.chamfer_before
+    assert res.chamfer_after > 1e-6  # the distance that remains says how far out of reach it is
+    # at least as close as the naive answer (the true commands clipped into range), and led by
+    # the overdriven actuator; the others may compensate, since only the normalised shape counts
+    naive = chamfer(_target(model, np.clip(c, -1, 1), len(rest)), target)
+    assert res.chamfer_after <= naive + 1e-9
+    assert np.argmax(res.commands) == 4
+
+
+def test_refine_never_worse_than_its_start():
+    rest, _, basis = _toy_device()
+    model = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
+    rng = np.random.default_rng(5)
+    target = _target(model, rng.uniform(-1, 1, basis.shape[0]), 700) + rng.normal(0, 0.01, (700, 3))
+    start = rng.uniform(-1, 1, basis.shape[0])
+    res = refine(model, target, start)
+    assert res.chamfer_after <= res.chamfer_before
+    assert res.chamfer_before == pytest.approx(
+        chamfer((lambda y: (y - sphere_frame(y)[0]) / sphere_frame(y)[1])(model.shape(start)), target)
+    )
