@@ -20,15 +20,25 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
-    rich_markup_mode="rich",
+    rich_markup_mode="markdown",
 )
 
 # (name, "module:function") for single commands; (name, "module:app") for command groups.
 # Register a command here only when it works.
 COMMANDS: list[tuple[str, str]] = [
+    ("simulate", ".simulate:simulate"),
+    ("reproduce", ".reproduce:reproduce"),
     ("fit-forward", ".fit_forward:fit_forward"),
+    ("train", ".train:train"),
+    ("eval", ".eval:eval_"),
+    ("preprocess", ".preprocess:preprocess"),
+    ("compare", ".compare:compare"),
+    ("ingest", ".ingest:ingest"),
+    ("export", ".export:export"),
+    ("invert", ".invert:invert"),
 ]
 GROUPS: list[tuple[str, str]] = [
+    ("devices", ".devices:app"),
 ]
 
 

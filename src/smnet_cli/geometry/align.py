@@ -88,10 +88,13 @@ def icp(
     tree = cKDTree(dst)
     R, t = (np.eye(3), np.zeros(3)) if init is None else (np.asarray(init[0]), np.asarray(init[1]))
     prev, rmse, clamped, it, converged = np.inf, np.inf, False, 0, False
-    for it in range(1, max_iterations + 1):
+    while it < max_iterations:
+        it += 1
         moved = src @ R.T + t
         d, j = tree.query(moved, k=1)
-        keep = np.ones(len(d), dtype=bool) if max_correspondence is None else d <= max_correspondence
+        keep = (
+            np.ones(len(d), dtype=bool) if max_correspondence is None else d <= max_correspondence
+        )
         if keep.sum() < 3:
             break
         rmse = float(np.sqrt(np.mean(d[keep] ** 2)))

@@ -13,9 +13,7 @@ from .neighbors import SupportIndex
 from .sampling import as_points
 
 
-def pca_normals(
-    points: np.ndarray, k: int = 16, reference: np.ndarray | None = None
-) -> np.ndarray:
+def pca_normals(points: np.ndarray, k: int = 16, reference: np.ndarray | None = None) -> np.ndarray:
     """Unit normals (N, 3): the smallest-variance direction of each point's k nearest neighbours.
 
     Orientation: `dot(n, p - centroid) >= 0` (outward), or `dot(n, reference) >= 0` when a

@@ -73,6 +73,17 @@ def current_command_line() -> str:
     return " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name, *sys.argv[1:]])
 
 
+def compress_trial(displacement: np.ndarray) -> bytes:
+    """One trial's (n_nodes, 3) displacement as a gzip chunk for `RawDatasetWriter.write_chunk`.
+
+    zlib's run-length strategy: on float32 fields as small as level 4, three times faster.
+    """
+    import zlib
+
+    z = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_RLE)
+    return z.compress(np.ascontiguousarray(displacement, dtype="<f4").tobytes()) + z.flush()
+
+
 class RawDatasetWriter:
     """Create a raw dataset atomically; trials are written in blocks as they are produced.
 
@@ -171,6 +182,20 @@ class RawDatasetWriter:
         self._f["commands"][start : start + b] = c
         self._f["trial_id"][start : start + b] = np.array([str(t) for t in trial_ids], dtype=object)
         self._written[start : start + b] = True
+
+    def write_chunk(self, index: int, chunk: bytes, commands: np.ndarray, trial_id: str) -> None:
+        """Write trial `index` from `compress_trial(displacement)` bytes, stored as they are.
+
+        Lets worker processes do the compression (as costly as parsing a report), so the writing
+        process only moves bytes. Needs the default gzip layout (one trial per chunk).
+        """
+        ds = self._f["displacement"]
+        if self.compression != "gzip" or ds.chunks != (1, *self.rest.shape):
+            raise ValueError("write_chunk needs gzip compression with one trial per chunk")
+        ds.id.write_direct_chunk((index, 0, 0), chunk)
+        self._f["commands"][index] = np.asarray(commands, dtype=np.float64)
+        self._f["trial_id"][index] = str(trial_id)
+        self._written[index] = True
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:

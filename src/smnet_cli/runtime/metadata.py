@@ -13,7 +13,9 @@ clip the outputs. Fields (schema `smnet-onnx`, version 1):
     scores                    training/test scores copied from the checkpoint
     versions                  smnet, torch, onnx, onnxscript, onnxruntime used at export
     parity                    the export's torch vs onnxruntime check (max abs diff, clouds used)
-    source                    checkpoint path and sha256, training set named in the checkpoint
+    source                    checkpoint path, epoch and seed, training set named in the checkpoint
+    geometry                  rest_points (R, 3) in the normalised frame (for --align), rest_extent,
+                              extent_lo/extent_hi: per-axis extents seen in the data (scan checks)
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ class ModelMeta:
     versions: dict[str, str] = field(default_factory=dict)
     parity: dict[str, Any] = field(default_factory=dict)
     source: dict[str, Any] = field(default_factory=dict)
+    geometry: dict[str, Any] = field(default_factory=dict)
     schema: str = SCHEMA
     schema_version: int = SCHEMA_VERSION
 

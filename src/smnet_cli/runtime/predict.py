@@ -61,11 +61,20 @@ class Predictor:
             self.meta.model_name, self.meta.config, points, self.meta.device_spec
         )
 
-    def run(self, items: Sequence[dict[str, np.ndarray]]) -> np.ndarray:
-        """Collate structures, one session call -> (B, A) raw commands."""
-        from .. import structure
+    @property
+    def model_name(self) -> str:
+        return self.meta.model_name
 
-        batch = structure.collate(self.meta.model_name, list(items))
+    @property
+    def config(self) -> dict:
+        return self.meta.config
+
+    def __call__(self, batch: dict[str, np.ndarray]) -> np.ndarray:
+        """A collated batch (`structure.collate`) -> (B, A) raw commands.
+
+        The predictor protocol of `training.evaluate`, so `smnet eval` scores an ONNX model on
+        exactly the batches a checkpoint is scored on.
+        """
         feed = {}
         for name, dtype in self._inputs:
             if name not in batch:
@@ -76,7 +85,13 @@ class Predictor:
             arr = np.asarray(batch[name])
             feed[name] = np.ascontiguousarray(arr if dtype is None else arr.astype(dtype, copy=False))
         (out,) = self.session.run([self.meta.output_name], feed)
-        out = np.asarray(out, dtype=np.float32)  # (B, A)
+        return np.asarray(out, dtype=np.float32)  # (B, A)
+
+    def run(self, items: Sequence[dict[str, np.ndarray]]) -> np.ndarray:
+        """Collate per-cloud structures, one session call -> (B, A) raw commands, checked."""
+        from .. import structure
+
+        out = self(structure.collate(self.meta.model_name, list(items)))
         if out.ndim != 2 or out.shape != (len(items), self.n_actuators):
             raise InputError(
                 f"model output has shape {out.shape}, expected ({len(items)}, {self.n_actuators})",

@@ -62,9 +62,13 @@ def resolve_shipped(name: str, models_dir: str | os.PathLike = MODELS_DIR) -> Pa
     available = shipped_names(d)
     listing = ", ".join(available) if available else "none yet"
     if name not in manifest:
+        import difflib
+
+        close = difflib.get_close_matches(name, [*MECHANISMS, *manifest], n=1)
+        guess = f"did you mean {close[0]!r}? " if close and close[0] != name else ""
         raise UsageError(
             f"--mech {name}: no shipped model for {name!r} (shipped: {listing})",
-            hint="pass --model MODEL.onnx with a model from smnet export",
+            hint=guess + ("or " if guess else "") + "pass --model MODEL.onnx (from smnet export)",
         )
     entry = manifest[name]
     path = d / entry.get("file", f"{name}.onnx")

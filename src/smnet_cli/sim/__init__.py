@@ -23,6 +23,7 @@ BASES_DIR = Path(__file__).resolve().parents[1] / "assets" / "bases"
 
 # device name -> builder; each module registers its own line here.
 BUILDERS: dict[str, str] = {
+    "thermal": "smnet_cli.sim.thermal:build_thermal",
 }
 
 
@@ -64,4 +65,5 @@ def save_basis(name: str, model: ForwardModel, info: dict[str, Any], folder: Pat
     with atomic_path(manifest_path, force=True) as tmp:
         tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     os.chmod(target, 0o644)
+    os.chmod(manifest_path, 0o644)  # mkstemp makes 0600 files; the manifest ships too
     return target

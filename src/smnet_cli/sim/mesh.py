@@ -28,6 +28,11 @@ Vector bases (ElementVector of Hex1, HexS2, ...)
     nodal_displacement(basis, u) -> (n_nodes, 3) from a DOF vector (ndof,), or (m, n_nodes, 3) from
         (ndof, m): vertex values only (HexS2 edge DOFs are dropped), the layout of a ForwardModel.
 
+    grid_interpolation(xs, ys, zs, points) -> scipy.sparse (n_points, n_grid) trilinear weights on
+        the tensor grid, columns in grid order ix*(ny*nz) + iy*nz + iz (exact for Hex1 fields);
+        pair it with grid_order(mesh, xs, ys, zs) to sample a nodal field at other points.
+    grid_order(mesh, xs, ys, zs) -> (n_grid,) int: mesh node at each grid position, grid order.
+
 Solving
     LinearSolver(K, fixed_dofs): factorises K once on the free DOFs (homogeneous Dirichlet on
         fixed_dofs); .solve(F) with F (ndof,) or (ndof, m) returns U of the same shape, zero at the
@@ -81,6 +86,46 @@ def grid_index(mesh: skfem.MeshHex, xs, ys, zs) -> np.ndarray:
             raise ValueError("grid_index: mesh nodes are not on the given coordinates")
         out[:, d] = idx
     return out
+
+
+def grid_order(mesh: skfem.MeshHex, xs, ys, zs) -> np.ndarray:
+    """(nx*ny*nz,) int: the mesh node at each grid position, ix slowest and iz fastest."""
+    g = grid_index(mesh, xs, ys, zs)
+    key = (g[:, 0] * len(ys) + g[:, 1]) * len(zs) + g[:, 2]
+    out = np.empty(len(key), dtype=np.int64)
+    out[key] = np.arange(len(key))
+    return out
+
+
+def grid_interpolation(xs, ys, zs, points: np.ndarray) -> sp.csr_matrix:
+    """(n_points, nx*ny*nz) trilinear interpolation weights on the tensor grid (grid order)."""
+    pts = np.asarray(points, dtype=np.float64)  # (P, 3)
+    axes = [np.asarray(c, dtype=np.float64) for c in (xs, ys, zs)]
+    lo_idx, frac = [], []
+    for d, c in enumerate(axes):
+        i = np.clip(np.searchsorted(c, pts[:, d], side="right") - 1, 0, len(c) - 2)
+        t = (pts[:, d] - c[i]) / (c[i + 1] - c[i])
+        if np.any((t < -1e-9) | (t > 1 + 1e-9)):
+            raise ValueError("grid_interpolation: points outside the grid")
+        lo_idx.append(i)
+        frac.append(np.clip(t, 0.0, 1.0))
+    ny, nz = len(axes[1]), len(axes[2])
+    rows, cols, vals = [], [], []
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                w = (
+                    (frac[0] if dx else 1 - frac[0])
+                    * (frac[1] if dy else 1 - frac[1])
+                    * (frac[2] if dz else 1 - frac[2])
+                )
+                rows.append(np.arange(len(pts)))
+                cols.append(((lo_idx[0] + dx) * ny + lo_idx[1] + dy) * nz + lo_idx[2] + dz)
+                vals.append(w)
+    shape = (len(pts), len(axes[0]) * ny * nz)
+    m = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape)
+    m.eliminate_zeros()
+    return m
 
 
 def element_centres(mesh: skfem.MeshHex) -> np.ndarray:

@@ -8,6 +8,7 @@ provides:
     compute(config: dict, points: (N, 3) float32, device_spec: dict | None) -> dict[str, np.ndarray]
     collate(items: list[dict]) -> dict[str, np.ndarray]        # batch; pads where sizes differ
     input_names(config: dict) -> list[str]                      # forward() argument order
+    prepare_config(config: dict, info: dict) -> dict            # optional: fill data-dependent keys
 """
 
 from __future__ import annotations
@@ -21,6 +22,17 @@ from ..errors import UsageError
 
 # model name -> module implementing compute/collate/input_names
 STRUCTURES: dict[str, str] = {
+    "smnet": "smnet_cli.structure.pointnet2:SMNET",
+    "smnet-s": "smnet_cli.structure.pointnet2:SMNET",
+    "smnet-xs": "smnet_cli.structure.pointnet2:SMNET",
+    "kpconv": "smnet_cli.structure.kpconv",
+    "pointnet2": "smnet_cli.structure.pointnet2",
+    "anchored": "smnet_cli.structure.anchored",
+    "pointnet": "smnet_cli.structure.simple:points",
+    "linear": "smnet_cli.structure.simple:fixed_order",
+    "mlp": "smnet_cli.structure.simple:fixed_order",
+    "cnn3d": "smnet_cli.structure.simple:voxels",
+    "rsconv": "smnet_cli.structure.rsconv",
 }
 
 
@@ -29,7 +41,10 @@ def _module(model_name: str):
         raise UsageError(
             f"unknown model {model_name!r}", hint=f"known models: {', '.join(sorted(STRUCTURES))}"
         )
-    return importlib.import_module(STRUCTURES[model_name])
+    # "module" or "module:namespace" (several model families sharing one module, e.g. simple.py)
+    mod, _, attr = STRUCTURES[model_name].partition(":")
+    m = importlib.import_module(mod)
+    return getattr(m, attr) if attr else m
 
 
 def compute(model_name: str, config: dict[str, Any], points: np.ndarray,
@@ -43,3 +58,14 @@ def collate(model_name: str, items: list[dict[str, np.ndarray]]) -> dict[str, np
 
 def input_names(model_name: str, config: dict[str, Any]) -> list[str]:
     return list(_module(model_name).input_names(config))
+
+
+def prepare_config(model_name: str, config: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
+    """Fill the data-dependent entries of a resolved config from the training set, once, at train time.
+
+    `info` keys: `device_spec` (dict), `preprocess` (the record), `rest_points` ((R, 3) or None),
+    `n_points` (int), `fixed_node_order` (bool). Models that need none of it return `config` as
+    is; the result is what checkpoints and ONNX metadata store, so the runtime needs nothing else.
+    """
+    fill = getattr(_module(model_name), "prepare_config", None)
+    return dict(config) if fill is None else fill(dict(config), info)

@@ -1,0 +1,173 @@
+"""`smnet devices`: list the devices, show an actuator table, rebuild a shipped basis."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import Debug, Force, Json, Quiet, command, emit_json, info
+
+app = typer.Typer(
+    name="devices",
+    help="Built-in devices and device files: list them, show the actuator order, rebuild a basis.",
+    invoke_without_command=True,
+    no_args_is_help=False,
+)
+
+Name = Annotated[str, typer.Argument(help="Built-in device name or a device file (.toml/.json).")]
+
+
+def _stdout_console():
+    from rich.console import Console
+
+    return Console(file=sys.stdout, highlight=False, soft_wrap=False, width=200)
+
+
+def _rows() -> list[dict]:
+    from ..devices import BASES_DIR, list_devices
+    from ..devices.catalog import VARIANTS
+
+    out = []
+    for dev in [*list_devices(), *(make() for make in VARIANTS.values())]:
+        shipped = bool(dev.forward) and (BASES_DIR / f"{dev.forward}.npz").exists()
+        out.append({
+            "name": dev.name,
+            "kind": dev.kind,
+            "actuators": dev.n_actuators,
+            "command_range": list(dev.command_range),
+            "size_m": dev.size,
+            "forward": dev.forward,
+            "forward_shipped": shipped,
+            "simulated_by": "forward model" if dev.forward else dev.extra.get("simulator"),
+            "description": dev.description,
+        })
+    return out
+
+
+@app.callback()
+@command
+def devices(
+    ctx: typer.Context,
+    json_: Json = False,
+    quiet: Quiet = False,
+    debug: Debug = False,
+) -> None:
+    """List the built-in devices (and the thermal-nl variant) with their actuator counts.
+
+    A device file (.toml/.json, see docs/devices.md) works wherever a device name does.
+
+    Example: smnet devices --json
+    """
+    if ctx.invoked_subcommand is not None:
+        return
+    rows = _rows()
+    if json_:
+        emit_json(rows)
+        return
+    from rich.table import Table
+
+    t = Table("name", "kind", "actuators", "range", "size (m)", "shapes from", "description")
+    for r in rows:
+        how = (f"basis {r['forward']}" + ("" if r["forward_shipped"] else " (not built)")
+               if r["forward"] else f"FEA per sample ({r['simulated_by']})")
+        lo, hi = r["command_range"]
+        t.add_row(r["name"], r["kind"], str(r["actuators"]), f"[{lo:g}, {hi:g}]",
+                  f"{r['size_m']:g}", how, r["description"])
+    _stdout_console().print(t)
+
+
+@app.command("show")
+@command
+def show(
+    name: Name,
+    csv: Annotated[bool, typer.Option("--csv", help="Print the actuator table as CSV.")] = False,
+    json_: Json = False,
+    quiet: Quiet = False,
+    debug: Debug = False,
+) -> None:
+    """Print a device's actuator table in its stable order (index, name, face/row/col or i/j/k,
+    centre and outward normal in the rest frame, metres).
+
+    --json prints the whole device description (what datasets and models store).
+
+    Example: smnet devices show thermal --csv > thermal_actuators.csv
+    """
+    from ..devices import get_device
+
+    dev = get_device(name)
+    if json_:
+        emit_json(dev.to_dict())
+        return
+    cols = ["index", "name", "face", "row", "col", "i", "j", "k", "cx", "cy", "cz", "nx", "ny", "nz"]
+
+    def cells(a) -> list[str]:
+        ijk = a.ijk or (None, None, None)
+        opt = [a.face, a.row, a.col, *ijk]
+        return [str(a.index), a.name, *("" if v is None else str(v) for v in opt),
+                *(f"{x:.6g}" for x in (*a.centre, *a.normal))]
+
+    if csv:
+        import csv as _csv
+
+        w = _csv.writer(sys.stdout, lineterminator="\n")
+        w.writerow(cols)
+        for a in dev.actuators:
+            w.writerow(cells(a))
+        return
+    from rich.table import Table
+
+    lo, hi = dev.command_range
+    t = Table(*cols, title=f"{dev.name}: {dev.n_actuators} actuators, {dev.kind}, range "
+              f"[{lo:g}, {hi:g}], metres")
+    for a in dev.actuators:
+        t.add_row(*cells(a))
+    _stdout_console().print(t)
+
+
+@app.command("build")
+@command
+def build(
+    name: Annotated[str, typer.Argument(help="Built-in device whose basis to rebuild (e.g. thermal).")],
+    out_dir: Annotated[Path | None, typer.Option(
+        "--output", "-o", help="Folder for <name>.npz and manifest.json (default: the package assets).")] = None,
+    force: Force = False,
+    json_: Json = False,
+    quiet: Quiet = False,
+    debug: Debug = False,
+) -> None:
+    """Rebuild a built-in device's response basis with FEA (needs the sim extra: scikit-fem).
+
+    Solves the linear problem once per actuator and writes <name>.npz (surface nodes, float32,
+    compressed) with its manifest entry (sha256, mesh, element, solver, versions, date, the
+    mesh-convergence check). Replacing an existing basis needs --force.
+
+    Example: smnet devices build thermal -o /tmp/bases
+    """
+    from ..errors import OutputExistsError, UsageError, require
+    from ..sim import BASES_DIR, BUILDERS, save_basis
+    from ..sim import build as run_build
+
+    if name not in BUILDERS:
+        raise UsageError(f"no FEA builder for device {name!r}",
+                         hint=f"buildable: {', '.join(sorted(BUILDERS))}")
+    folder = Path(out_dir) if out_dir else BASES_DIR
+    if out_dir is not None and not folder.is_dir():
+        raise UsageError(f"{folder}: folder does not exist", hint="create it first (mkdir -p)")
+    target = folder / f"{name}.npz"
+    if target.exists() and not force:
+        raise OutputExistsError(target)
+    require("skfem", "sim", f"building the {name} forward model")
+    info(f"Building the {name} basis (FEA, one solve per actuator) ...")
+    model, meta = run_build(name)
+    path = save_basis(name, model, meta, folder)
+    summary = {"device": name, "output": str(path), "nodes": model.n_nodes,
+               "actuators": model.n_actuators, "build_seconds": meta["build_seconds"],
+               "convergence": meta.get("convergence")}
+    if json_:
+        emit_json(summary)
+    else:
+        info(f"Wrote {path}: {model.n_actuators} actuators x {model.n_nodes} surface nodes "
+             f"in {meta['build_seconds']:.1f} s")

@@ -1,0 +1,149 @@
+"""`smnet eval`: score a checkpoint on a training set, or compare run folders side by side."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..errors import UsageError
+from .common import Debug, Force, Json, Quiet, command, emit_json, info
+
+
+@command
+def eval_(
+    paths: Annotated[
+        list[Path] | None,
+        typer.Argument(help="CHECKPOINT [TRAIN.h5] (a .pt, a run folder, or an .onnx from smnet "
+                       "export; the training set "
+                       "defaults to the one it was trained on), or with --compare: run folders."),
+    ] = None,
+    split: Annotated[
+        str, typer.Option("--split", help="Which samples: test, train or all.")
+    ] = "test",
+    output: Annotated[
+        Path | None,
+        typer.Option("--output", "-o", help="Output folder (default: <run>/eval_<split>; with "
+                     "--compare: the current folder)."),
+    ] = None,
+    compare: Annotated[
+        bool, typer.Option("--compare", help="Compare run folders: the paper-style table of "
+                           "MSE, MAE, R2 (mean ± std over repeats) and a bar chart.")
+    ] = False,
+    scores_of: Annotated[
+        str, typer.Option("--scores", help="With --compare: final (last epoch) or best epoch.")
+    ] = "final",
+    batch_size: Annotated[
+        int, typer.Option("--batch-size", "-b", min=1, help="Clouds per forward pass.")
+    ] = 16,
+    device: Annotated[str, typer.Option("--device", help="cpu or cuda.")] = "cpu",
+    reproduce: Annotated[
+        bool, typer.Option("--reproduce/--no-reproduce",
+                           help="Reproduction error through the device's forward model, if any.")
+    ] = True,
+    forward: Annotated[
+        str | None,
+        typer.Option("--forward", help="Forward model for the reproduction error: a .npz (smnet "
+                     "fit-forward) or a device name (default: the device's own)."),
+    ] = None,
+    cache_dir: Annotated[
+        Path | None, typer.Option("--cache-dir", help="Structure cache folder (as for train).")
+    ] = None,
+    force: Force = False,
+    json_: Json = False,
+    quiet: Quiet = False,
+    debug: Debug = False,
+) -> None:
+    """Evaluate a trained model: MSE, MAE, R2 (the paper's definitions), error maps, predictions.
+
+    Writes scores.json, predictions.csv and actuator_error.png (6x6 for a plate, the unfolded
+    cube for a cube) into the output folder; for a device with a forward model also the
+    reproduction error (predicted commands through the forward model vs the true shape:
+    Chamfer, Hausdorff) as reproduction.csv and point_error.png (30x30 cells per face). The
+    scores go to stdout as a small table, or as JSON with --json.
+
+    With --compare, the arguments are run folders (or folders of runs): a table of the models
+    side by side like the paper's Extended Data Tables 1-3, compare.csv and compare_r2.png.
+
+    Example:
+
+        smnet eval runs/anchored/exp/best.pt thermal.h5 --json
+        smnet eval thermal.onnx thermal.h5          # an exported model, via onnxruntime
+        smnet eval --compare runs/*/
+    """
+    if not paths:
+        raise UsageError("missing CHECKPOINT", hint="smnet eval runs/<model>/<name> [TRAIN.h5]")
+    if compare:
+        _compare(paths, output, scores_of, force, json_)
+        return
+    if len(paths) > 2:
+        raise UsageError("expected CHECKPOINT [TRAIN.h5]",
+                         hint="to compare run folders, add --compare")
+    if split not in ("test", "train", "all"):
+        raise UsageError(f"--split {split!r}", hint="use test, train or all")
+    from ..errors import InputError, require
+
+    from ..training.report import check_outputs, eval_report
+
+    ckpt_path = paths[0]
+    out = output or ((ckpt_path if ckpt_path.is_dir() else ckpt_path.parent) / f"eval_{split}")
+    check_outputs(out, force)
+    if ckpt_path.suffix.lower() == ".onnx":  # an exported model, scored through onnxruntime
+        from ..runtime.evaluate import onnx_predictor
+
+        predictor, data, source = onnx_predictor(ckpt_path, paths[1] if len(paths) == 2 else None)
+    else:
+        require("torch", "train", "smnet eval of a checkpoint")
+        from ..training.checkpoint import load_checkpoint
+        from ..training.evaluate import TorchPredictor
+
+        ckpt = load_checkpoint(ckpt_path)
+        data = paths[1] if len(paths) == 2 else ckpt.get("data")
+        if len(paths) == 1 and (data is None or not Path(data).is_file()):
+            raise InputError(
+                "no training set given, and the one the checkpoint was trained on is not found"
+                + (f" ({data})" if data else ""), ckpt["path"],
+                hint="pass it: smnet eval CHECKPOINT TRAIN.h5",
+            )
+        predictor = TorchPredictor.from_checkpoint(ckpt, device)
+        source = {"checkpoint": ckpt["path"], "epoch": ckpt.get("epoch"), "seed": ckpt.get("seed")}
+    summary = eval_report(
+        predictor, data, out, split=split, force=force, reproduce=reproduce,
+        batch_size=batch_size, cache_dir=cache_dir, forward=forward, source=source,
+    )
+    info(f"wrote {out}")
+    if json_:
+        emit_json(summary)
+        return
+    s = summary["scores"]
+    typer.echo(f"{'split':<6} {'samples':>7} {'MSE':>10} {'MAE':>10} {'R2':>8}")
+    typer.echo(f"{split:<6} {summary['n_samples']:>7} {s['mse']:>10.4g} {s['mae']:>10.4g} "
+               f"{s['r2']:>8.4f}")
+    rep = summary.get("reproduction")
+    if rep:
+        u = rep["unit"]
+        typer.echo(f"reproduction: Chamfer {rep['chamfer']:.4g} {u}^2  Hausdorff "
+                   f"{rep['hausdorff']:.4g} {u}  mean point error {rep['point_error']:.4g} {u}")
+
+
+def _compare(paths, output, which, force, json_) -> None:
+    from ..atomic import check_output
+    from ..training import compare as cmp
+    from ..training.plots import compare_bars
+
+    out = output or Path(".")
+    if not out.is_dir():
+        raise UsageError(f"-o {out}: not a folder", hint="create it first (mkdir -p)")
+    csv_path, png_path = out / "compare.csv", out / "compare_r2.png"
+    rows = cmp.compare([str(p) for p in paths], which)  # reads small JSON/CSV files only
+    check_output(csv_path, force)
+    check_output(png_path, force)
+    cmp.write_csv(rows, csv_path, force)
+    compare_bars(rows, png_path, force)
+    info(f"wrote {csv_path} and {png_path}")
+    if json_:
+        emit_json({"scores": which, "runs": rows,
+                   "files": {"csv": str(csv_path), "chart": str(png_path)}})
+    else:
+        typer.echo(cmp.table(rows))

@@ -1,0 +1,183 @@
+"""`smnet invert`: 3D scans in, actuator commands out (onnxruntime + numpy; never imports torch)."""
+
+from __future__ import annotations
+
+import glob
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..errors import InputError, UsageError
+from .common import Debug, Force, Json, Quiet, Seed, command, emit_json, info, progress, warn
+
+_GLOB = set("*?[")
+
+
+def expand_sources(scans: list[str], list_file: Path | None = None) -> list[str]:
+    """Scan arguments -> paths: files, folders (their scan files), globs, @lists, and `-`."""
+    from ..io.scans import EXTENSIONS
+
+    args = list(scans)
+    if list_file is not None:
+        args.append(f"@{list_file}")
+    out: list[str] = []
+    for a in args:
+        if a == "-":
+            out.append(a)
+        elif a.startswith("@"):
+            p = Path(a[1:])
+            if not p.is_file():
+                raise InputError("no such list file", p, hint="one scan path per line")
+            lines = [ln.strip() for ln in p.read_text().splitlines()]
+            out += expand_sources([ln for ln in lines if ln and not ln.startswith("#")])
+        elif Path(a).is_dir():
+            found = sorted(str(f) for f in Path(a).iterdir()
+                           if f.is_file() and f.suffix.lower() in EXTENSIONS)
+            if not found:
+                raise InputError("folder has no scan files", a,
+                                 hint=f"scan extensions: {', '.join(sorted(EXTENSIONS))}")
+            out += found
+        elif _GLOB & set(a) and not Path(a).exists():
+            found = sorted(glob.glob(a))
+            if not found:
+                raise InputError("no file matches this pattern", a)
+            out += found
+        elif not Path(a).is_file():
+            raise InputError("no such scan file", a, hint="check the path")
+        else:
+            out.append(a)
+    if out.count("-") > 1:
+        raise UsageError("stdin (-) can be read only once")
+    return out
+
+
+@command
+def invert(
+    scans: Annotated[
+        list[str] | None,
+        typer.Argument(help="Scans (PLY/OBJ/STL/OFF/GLB/XYZ/TXT/NPY/PCD), folders, globs, "
+                       "@list.txt, or - for stdin (with --format)."),
+    ] = None,
+    mech: Annotated[
+        str | None,
+        typer.Option("--mech", help="Shipped model of a mechanism: thermal, pneumatic, ionic3d, "
+                     "ionic2d."),
+    ] = None,
+    model: Annotated[
+        Path | None, typer.Option("--model", "-m", help="An .onnx model from smnet export.")
+    ] = None,
+    output: Annotated[
+        Path | None, typer.Option("--output", "-o", help="CSV to write (default: stdout).")
+    ] = None,
+    wide: Annotated[
+        bool, typer.Option("--wide", help="One row per scan, one column per actuator name "
+                           "(default: long, one row per scan and actuator).")
+    ] = False,
+    list_file: Annotated[
+        Path | None, typer.Option("--list", help="A file with one scan path per line.")
+    ] = None,
+    fmt: Annotated[
+        str | None, typer.Option("--format", help="Force the scan format (needed for -).")
+    ] = None,
+    align: Annotated[
+        bool, typer.Option("--align", help="Rigidly align each scan to the device's rest shape "
+                           "(ICP, at most 15 degrees).")
+    ] = False,
+    remove_outliers: Annotated[
+        bool, typer.Option("--remove-outliers", help="Drop statistical outliers (stray scanner "
+                           "points) first.")
+    ] = False,
+    reproduce: Annotated[
+        Path | None,
+        typer.Option("--reproduce", help="Folder: write the shape the device will take (PLY, via "
+                     "its forward model) and Chamfer/Hausdorff/complexity (reproduce.csv)."),
+    ] = None,
+    forward: Annotated[
+        str | None, typer.Option("--forward", help="Forward model for --reproduce: a .npz from "
+                                 "smnet fit-forward or a device name (default: the model's device).")
+    ] = None,
+    batch_size: Annotated[
+        int, typer.Option("--batch-size", "-b", min=1, help="Scans per model call.")
+    ] = 32,
+    threads: Annotated[
+        int, typer.Option("--threads", "-t", min=1, help="onnxruntime intra-op threads.")
+    ] = 1,
+    skip_bad: Annotated[
+        bool, typer.Option("--skip-bad", help="Warn about and skip unreadable or implausible "
+                           "scans instead of stopping (they are listed in --json).")
+    ] = False,
+    seed: Seed = 0,
+    force: Force = False,
+    json_: Json = False,
+    quiet: Quiet = False,
+    debug: Debug = False,
+) -> None:
+    """Turn 3D scans of a target shape into the actuator commands that make the device take it.
+
+    Each scan is prepared exactly like the model's training data (the preprocessing record in the
+    model), checked against the device (point count, extent, a flat scan of a cube device), run
+    through the model in batches, and clipped to the command range. The CSV is long
+    (scan, actuator, name, face, row, col, value) or, with --wide, one row per scan with a column
+    per actuator name. Progress and warnings go to stderr; with --json a summary per scan (points
+    used, time, clipped commands) goes to stdout, so the CSV then needs -o.
+
+    Example:
+
+        smnet invert scans/*.ply --mech thermal -o commands.csv --align --json
+    """
+    from ..atomic import atomic_open, check_output
+    from ..runtime import load_model
+    from ..runtime.invert import Options, check_outputs, invert_scans
+    from ..runtime.tables import CommandWriter
+
+    if json_ and output is None:
+        raise UsageError("--json prints the summary on stdout: pass -o FILE.csv for the commands")
+    sources = expand_sources(scans or [], list_file)
+    if not sources:
+        raise UsageError("no scans given", hint="smnet invert SCAN... --mech NAME (or --list FILE)")
+    if forward is not None and reproduce is None:
+        raise UsageError("--forward only applies with --reproduce DIR")
+    if output is not None:
+        check_output(output, force)
+    opts = Options(fmt=fmt, align=align, remove_outliers=remove_outliers, seed=seed,
+                   batch_size=batch_size, skip_bad=skip_bad, reproduce=reproduce,
+                   forward=forward, force=force)
+    check_outputs(opts, sources)
+    t0 = time.perf_counter()
+    pred = load_model(model=model, mech=mech, threads=threads)
+    meta = pred.meta
+    info(f"{pred.path.name}: {meta.model_name} for {meta.device_name} "
+         f"({meta.n_actuators} actuators, {meta.preprocess.get('points')} points per scan)")
+
+    def run(f):
+        writer = CommandWriter(f, meta.device_spec, wide=wide)
+        with progress("Inverting", total=len(sources)) as advance:
+            results = invert_scans(pred, sources, writer, opts, advance, warn)
+        if all("skipped" in r for r in results):  # raised inside atomic_open: no file is left
+            raise InputError(f"none of the {len(results)} scans could be inverted",
+                             hint="see the warnings above")
+        return results
+
+    if output is None:
+        results = run(sys.stdout)
+        sys.stdout.flush()
+    else:
+        with atomic_open(output, "w", force=force, newline="") as f:
+            results = run(f)
+    total = time.perf_counter() - t0
+    done = [r for r in results if "skipped" not in r]
+    clipped = sum(r["clipped"] for r in done)
+    if clipped:
+        warn(f"{clipped} commands were outside {list(meta.command_range)} and were clipped")
+    info(f"inverted {len(done)} scan(s) in {total:.2f} s ({total / len(done):.3f} s per scan)"
+         + (f"; wrote {output}" if output else ""))
+    if json_:
+        emit_json({
+            "model": str(pred.path), "model_name": meta.model_name, "device": meta.device_name,
+            "output": str(output), "format": "wide" if wide else "long", "seed": seed,
+            "threads": threads, "batch_size": batch_size, "total_s": round(total, 4),
+            "n_scans": len(results), "n_skipped": len(results) - len(done), "scans": results,
+        })

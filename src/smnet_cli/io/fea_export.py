@@ -1,0 +1,186 @@
+"""Write simulated trials as FEA exports: Abaqus `.rpt` field reports, COMSOL spreadsheet `.txt`.
+
+The layouts follow ../shared/FORMATS.md (and the samples beside it), so that `smnet simulate
+--write-abaqus/--write-comsol` feeds `smnet ingest` end to end at any scale:
+
+- Abaqus: one block (`Field Output Report`, `Source 1`, ODB/Step/Frame), one section
+  `Field Output reported at nodes for part: <INSTANCE>`, columns `Node Label`, `U.Magnitude`,
+  `U.U1..3`, `COORD.COOR1..3` in 16-character right-aligned fields, numbers in Abaqus's style
+  (6 significant digits, engineering exponents: `903.152E-03`, `5.`, `0.`), CRLF line ends.
+  COORD holds the deformed coordinates (as Abaqus does), so rest = COORD - U.
+- COMSOL: `%` header (values at column 22), coordinates X Y Z (material frame) then u v w, units
+  in the column names, values left-aligned in 25-character fields.
+- inputs.csv: a header `trial,<actuator names...>`, one row per trial, the trial id being the
+  export's file stem, values at full precision.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from .. import __version__
+from ..atomic import atomic_open
+
+_W = 16  # Abaqus report column width
+
+
+def abaqus_number(x: float) -> str:
+    """Abaqus's report style: 6 significant digits, exponents in multiples of 3."""
+    if x == 0 or not math.isfinite(x):
+        return "0." if x == 0 else "NoValue"
+    e3 = 3 * math.floor(math.log10(abs(x)) / 3)
+    m = x / 10.0**e3
+    decimals = 5 - int(math.floor(math.log10(abs(m))))
+    s = f"{m:.{max(decimals, 0)}f}"
+    if abs(float(s)) >= 1000:  # rounding carried into the next power of 1000
+        e3 += 3
+        s = f"{x / 10.0**e3:.5f}"
+    s = s.rstrip("0") if "." in s else s + "."
+    return s if e3 == 0 else f"{s}E{'+' if e3 > 0 else '-'}{abs(e3):02d}"
+
+
+def abaqus_rpt_text(
+    labels: np.ndarray,
+    rest: np.ndarray,
+    displacement: np.ndarray,
+    instance: str,
+    odb: str,
+    step: str = "Actuate",
+    when: _dt.datetime | None = None,
+) -> str:
+    """One report: labels (n,), rest (n, 3), displacement (n, 3) in metres."""
+    when = when or _dt.datetime.now()
+    d = np.asarray(displacement, dtype=np.float64)  # (n, 3)
+    coord = np.asarray(rest, dtype=np.float64) + d  # deformed, as Abaqus reports COORD
+    mag = np.linalg.norm(d, axis=1)
+    names = ["Node Label", "U.Magnitude", "U.U1", "U.U2", "U.U3",
+             "COORD.COOR1", "COORD.COOR2", "COORD.COOR3"]
+    head = [
+        "*" * 80,
+        f"Field Output Report, written {when.strftime('%a %b %d %H:%M:%S %Y')}",
+        "",
+        "Source 1",
+        "---------",
+        "",
+        f"   ODB: {odb}",
+        f"   Step: {step}",
+        "   Frame: Increment      1: Step Time =    1.000",
+        "",
+        "Loc 1 : Nodal values from source 1",
+        "",
+        'Output sorted by column "Node Label".',
+        "",
+        f"Field Output reported at nodes for part: {instance}",
+        "",
+        "".join(n.rjust(_W) for n in names),
+        " " * _W + "".join("@Loc 1".rjust(_W) for _ in names[1:]),
+        "-" * (_W * len(names)),
+    ]
+    vals = np.column_stack([mag, d, coord])  # (n, 7)
+    rows = [
+        f"{int(lab):{_W}d}" + "".join(abaqus_number(v).rjust(_W) for v in row)
+        for lab, row in zip(labels, vals.tolist())
+    ]
+    return "\r\n".join([*head, *rows, "", ""]) + "\r\n"
+
+
+def comsol_txt_text(rest: np.ndarray, displacement: np.ndarray, model: str,
+                    when: _dt.datetime | None = None) -> str:
+    """A COMSOL spreadsheet export of one trial: rest X Y Z (m), then u v w (m)."""
+    when = when or _dt.datetime.now()
+    rest = np.asarray(rest, dtype=np.float64)
+    d = np.asarray(displacement, dtype=np.float32).astype(np.float64)
+
+    def key(k: str, v: str) -> str:
+        return f"% {k + ':':<20}{v}"
+
+    desc = ", ".join(f"Displacement field, {c} component" for c in "XYZ")
+    cols = ["X", "Y", "Z", "u (m)", "v (m)", "w (m)"]
+    head = [
+        key("Model", model),
+        key("Version", f"COMSOL 6.1 layout, written by smnet {__version__}"),
+        key("Date", when.strftime("%b %d %Y, %H:%M")),
+        key("Dimension", "3"),
+        key("Nodes", str(len(rest))),
+        key("Expressions", "3"),
+        key("Description", desc),
+        key("Length unit", "m"),
+        "% " + "".join(c.ljust(25) for c in cols[:-1]) + cols[-1],
+    ]
+    # rest: shortest repr that round-trips float64; displacements: 9 digits round-trip float32
+    rows = [
+        "".join(repr(x).ljust(25) for x in r) + "".join(f"{x:.9G}".ljust(25) for x in u).rstrip()
+        for r, u in zip(rest.tolist(), d.tolist())
+    ]
+    return "\n".join([*head, *rows]) + "\n"
+
+
+def write_text(path: str | os.PathLike, text: str, force: bool = False) -> None:
+    with atomic_open(path, "w", force=force, newline="") as f:
+        f.write(text)
+
+
+def inputs_csv_text(trial_ids: Sequence[str], names: Sequence[str], commands: np.ndarray) -> str:
+    """The controls table: `trial,<names>`, one row per trial, float64 at full precision."""
+    lines = [",".join(["trial", *names])]
+    lines += [",".join([t, *(repr(float(v)) for v in row)])
+              for t, row in zip(trial_ids, np.asarray(commands, dtype=np.float64).tolist())]
+    return "\n".join(lines) + "\n"
+
+
+class TrialExporter:
+    """Writes trials into --write-abaqus / --write-comsol folders; checks collisions up front.
+
+    Each file is written atomically; `inputs<suffix>.csv` is written last (`finish`), so a folder
+    without it is recognisably incomplete.
+    """
+
+    def __init__(self, abaqus_dir, comsol_dir, trial_ids: Sequence[str], force: bool = False,
+                 suffix: str = ""):
+        from pathlib import Path
+
+        from ..errors import OutputExistsError, UsageError
+
+        self.ids, self.force, self.suffix = list(trial_ids), force, suffix
+        self.dirs: dict[str, Path] = {}
+        for kind, folder, ext in (("abaqus", abaqus_dir, ".rpt"), ("comsol", comsol_dir, ".txt")):
+            if folder is None:
+                continue
+            folder = Path(folder)
+            if folder.exists() and not folder.is_dir():
+                raise UsageError(f"{folder}: not a folder", hint=f"--write-{kind} takes a folder")
+            targets = [folder / f"{t}{ext}" for t in self.ids] + [folder / f"inputs{suffix}.csv"]
+            if not force:
+                clash = next((t for t in targets if t.exists()), None)
+                if clash is not None:
+                    raise OutputExistsError(clash)
+            folder.mkdir(parents=True, exist_ok=True)
+            self.dirs[kind] = folder
+        self.when = _dt.datetime.now()
+
+    def write(self, start: int, rest: np.ndarray, displacement: np.ndarray, labels: np.ndarray,
+              device) -> None:
+        """Trials [start, start + b): displacement (b, n, 3)."""
+        for j, d in enumerate(displacement):
+            tid = self.ids[start + j]
+            if "abaqus" in self.dirs:
+                text = abaqus_rpt_text(labels, rest, d, device.name, f"{device.name}/{tid}.odb",
+                                       when=self.when)
+                write_text(self.dirs["abaqus"] / f"{tid}.rpt", text, self.force)
+            if "comsol" in self.dirs:
+                text = comsol_txt_text(rest, d, f"{device.name}_{tid}.mph", when=self.when)
+                write_text(self.dirs["comsol"] / f"{tid}.txt", text, self.force)
+
+    def finish(self, device, commands: np.ndarray) -> None:
+        names = [a.name for a in device.actuators]
+        for folder in self.dirs.values():
+            write_text(folder / f"inputs{self.suffix}.csv",
+                       inputs_csv_text(self.ids, names, commands), self.force)
+
+    def summary(self) -> dict:
+        return {f"{k}_folder": str(v) for k, v in self.dirs.items()}

@@ -1,0 +1,167 @@
+"""Scans in, commands out, in batches: the library behind `smnet invert`.
+
+    pred = load_model(mech="thermal")
+    with open("out.csv", "w") as f:
+        results = invert_scans(pred, ["a.ply", "b.ply"], CommandWriter(f, pred.meta.device_spec))
+
+Each batch of `batch_size` scans is read, prepared (`runtime.scan`), given its structure and sent
+through the model in one session call; rows are written as each batch completes, so memory stays
+flat for thousands of scans. A scan's `time_s` is its own read + prepare + structure time plus its
+share of the batch's model call. With `reproduce`, the forward model's shape at the commands is
+written as PLY next to the prepared scan, with the metrics of `runtime.reproduce`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, SmnetError
+from .predict import Predictor
+from .scan import prepare
+from .tables import CommandWriter
+
+
+@dataclass
+class Options:
+    fmt: str | None = None
+    align: bool = False
+    remove_outliers: bool = False
+    seed: int = 0
+    batch_size: int = 32
+    skip_bad: bool = False
+    reproduce: Path | None = None  # folder for the PLY files and reproduce.csv
+    forward: str | None = None  # forward model (.npz or device name) for reproduce
+    force: bool = False
+
+
+def reproduce_names(sources: Sequence[str]) -> list[str]:
+    """A unique file stem per scan ("-" is `stdin`; clashing stems get their position)."""
+    stems = ["stdin" if s == "-" else Path(s).stem for s in sources]
+    seen: dict[str, int] = {}
+    for s in stems:
+        seen[s] = seen.get(s, 0) + 1
+    return [f"{i:04d}_{s}" if seen[s] > 1 else s for i, s in enumerate(stems)]
+
+
+def reproduce_paths(folder: Path, sources: Sequence[str]) -> list[tuple[Path, Path]]:
+    return [(folder / f"{n}.scan.ply", folder / f"{n}.reproduced.ply")
+            for n in reproduce_names(sources)]
+
+
+def check_model_usable(pred: Predictor) -> None:
+    if pred.meta.preprocess.get("fixed_order") or pred.meta.config.get("fixed_node_order"):
+        raise SmnetError(
+            f"model {pred.meta.model_name!r} reads FEA nodes in a fixed order, which a scan "
+            "does not have", hint="invert with a point-cloud model (anchored, smnet, pointnet, ...)",
+        )
+
+
+def invert_scans(pred: Predictor, sources: Sequence[str], writer: CommandWriter,
+                 opts: Options | None = None,
+                 advance: Callable[[int], None] = lambda n: None,
+                 warn: Callable[[str], None] = lambda msg: None) -> list[dict[str, Any]]:
+    """Invert every scan; returns one summary per scan (points, time, clipped, warnings, ...)."""
+    from ..io.scans import read_scan
+
+    o = opts or Options()
+    check_model_usable(pred)
+    forward = None
+    if o.reproduce is not None:
+        from .reproduce import load_forward_for
+
+        forward = load_forward_for(pred.meta, o.forward)
+        plys = reproduce_paths(o.reproduce, sources)
+        metrics_rows: list[dict[str, Any]] = []
+    results: list[dict[str, Any]] = []
+    for start in range(0, len(sources), max(1, o.batch_size)):
+        chunk = list(enumerate(sources))[start:start + o.batch_size]
+        preps, items, times, names = [], [], [], []
+        for i, src in chunk:
+            t0 = time.perf_counter()
+            try:
+                pts = read_scan(src, o.fmt, seed=o.seed)
+                prep = prepare(pts, pred.meta, align=o.align, remove_outliers=o.remove_outliers,
+                               seed=o.seed, name=src)
+                item = pred.structure(prep.points)
+            except InputError as exc:
+                if not o.skip_bad:
+                    raise
+                warn(f"skipped {src}: {exc}")
+                results.append({"scan": src, "skipped": str(exc)})
+                advance(1)
+                continue
+            for w in prep.warnings:
+                warn(f"{src}: {w}")
+            preps.append((i, prep))
+            items.append(item)
+            times.append(time.perf_counter() - t0)
+            names.append(src)
+        if not items:
+            continue
+        t0 = time.perf_counter()
+        raw = pred.run(items)  # (B, A)
+        share = (time.perf_counter() - t0) / len(items)
+        commands, n_clipped = pred.clip(raw)
+        writer.write(names, commands)
+        for b, (i, prep) in enumerate(preps):
+            r = {"scan": prep.name, "points_read": prep.n_input, "points_used": len(prep.points),
+                 "time_s": round(times[b] + share, 4), "clipped": int(n_clipped[b]),
+                 "warnings": prep.warnings}
+            if "icp" in prep.info:
+                r["icp_rmse"] = prep.info["icp"]["rmse"]
+            if "outliers_removed" in prep.info:
+                r["outliers_removed"] = prep.info["outliers_removed"]
+            if forward is not None:
+                r["reproduce"] = _reproduce(forward, commands[b], prep, pred, plys[i], o)
+                metrics_rows.append({"scan": prep.name, **r["reproduce"]})
+            results.append(r)
+        advance(len(chunk))
+    if forward is not None:
+        _write_metrics(o.reproduce / "reproduce.csv", metrics_rows, o.force)
+    return results
+
+
+def _reproduce(forward, commands: np.ndarray, prep, pred: Predictor, paths: tuple[Path, Path],
+               o: Options) -> dict[str, Any]:
+    from ..io.scans import write_ply
+    from .reproduce import compare, reproduced_cloud
+
+    cloud = reproduced_cloud(forward, commands, pred.meta, seed=o.seed)  # (N, 3)
+    metrics = compare(prep, cloud, str(pred.meta.device_spec.get("kind", "cube")))
+    write_ply(paths[0], prep.points, force=o.force, comment="smnet invert: prepared scan")
+    write_ply(paths[1], cloud, force=o.force, comment="smnet invert: forward model at the commands")
+    return {**metrics, "scan_ply": str(paths[0]), "reproduced_ply": str(paths[1])}
+
+
+def _write_metrics(path: Path, rows: list[dict[str, Any]], force: bool) -> None:
+    import csv
+
+    from ..atomic import atomic_open
+
+    cols = ["scan", "chamfer", "std_ab", "hausdorff", "complexity_scan", "complexity_reproduced"]
+    with atomic_open(path, "w", force=force, newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(cols)
+        for r in rows:
+            w.writerow(["" if r.get(c) is None else (f"{r[c]:.6g}" if c != "scan" else r[c])
+                        for c in cols])
+
+
+def check_outputs(opts: Options, sources: Sequence[str]) -> None:
+    """Refuse existing reproduce outputs before any work (unless --force)."""
+    from ..atomic import check_output
+
+    if opts.reproduce is None:
+        return
+    os.makedirs(opts.reproduce, exist_ok=True)
+    check_output(opts.reproduce / "reproduce.csv", opts.force)
+    for a, b in reproduce_paths(opts.reproduce, sources):
+        check_output(a, opts.force)
+        check_output(b, opts.force)

@@ -1,0 +1,121 @@
+"""A raw scan -> the model's normalised frame, exactly as the training set was prepared, with
+checks that the scan looks like the device the model was trained for.
+
+    prep = prepare(points, meta, align=True, remove_outliers=True, seed=0, name="scan.ply")
+    prep.points      # (N, 3) float32, ready for `Predictor.predict`
+    prep.warnings    # plausibility warnings (also in invert's --json summary)
+
+Checks (an error stops the scan; a warning is reported with its answer):
+
+- point count: fewer than 1/20 of the model's N (or 16) is an error, fewer than N after
+  voxel averaging (points get repeated) a warning;
+- a cube device's scan whose points are (nearly) coplanar is an error (a photo, a single face);
+- extents: the prepared cloud's per-axis extents against the range seen in the training data
+  (`geometry.extent_lo/hi` in the metadata): off by more than 35% of the rest size is an error
+  (another device, a plate for a cube, a scan lying on its side), by more than 10% a warning;
+- `--align` with an ICP residual above 5% of the rest size is a warning (a poor fit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .metadata import ModelMeta
+
+EXTENT_WARN, EXTENT_ERROR = 0.10, 0.35  # fractions of the rest shape's largest extent
+COPLANAR = 0.02  # smallest / largest principal spread below which a cube scan is flat
+ICP_WARN = 0.05
+
+
+@dataclass
+class PreparedScan:
+    name: str
+    points: np.ndarray  # (N, 3) float32 normalised frame
+    n_input: int
+    info: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+def rest_points(meta: ModelMeta) -> np.ndarray | None:
+    rest = meta.geometry.get("rest_points")
+    return None if not rest else np.asarray(rest, dtype=np.float64).reshape(-1, 3)
+
+
+def prepare(points: np.ndarray, meta: ModelMeta, *, align: bool = False,
+            remove_outliers: bool = False, seed: int = 0, name: str = "<scan>") -> PreparedScan:
+    """Apply the model's recorded preprocessing to one scan (M, 3) and check it."""
+    from ..preprocess import prepare_scan
+
+    p = np.asarray(points, dtype=np.float64)
+    n_model = int(meta.preprocess.get("points") or 0)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise InputError(f"expected a non-empty (M, 3) point array, got shape {p.shape}", name)
+    if not np.isfinite(p).all():
+        raise InputError("the scan has NaN or infinite coordinates", name,
+                         hint="remove invalid points from the scan first")
+    floor = max(16, n_model // 20)
+    if len(p) < floor:
+        raise InputError(
+            f"{len(p)} points: far too few for a model that reads {n_model} points "
+            f"(at least {floor} needed)", name, hint="is this the full scan of the device?",
+        )
+    warnings: list[str] = []
+    kind = str(meta.device_spec.get("kind", "cube"))
+    if kind == "cube":
+        spread = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)  # (3,) principal spreads
+        if spread[2] < COPLANAR * spread[0]:
+            raise InputError(
+                f"all points are (nearly) coplanar, but {meta.device_name} is a cube device",
+                name, hint="scan the whole device, or use a model for a plate device",
+            )
+    ref = rest_points(meta)
+    if align and ref is None:
+        raise InputError("--align needs the rest shape, which this model's metadata lacks",
+                         hint="re-export the model with this smnet version")
+    try:
+        q, info = prepare_scan(p, meta.preprocess, align=ref if align else None,
+                               remove_outliers=remove_outliers, seed=seed, return_info=True)
+    except InputError as exc:
+        raise InputError(str(exc), name, hint=exc.hint) from None
+    if info.get("repeated_points"):
+        warnings.append(
+            f"only {info.get('after_voxel')} points after voxel averaging, the model reads "
+            f"{n_model}: {info['repeated_points']} were repeated (a sparse scan)"
+        )
+    warnings += _extent_warnings(q, meta, name)
+    size = _rest_size(meta)
+    icp = info.get("icp")
+    if icp and size and icp["rmse"] > ICP_WARN * size:
+        warnings.append(f"alignment residual {icp['rmse']:.3g} is {icp['rmse'] / size:.0%} of the "
+                        "device size: the scan may not match the device")
+    return PreparedScan(name, np.ascontiguousarray(q, dtype=np.float32), len(p), info, warnings)
+
+
+def _rest_size(meta: ModelMeta) -> float | None:
+    ext = meta.geometry.get("rest_extent")
+    return float(max(ext)) if ext else None
+
+
+def _extent_warnings(q: np.ndarray, meta: ModelMeta, name: str) -> list[str]:
+    g = meta.geometry
+    lo, hi, size = g.get("extent_lo"), g.get("extent_hi"), _rest_size(meta)
+    if lo is None or hi is None or not size:
+        return []
+    ext = np.ptp(q, axis=0)  # (3,)
+    off = np.maximum(np.asarray(lo) - ext, ext - np.asarray(hi))  # (3,) > 0 outside the range
+    worst = int(np.argmax(off))
+    frac = float(off[worst]) / size
+    if frac <= EXTENT_WARN:
+        return []
+    what = (f"its {'xyz'[worst]} extent {ext[worst]:.3g} (normalised) is outside the "
+            f"{lo[worst]:.3g}..{hi[worst]:.3g} seen in {meta.device_name}'s training data")
+    if frac > EXTENT_ERROR:
+        raise InputError(
+            f"the scan does not look like the {meta.device_name} device: {what}", name,
+            hint="check that the scan is of this device, upright (z up), or pass --align",
+        )
+    return [f"{what}: the scan may not match the device"]

@@ -1,0 +1,136 @@
+"""`smnet compare`: metrics table / JSON / CSV, pairs and manifests, complexity, plot, errors."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smnet_cli.io.scans import write_ply
+
+SCAN = Path(__file__).parent / "fixtures" / "scans" / "demo1_thermal.ply"
+
+
+@pytest.fixture
+def clouds(tmp_path):
+    rng = np.random.default_rng(0)
+    a = rng.uniform(-1, 1, (400, 3))
+    np.save(tmp_path / "a.npy", a)
+    np.save(tmp_path / "shift.npy", a + [0.01, 0, 0])
+    np.save(tmp_path / "outlier.npy", np.vstack([a, [[4.0, 0, 0]]]))
+    return tmp_path
+
+
+def test_pair_json_has_every_metric(cli, clouds):
+    code, out, err = cli("compare", clouds / "a.npy", clouds / "shift.npy", "--json")
+    assert code == 0, err
+    (row,) = json.loads(out)
+    assert row["chamfer"] == pytest.approx(2e-4, rel=1e-6)
+    assert row["hausdorff"] == pytest.approx(0.01)
+    for k in ("chamfer_ab", "chamfer_ba", "std_ab", "std_ba", "hausdorff_ab", "hausdorff_ba"):
+        assert k in row
+
+
+def test_many_pairs_csv_and_manifest(cli, clouds):
+    code, out, _ = cli(
+        "compare",
+        clouds / "a.npy",
+        clouds / "a.npy",
+        clouds / "a.npy",
+        clouds / "outlier.npy",
+        "--csv",
+    )
+    assert code == 0
+    rows = list(csv.DictReader(io.StringIO(out)))
+    assert len(rows) == 2 and float(rows[0]["chamfer"]) == 0.0
+    assert float(rows[1]["hausdorff_ba"]) > 2.9 and float(rows[1]["hausdorff_ab"]) == 0.0
+    (clouds / "pairs.csv").write_text("a,b\n# comment\na.npy,shift.npy\na.npy,a.npy\n")
+    code, out, _ = cli("compare", "--manifest", clouds / "pairs.csv", "--json")
+    assert code == 0 and len(json.loads(out)) == 2
+
+
+def test_table_goes_to_stdout_and_normalize(cli, clouds):
+    code, out, _ = cli("compare", clouds / "a.npy", clouds / "shift.npy")
+    assert code == 0 and "Chamfer" in out and "Hausdorff" in out
+    big = np.load(clouds / "a.npy") * 1000.0
+    np.save(clouds / "big.npy", big)
+    code, out, _ = cli(
+        "compare", clouds / "a.npy", clouds / "big.npy", "--normalize", "sphere", "--json"
+    )
+    assert code == 0 and json.loads(out)[0]["chamfer"] == pytest.approx(0.0, abs=1e-20)
+
+
+def test_complexity_of_a_scan_and_a_surface(cli, tmp_path):
+    code, out, err = cli("compare", "--complexity", SCAN, "--json")
+    assert code == 0, err
+    (row,) = json.loads(out)
+    assert row["kind"] == "cube" and row["complexity"] > 0
+    assert row["complexity"] == pytest.approx(
+        np.mean([row[f"face_{f}"] for f in ("+x", "-x", "+y", "-y", "+z", "-z")])
+    )
+    x = np.linspace(-1, 1, 40)
+    xx, yy = np.meshgrid(x, x)
+    np.save(tmp_path / "saddle.npy", np.c_[xx.ravel(), yy.ravel(), 0.5 * (xx**2 - yy**2).ravel()])
+    code, out, _ = cli("compare", "--complexity", "--surface", tmp_path / "saddle.npy", "--json")
+    assert code == 0 and json.loads(out)[0]["complexity"] == pytest.approx(0.468, rel=0.1)
+
+
+def test_max_complexity_of_a_dataset(cli, tmp_path):
+    from test_preprocess_dataset import make_raw
+
+    from smnet_cli.preprocess_dataset import preprocess_dataset
+
+    raw = make_raw(tmp_path / "raw.h5", trials=6)
+    preprocess_dataset(raw, tmp_path / "t.h5", test=1, points=300)
+    for ds in ("raw.h5", "t.h5"):
+        code, out, err = cli("compare", "--max-complexity", tmp_path / ds, "--json")
+        assert code == 0, err
+        res = json.loads(out)
+        assert (
+            res["count"] == 6
+            and res["max"] >= res["mean"]
+            and res["max_trial"].startswith("trial_")
+        )
+    code, out, _ = cli(
+        "compare", "--max-complexity", tmp_path / "raw.h5", "--sample", "2", "--json"
+    )
+    assert json.loads(out)["count"] == 2
+
+
+def test_plot_writes_a_png(cli, clouds, tmp_path):
+    out = tmp_path / "err.png"
+    code, _, err = cli("compare", SCAN, clouds / "a.npy", "--plot", out, "-q")
+    assert code == 0, err
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, _, err = cli("compare", SCAN, clouds / "a.npy", "--plot", out)
+    assert code == 2 and "exists" in err
+
+
+def test_error_paths(cli, clouds, tmp_path):
+    code, _, err = cli("compare", clouds / "a.npy")
+    assert code == 2 and "pairs" in err
+    code, _, err = cli("compare")
+    assert code == 2 and "nothing to compare" in err
+    code, _, err = cli("compare", clouds / "a.npy", tmp_path / "missing.ply")
+    assert code == 1 and "missing.ply" in err
+    code, _, err = cli("compare", "a", "b", "c", "d", "--plot", tmp_path / "p.png")
+    assert code == 2
+    code, _, err = cli("compare", clouds / "a.npy", clouds / "a.npy", "--json", "--csv")
+    assert code == 2
+    (tmp_path / "bad.csv").write_text("only_one_column\n")
+    code, _, err = cli("compare", "--manifest", tmp_path / "bad.csv")
+    assert code == 1 and "bad.csv:1" in err
+    write_ply(tmp_path / "two.ply", np.zeros((2, 3)))
+    code, _, err = cli("compare", tmp_path / "two.ply", clouds / "a.npy")
+    assert code == 1 and "two.ply" in err
+
+
+def test_stdin_with_format(cli, clouds):
+    data = (clouds / "a.npy").read_bytes()
+    code, out, err = cli("compare", "-", clouds / "a.npy", "--format", "npy", "--json", input=data)
+    assert code == 0, err
+    assert json.loads(out)[0]["chamfer"] == 0.0

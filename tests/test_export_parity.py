@@ -1,0 +1,127 @@
+"""`smnet export`: parity for every registered point-cloud model, metadata, failure paths, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_runtime_kit import TINY, export_model, hand_checkpoint, kit, make_trainset
+
+pytest.importorskip("torch")
+pytest.importorskip("onnxscript")
+pytestmark = pytest.mark.torch
+
+FAST = {"anchored", "pointnet"}  # exported in the default suite; the others are slow (5-20 s each)
+
+
+def point_cloud_models() -> list[str]:
+    from smnet_cli.models.registry import DEFAULTS, MODELS
+
+    # linear/mlp read FEA nodes in a fixed order (no scan has one): not point-cloud models
+    return sorted(n for n in MODELS if "fixed_node_order" not in DEFAULTS.get(n, {}))
+
+
+PARAMS = [pytest.param(n, marks=() if n in FAST else pytest.mark.slow)
+          for n in point_cloud_models()]
+
+
+@pytest.fixture(scope="module")
+def trainset(tmp_path_factory):
+    return make_trainset(tmp_path_factory.mktemp("export-data"))
+
+
+@pytest.mark.parametrize("model", PARAMS)
+def test_export_parity_every_point_cloud_model(model, trainset, tmp_path):
+    ckpt = hand_checkpoint(tmp_path / "m.pt", trainset, model)
+    report = export_model(ckpt, tmp_path / "m.onnx")
+    assert report["max_abs_diff"] <= 1e-4
+    assert report["parity_clouds"]["kind"] == "test split"
+    from smnet_cli.runtime import load_model
+
+    pred = load_model(tmp_path / "m.onnx")
+    assert pred.meta.model_name == model and pred.meta.parity["max_abs_diff"] <= 1e-4
+
+
+def test_every_registered_model_has_a_tiny_config():
+    assert set(point_cloud_models()) <= set(TINY), "add a tiny config for the new model"
+
+
+def test_metadata_round_trip(tmp_path_factory):
+    import onnx
+    import torch
+
+    from smnet_cli.runtime.metadata import METADATA_KEY, ModelMeta
+    from smnet_cli.runtime.session import create_session
+
+    k = kit(tmp_path_factory)
+    ckpt = torch.load(k["checkpoint"], weights_only=True)
+    proto = onnx.load(str(k["onnx"]))
+    assert len(proto.graph.initializer) > 0  # weights inside: one file, no external data
+    assert not list(k["onnx"].parent.glob("*.data"))
+    props = {p.key: p.value for p in proto.metadata_props}
+    meta = ModelMeta.from_json(props[METADATA_KEY])
+    assert meta == ModelMeta.from_json(meta.to_json())
+    assert meta.model_name == ckpt["model_name"] and meta.config == ckpt["config"]
+    assert meta.device_spec == ckpt["device_spec"] and meta.preprocess == ckpt["preprocess"]
+    assert meta.scores == ckpt["scores"] and meta.n_actuators == 152
+    assert meta.command_range == (-1.0, 1.0)
+    assert set(meta.versions) == {"smnet", "torch", "onnx", "onnxscript", "onnxruntime"}
+    assert meta.input_names == list(ckpt["input_names"])
+    assert len(meta.geometry["rest_points"]) > 100 and len(meta.geometry["extent_lo"]) == 3
+    sess = create_session(k["onnx"])
+    shapes = {i.name: i.shape for i in sess.get_inputs()}
+    assert all(isinstance(d, str) for d in shapes["points"][:2])  # dynamic batch and points
+
+
+def test_failed_parity_leaves_no_file(tmp_path_factory, tmp_path, monkeypatch):
+    from smnet_cli import export
+    from smnet_cli.errors import SmnetError
+
+    k = kit(tmp_path_factory)
+    monkeypatch.setattr(export, "parity", lambda *a, **kw: 0.5)
+    with pytest.raises(SmnetError, match="parity check failed: max abs difference 0.5"):
+        export_model(k["checkpoint"], tmp_path / "bad.onnx")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_synthetic_clouds_when_the_training_set_is_gone(tmp_path):
+    ts = make_trainset(tmp_path)
+    ckpt = hand_checkpoint(tmp_path / "m.pt", ts, "pointnet")
+    ts.unlink()
+    report = export_model(ckpt, tmp_path / "m.onnx")
+    assert report["parity_clouds"]["kind"] == "synthetic"
+    assert "not found" in report["parity_clouds"]["detail"]
+    assert report["max_abs_diff"] <= 1e-4
+
+
+def test_cli_export_json_and_no_clobber(cli, tmp_path_factory, tmp_path):
+    k = kit(tmp_path_factory)
+    out = tmp_path / "m.onnx"
+    code, stdout, stderr = cli("export", k["checkpoint"], "-o", out, "--data", k["trainset"],
+                               "--json")
+    assert code == 0, stderr
+    report = json.loads(stdout)  # stdout carries only the JSON (no exporter chatter)
+    assert report["max_abs_diff"] <= 1e-4 and out.is_file()
+    assert "max abs difference" in stderr
+    before = out.read_bytes()
+    code, _, stderr = cli("export", k["checkpoint"], "-o", out)
+    assert code == 2 and "output exists" in stderr and out.read_bytes() == before
+
+
+def test_cli_export_bad_checkpoint(cli, tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    code, _, stderr = cli("export", bad, "-o", tmp_path / "m.onnx")
+    assert code == 1 and "bad.pt" in stderr and not (tmp_path / "m.onnx").exists()
+
+
+def test_export_handles_different_point_counts(tmp_path_factory):
+    """The graph takes any N and any batch: the runtime pads mixed clouds via collate."""
+    from smnet_cli.runtime import load_model
+
+    pred = load_model(kit(tmp_path_factory)["onnx"])
+    rng = np.random.default_rng(0)
+    clouds = [rng.normal(size=(n, 3)).astype(np.float32) * 0.5 for n in (300, 450, 512)]
+    out = pred.predict(clouds)
+    assert out.shape == (3, 152) and np.isfinite(out).all()

@@ -1,0 +1,157 @@
+"""Every scan format gives the same cloud; degenerate input gets a clear error."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smnet_cli.errors import InputError, MissingDependencyError, UsageError
+from smnet_cli.io.scans import detect_format, read_buffer, read_scan, validate_cloud, write_ply
+
+SCAN = Path(__file__).parent / "fixtures" / "scans" / "demo1_thermal.ply"
+
+
+@pytest.fixture(scope="module")
+def cloud() -> np.ndarray:
+    return read_scan(SCAN)
+
+
+def test_real_open3d_ply_is_read(cloud):
+    assert cloud.shape == (5048, 3) and cloud.dtype == np.float64
+    assert np.isfinite(cloud).all() and np.ptp(cloud, axis=0).min() > 1.0
+
+
+def _ply_header(fmt, n, typ="double"):
+    props = "".join(f"property {typ} {a}\n" for a in "xyz")
+    return f"ply\nformat {fmt} 1.0\nelement vertex {n}\n{props}end_header\n".encode()
+
+
+def test_every_point_format_gives_the_same_cloud(cloud, tmp_path):
+    p = cloud[:300]
+
+    def rows(sep):
+        return "".join(sep.join(repr(float(v)) for v in r) + "\n" for r in p)
+
+    files = {
+        "le.ply": _ply_header("binary_little_endian", 300) + p.astype("<f8").tobytes(),
+        "be.ply": _ply_header("binary_big_endian", 300) + p.astype(">f8").tobytes(),
+        "ascii.ply": _ply_header("ascii", 300) + rows(" ").encode(),
+        "pts.xyz": rows(" ").encode(),
+        "pts.txt": ("# a comment\n" + rows("\t")).encode(),
+        "pts.csv": ("x,y,z\n" + rows(",")).encode(),
+    }
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    np.save(tmp_path / "pts.npy", p)
+    write_ply(tmp_path / "written.ply", p, colors=np.zeros((300, 3)))
+    for f in [*files, "pts.npy", "written.ply"]:
+        np.testing.assert_array_equal(read_scan(tmp_path / f), p, err_msg=f)
+
+
+def test_float_ply_and_extra_properties(tmp_path):
+    p = np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32)
+    hdr = (
+        b"ply\nformat binary_little_endian 1.0\ncomment x\nelement vertex 50\n"
+        b"property float x\nproperty float y\nproperty float z\nproperty uchar red\n"
+        b"element camera 0\nproperty float k\nend_header\n"
+    )
+    rec = np.zeros(50, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1")])
+    for j, a in enumerate("xyz"):
+        rec[a] = p[:, j]
+    (tmp_path / "f.ply").write_bytes(hdr + rec.tobytes())
+    np.testing.assert_array_equal(read_scan(tmp_path / "f.ply"), p.astype(np.float64))
+
+
+def test_meshes_are_sampled_on_their_surface_the_same_in_every_format(tmp_path):
+    import trimesh
+
+    box = trimesh.creation.box((2.0, 2.0, 2.0))
+    clouds = {}
+    for ext in ("obj", "stl", "off", "glb", "ply"):
+        data = box.export(file_type=ext)
+        (tmp_path / f"box.{ext}").write_bytes(data.encode() if isinstance(data, str) else data)
+        clouds[ext] = read_scan(tmp_path / f"box.{ext}", mesh_points=400, seed=1)
+    for ext, c in clouds.items():
+        assert c.shape == (400, 3)
+        np.testing.assert_allclose(np.abs(c).max(axis=1), 1.0, atol=1e-9, err_msg=ext)
+        np.testing.assert_allclose(c, clouds["obj"], atol=1e-9, err_msg=ext)
+    again = read_scan(tmp_path / "box.obj", mesh_points=400, seed=1)
+    np.testing.assert_array_equal(again, clouds["obj"])
+
+
+def test_stdin_needs_format_and_reads_a_buffer(cloud):
+    with pytest.raises(UsageError):
+        detect_format("-")
+    data = io.BytesIO(_npy_bytes(cloud[:10]))
+    np.testing.assert_array_equal(read_buffer(data, "npy"), cloud[:10])
+
+
+def _npy_bytes(a):
+    b = io.BytesIO()
+    np.save(b, a)
+    return b.getvalue()
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (b"1 2\n3 4\n5 6\n7 8\n", "expected 3 coordinates"),
+        (b"1 2 3\n1 2 3\n1 2 3\n1 2 3\n", "all points are equal"),
+        (b"1 2 3\n4 5 6\n", "at least 4"),
+        (b"1 2 3\nnan 2 3\n4 5 6\n7 8 9\n", "NaN"),
+        (b"x y z\n1 2 3\nfoo bar baz\n", "expected numbers"),
+    ],
+)
+def test_degenerate_text_input_names_the_file(tmp_path, content, message):
+    f = tmp_path / "bad.xyz"
+    f.write_bytes(content)
+    with pytest.raises(InputError, match=message) as e:
+        read_scan(f)
+    assert "bad.xyz" in str(e.value)
+
+
+def test_degenerate_npy_and_ply(tmp_path):
+    np.save(tmp_path / "flat.npy", np.zeros((10, 2)))
+    with pytest.raises(InputError, match="shape"):
+        read_scan(tmp_path / "flat.npy")
+    np.save(tmp_path / "obj.npy", np.array([{"a": 1}], dtype=object))
+    with pytest.raises(InputError, match="npy"):
+        read_scan(tmp_path / "obj.npy")
+    (tmp_path / "short.ply").write_bytes(_ply_header("binary_little_endian", 100) + b"\0" * 24)
+    with pytest.raises(InputError, match="ends early"):
+        read_scan(tmp_path / "short.ply")
+    (tmp_path / "junk.ply").write_bytes(b"not a ply")
+    with pytest.raises(InputError, match="not a PLY"):
+        read_scan(tmp_path / "junk.ply")
+    with pytest.raises(InputError, match="no such file"):
+        read_scan(tmp_path / "missing.ply")
+    with pytest.raises(InputError, match="unknown scan format"):
+        read_scan(tmp_path / "scan.abc")
+    with pytest.raises(InputError):
+        validate_cloud(np.zeros((5, 3, 1)))
+
+
+def test_pcd_without_open3d_says_how_to_get_it(tmp_path):
+    try:  # open3d is not a default dependency
+        import open3d  # noqa: F401
+
+        pytest.skip("open3d is installed")
+    except ImportError:
+        pass
+    (tmp_path / "a.pcd").write_bytes(b"# .PCD v0.7\n")
+    with pytest.raises(MissingDependencyError) as e:
+        read_scan(tmp_path / "a.pcd")
+    assert "smnet-cli[open3d]" in e.value.hint and "libusb" in e.value.hint
+
+
+def test_write_ply_is_atomic_and_refuses_to_clobber(tmp_path, cloud):
+    out = tmp_path / "o.ply"
+    write_ply(out, cloud[:10])
+    with pytest.raises(UsageError):
+        write_ply(out, cloud[:5])
+    assert len(read_scan(out)) == 10
+    write_ply(out, cloud[:5], force=True)
+    assert len(read_scan(out)) == 5

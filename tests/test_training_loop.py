@@ -1,0 +1,159 @@
+"""The train loop on a tiny test-only model: learning, run folders, repeats, cache, resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+FIX = Path(__file__).parent / "fixtures" / "training"
+
+
+@pytest.fixture
+def tiny(monkeypatch):
+    monkeypatch.syspath_prepend(str(FIX))
+    import smnet_training_tiny as t
+
+    t.registered(monkeypatch)
+    return t
+
+
+@pytest.fixture
+def toy(tiny, tmp_path):
+    return tiny.make_trainset(tmp_path / "toy.h5", n_train=96, n_test=32)
+
+
+def _opts(toy, tmp_path, **kw):
+    from smnet_cli.training.loop import TrainOptions
+
+    base = dict(data=str(toy), model="tiny", epochs=2, lr=0.05, batch_size=8,
+                project=str(tmp_path / "runs"), threads=1)
+    return TrainOptions(**{**base, **kw})
+
+
+def test_training_lowers_the_loss_and_learns_a_linear_set(toy, tmp_path):
+    from smnet_cli.training.loop import train
+
+    s = train(_opts(toy, tmp_path, epochs=12))
+    rows = s["repeats"][0]
+    run = Path(s["run"])
+    with open(run / "metrics.csv") as f:
+        hist = list(csv.DictReader(f))
+    assert len(hist) == 12 and rows["epochs"] == 12
+    assert float(hist[-1]["train_loss"]) < 0.5 * float(hist[0]["train_loss"])
+    assert s["final"]["r2"]["mean"] > 0.9  # the answer is linear in the points
+
+
+def test_run_folder_contents_and_auto_increment(toy, tmp_path):
+    from smnet_cli.training.checkpoint import load_checkpoint
+    from smnet_cli.training.loop import train
+
+    a = Path(train(_opts(toy, tmp_path))["run"])
+    b = Path(train(_opts(toy, tmp_path))["run"])
+    assert a.name == "exp" and b.name == "exp2" and a.parent == b.parent == tmp_path / "runs/tiny"
+    for name in ("config.json", "metrics.csv", "best.pt", "last.pt", "learning_curve.png",
+                 "summary.json"):
+        assert (a / name).is_file(), name
+    assert not list(a.glob(".*.tmp"))  # no temporary files left behind
+    cfg = json.loads((a / "config.json").read_text())
+    assert cfg["options"]["optimizer"] == "sgd" and cfg["options"]["lr"] == 0.05
+    assert cfg["model_config"]["n_points"] == 32  # filled by prepare_config
+    ck = load_checkpoint(a / "last.pt")
+    for key in ("model_name", "config", "state_dict", "device_spec", "preprocess", "scores",
+                "epoch", "optimizer", "seed", "n_actuators", "input_names", "data"):
+        assert key in ck, key
+    assert ck["model_name"] == "tiny" and ck["epoch"] == 2 and ck["seed"] == 0
+    assert ck["preprocess"] == {"normalize": "sphere"}
+    assert ck["device_spec"]["name"] == "toyplate"
+    assert set(ck["scores"]) >= {"mse", "mae", "r2"}
+    best = load_checkpoint(a / "best.pt")
+    assert best["optimizer"] is None and best["scores"]["r2"] >= ck["scores"]["r2"] - 1e-12
+
+
+def test_repeats_report_mean_and_std(toy, tmp_path):
+    from smnet_cli.training.loop import train
+
+    s = train(_opts(toy, tmp_path, repeats=2, seed=5))
+    run = Path(s["run"])
+    assert [r["seed"] for r in s["repeats"]] == [5, 6]
+    assert (run / "seed5" / "best.pt").is_file() and (run / "seed6" / "last.pt").is_file()
+    r2 = [r["final"]["r2"] for r in s["repeats"]]
+    assert r2[0] != r2[1]
+    assert s["final"]["r2"]["mean"] == pytest.approx(np.mean(r2))
+    assert s["final"]["r2"]["std"] == pytest.approx(np.std(r2, ddof=1))
+    assert json.loads((run / "summary.json").read_text())["final"] == s["final"]
+
+
+def test_limit_train_uses_a_seeded_subset(toy, tmp_path):
+    from smnet_cli.training.loop import train
+
+    s = train(_opts(toy, tmp_path, limit_train=16, epochs=1))
+    assert s["repeats"][0]["n_train"] == 16 and s["n_train"] == 16
+
+
+def test_default_optimisers():
+    from smnet_cli.training.optim import defaults_for
+
+    paper = defaults_for("smnet")
+    assert (paper["optimizer"], paper["lr"], paper["momentum"], paper["batch_size"]) == (
+        "sgd", 0.1, 0.9, 8)
+    anchored = defaults_for("anchored")
+    assert (anchored["optimizer"], anchored["scheduler"]) == ("adamw", "cosine")
+    switched = defaults_for("smnet", "adamw")
+    assert switched["optimizer"] == "adamw" and switched["batch_size"] == 8
+
+
+def test_structure_cache_is_computed_once_and_keyed_by_config(toy, tmp_path, monkeypatch):
+    from smnet_cli import structure
+    from smnet_cli.training import data as data_mod
+
+    calls = []
+    real = structure.compute
+    monkeypatch.setattr(structure, "compute", lambda *a, **k: calls.append(1) or real(*a, **k))
+    d = data_mod.TrainData.open(toy)
+    cfg = {"k": 4, "hidden": 0, "dropout": 0.0, "n_points": 32}
+    c1 = data_mod.ensure_cache(d, "tiny", cfg)
+    assert len(calls) == d.n_samples
+    c2 = data_mod.ensure_cache(d, "tiny", cfg)  # found again: nothing recomputed
+    assert len(calls) == d.n_samples and c2.path == c1.path
+    assert c1.path.parent == toy.parent / "toy.smnet-cache"
+    item = c1[5]
+    ref = real("tiny", cfg, d.points(5))
+    assert set(item) == set(ref)
+    for k in ref:
+        assert item[k].dtype == ref[k].dtype and np.array_equal(item[k], ref[k])
+    c3 = data_mod.ensure_cache(d, "tiny", {**cfg, "k": 3})
+    assert c3.path != c1.path and c3[0]["nbr"].shape == (32, 3)
+
+
+def test_resume_continues_identically(toy, tmp_path):
+    """3 epochs straight == 1 epoch, then --resume to 3 (dropout exercises the RNG state)."""
+    from smnet_cli.training.checkpoint import load_checkpoint
+    from smnet_cli.training.loop import resume, train
+
+    cfg = {"hidden": 16, "dropout": 0.2}
+    full = Path(train(_opts(toy, tmp_path, epochs=3, config=cfg, name="full"))["run"])
+    part = Path(train(_opts(toy, tmp_path, epochs=1, config=cfg, name="part"))["run"])
+    s = resume(part, epochs=3)
+    assert s["repeats"][0]["epochs"] == 3
+    a = load_checkpoint(full / "last.pt")
+    b = load_checkpoint(part / "last.pt")
+    for k, v in a["state_dict"].items():
+        assert torch.equal(v, b["state_dict"][k]), k
+    assert [r["test_loss"] for r in a["history"]] == [r["test_loss"] for r in b["history"]]
+    with open(part / "metrics.csv") as f:
+        assert len(list(csv.DictReader(f))) == 3
+
+
+def test_nan_loss_stops_with_a_hint(toy, tmp_path):
+    from smnet_cli.errors import SmnetError
+    from smnet_cli.training.loop import train
+
+    with pytest.raises(SmnetError, match="loss became") as exc:
+        train(_opts(toy, tmp_path, lr=1e6, epochs=3))
+    assert "--lr" in exc.value.hint
