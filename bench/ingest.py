@@ -6,9 +6,11 @@ same run and on the same files:
 
 - `smnet ingest --abaqus DIR/*.rpt --controls inputs.csv -o raw.h5` as a subprocess (end to end,
   start-up included), with --jobs 1 and --jobs 2;
-- a naive script: per file, find the table, `np.loadtxt` it, then write the same HDF5 arrays.
+- a naive script, also a subprocess: per file, find the table, `np.loadtxt` it, then write the
+  same HDF5 arrays (it handles one instance, no footers variants, no checks).
 
-Prints MB/s of report text and trials/s for each, and the ratios. Run:
+Prints wall-clock MB/s of report text and trials/s, the ratio to the naive script, and the CPU
+seconds (all processes) with MB per CPU-second, which a busy shared machine disturbs less. Run:
 
     python bench/ingest.py              # 500 trials x 7,000 nodes (~450 MB of text)
     python bench/ingest.py --trials 100 # a quicker look on a busy machine
@@ -38,15 +40,24 @@ def make_batch(folder: Path, trials: int, nodes: int, actuators: int = 8, seed: 
     labels = rng.permutation(nodes) + 1  # rows in label order, labels not in space order
     basis = rng.normal(scale=0.05, size=(actuators, nodes, 3)) * (rest[:, 2:3] / rest.max())
     commands = rng.uniform(-1, 1, size=(trials, actuators))
-    np.savetxt(folder / "inputs.csv", commands, delimiter=",", fmt="%.6f",
-               header=",".join(f"a{i}" for i in range(actuators)), comments="")
+    np.savetxt(
+        folder / "inputs.csv",
+        commands,
+        delimiter=",",
+        fmt="%.6f",
+        header=",".join(f"a{i}" for i in range(actuators)),
+        comments="",
+    )
     order = np.argsort(labels)
     total = 0
     for t in range(trials):
         u = np.einsum("a,anc->nc", commands[t], basis)  # (nodes, 3)
-        text = format_block([("PART-1-1", labels[order], u[order], (rest + u)[order])],
-                            step="Inflate", frame="Increment     20: Step Time =    1.000",
-                            exact=False)
+        text = format_block(
+            [("PART-1-1", labels[order], u[order], (rest + u)[order])],
+            step="Inflate",
+            frame="Increment     20: Step Time =    1.000",
+            exact=False,
+        )
         data = text.encode()
         (folder / f"trial_{t + 1:04d}.rpt").write_bytes(data)
         total += len(data)
@@ -61,8 +72,14 @@ def naive(folder: Path, out: Path) -> None:
     disp, rest = [], None
     for f in files:
         lines = f.read_text().splitlines()
-        start = next(i for i, ln in enumerate(lines) if ln.startswith("-----")
-                     and i > 0 and "@Loc" in lines[i - 1]) + 1
+        start = (
+            next(
+                i
+                for i, ln in enumerate(lines)
+                if ln.startswith("-----") and i > 0 and "@Loc" in lines[i - 1]
+            )
+            + 1
+        )
         end = next(i for i in range(start, len(lines)) if not lines[i].strip())
         a = np.loadtxt(lines[start:end])  # (nodes, 8): label, |U|, U1-3, COORD1-3
         a = a[np.argsort(a[:, 0])]
@@ -77,16 +94,43 @@ def naive(folder: Path, out: Path) -> None:
         h.create_dataset("commands", data=commands)
 
 
-def run_ingest(folder: Path, out: Path, jobs: int) -> float:
-    files = sorted(str(p) for p in folder.glob("trial_*.rpt"))
-    cmd = [sys.executable, "-m", "smnet_cli", "ingest", "--abaqus", *files, "--controls",
-           str(folder / "inputs.csv"), "-u", "mm", "-o", str(out), "--jobs", str(jobs), "-q"]
+def _timed(cmd: list[str]) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of the child and its workers) of a subprocess."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    dt = time.perf_counter() - t
+    r = subprocess.run(
+        cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"}
+    )
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode:
-        raise SystemExit(f"smnet ingest failed:\n{r.stderr}")
-    return dt
+        raise SystemExit(f"{' '.join(cmd[:4])} ... failed:\n{r.stderr}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def ingest_cmd(folder: Path, out: Path, jobs: int) -> list[str]:
+    files = sorted(str(p) for p in folder.glob("trial_*.rpt"))  # what the shell's glob gives
+    return [
+        sys.executable,
+        "-m",
+        "smnet_cli",
+        "ingest",
+        "--abaqus",
+        *files,
+        "--controls",
+        str(folder / "inputs.csv"),
+        "-u",
+        "mm",
+        "-o",
+        str(out),
+        "--jobs",
+        str(jobs),
+        "-q",
+        "--force",
+    ]
 
 
 def main() -> None:
@@ -94,32 +138,58 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=500)
     ap.add_argument("--nodes", type=int, default=7000)
     ap.add_argument("--jobs", default="1,2", help="comma-separated --jobs values to time")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each; the fastest is kept")
     ap.add_argument("--dir", type=Path, help="work folder (default: a temporary one)")
+    ap.add_argument(
+        "--naive-only", nargs=2, type=Path, metavar=("DIR", "OUT"), help=argparse.SUPPRESS
+    )
     args = ap.parse_args()
+    if args.naive_only:
+        naive(*args.naive_only)
+        return
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         folder = Path(tmp)
         t = time.perf_counter()
         size = make_batch(folder, args.trials, args.nodes)
         mb = size / 1e6
-        print(f"batch: {args.trials} trials x {args.nodes} nodes, {mb:.0f} MB of .rpt text "
-              f"(written in {time.perf_counter() - t:.1f} s)")
-        rows = []
-        t = time.perf_counter()
-        naive(folder, folder / "naive.h5")
-        base = time.perf_counter() - t
-        rows.append(("naive np.loadtxt script", base))
+        print(
+            f"batch: {args.trials} trials x {args.nodes} nodes, U and COORD, {mb:.0f} MB of "
+            f".rpt text (written in {time.perf_counter() - t:.1f} s); load average "
+            f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+        )
+        runs = {
+            "naive np.loadtxt script": [
+                sys.executable,
+                __file__,
+                "--naive-only",
+                str(folder),
+                str(folder / "naive.h5"),
+            ]
+        }
         for j in (int(x) for x in args.jobs.split(",")):
-            rows.append((f"smnet ingest --jobs {j}", run_ingest(folder, folder / f"raw{j}.h5", j)))
-        print(f"{'':28s} {'seconds':>8s} {'MB/s':>8s} {'trials/s':>9s} {'vs naive':>9s}")
-        for name, dt in rows:
-            print(f"{name:28s} {dt:8.2f} {mb / dt:8.1f} {args.trials / dt:9.1f} {base / dt:8.2f}x")
+            runs[f"smnet ingest --jobs {j}"] = ingest_cmd(folder, folder / f"raw{j}.h5", j)
+        best: dict[str, tuple[float, float]] = {}
+        for _ in range(args.repeat):  # interleaved, so a busy spell hits every contender
+            for name, cmd in runs.items():
+                w, c = _timed(cmd)
+                if name not in best or w < best[name][0]:
+                    best[name] = (w, c)
+        base = best["naive np.loadtxt script"][0]
+        print(
+            f"{'':26s} {'wall s':>7s} {'MB/s':>6s} {'trials/s':>8s} {'vs naive':>8s} "
+            f"{'CPU s':>6s} {'MB/CPU-s':>8s}"
+        )
+        for name, (w, c) in best.items():
+            print(
+                f"{name:26s} {w:7.2f} {mb / w:6.1f} {args.trials / w:8.1f} {base / w:7.2f}x "
+                f"{c:6.2f} {mb / c:8.1f}"
+            )
+        import h5py
+
         from smnet_cli.io.hdf5 import RawDataset
 
-        with RawDataset(folder / "raw1.h5") as ds:
-            import h5py
-
-            with h5py.File(folder / "naive.h5") as h:
-                same = np.allclose(ds.displacement(slice(0, 5)), h["displacement"][:5], atol=1e-9)
+        with RawDataset(folder / "raw1.h5") as ds, h5py.File(folder / "naive.h5") as h:
+            same = np.allclose(ds.displacement(slice(0, 5)), h["displacement"][:5], atol=1e-9)
         print(f"same displacements as the naive script: {same}")
 
 

@@ -6,8 +6,9 @@ baselines, at N = 5048 points, in eager PyTorch; the full `smnet` is the side-by
     python bench/models_forward.py --device cuda --batch 8  # on a GPU
 
 Prints one row per model: parameters, numpy structure time per cloud (computed once, cached in
-training), eval forward ms/cloud, train step (forward + backward + SGD) ms/cloud, and the ratio of
-the eval time to the full smnet's. Figures from a shared CPU are noisy: compare rows of one run.
+training), eval forward and train step (forward + backward + SGD) per cloud as wall time and
+process CPU time, and the ratio of the eval CPU time to the full smnet's. Figures from a shared
+CPU are noisy: compare rows of one run, and prefer the CPU times.
 """
 
 from __future__ import annotations
@@ -25,15 +26,20 @@ def cube_cloud(n: int, rng: np.random.Generator) -> np.ndarray:
     return (p / np.linalg.norm(p, axis=1).max()).astype(np.float32)
 
 
-def best_of(fn, reps: int) -> float:
-    """Shortest wall time of `reps` calls (after one warm-up): the least disturbed run."""
+def best_of(fn, reps: int) -> tuple[float, float]:
+    """Shortest wall and process-CPU time of `reps` calls (after one warm-up), in seconds.
+
+    On a shared machine the CPU time is the steadier figure (it does not count the time other
+    jobs held the core); with one thread it is the work done.
+    """
     fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), min(cpu)
 
 
 def bench_model(
@@ -47,6 +53,7 @@ def bench_model(
     cfg = resolve_config(name)
     rng = np.random.default_rng(0)
     clouds = [cube_cloud(n_points, rng) for _ in range(batch)]
+    structure.compute(name, cfg, cube_cloud(n_points, rng))  # warm-up (imports, caches)
     t0 = time.perf_counter()
     items = [structure.compute(name, cfg, c) for c in clouds]
     t_struct = (time.perf_counter() - t0) / batch
@@ -60,8 +67,8 @@ def bench_model(
         sync()
 
     model.eval()
-    t_eval = best_of(forward, reps) / batch
-    t_train = float("nan")
+    t_eval, c_eval = (t / batch for t in best_of(forward, reps))
+    t_train = c_train = float("nan")
     if train:
         model.train()
         opt = torch.optim.SGD(model.parameters(), lr=0.1, momentum=0.9)
@@ -73,13 +80,15 @@ def bench_model(
             opt.step()
             sync()
 
-        t_train = best_of(step, max(1, reps - 1)) / batch
+        t_train, c_train = (t / batch for t in best_of(step, max(1, reps - 1)))
     return {
         "model": name,
         "params": sum(p.numel() for p in model.parameters()),
         "structure_ms": 1e3 * t_struct,
         "eval_ms": 1e3 * t_eval,
+        "eval_cpu_ms": 1e3 * c_eval,
         "train_ms": 1e3 * t_train,
+        "train_cpu_ms": 1e3 * c_train,
     }
 
 
@@ -107,17 +116,20 @@ def main() -> None:
         )
         for m in args.models
     ]
-    base = next((r["eval_ms"] for r in rows if r["model"] == "smnet"), rows[0]["eval_ms"])
+    base = next((r["eval_cpu_ms"] for r in rows if r["model"] == "smnet"), rows[0]["eval_cpu_ms"])
     where = f"{args.device}, {args.threads} thread(s)" if args.device == "cpu" else args.device
     print(f"N = {args.n}, batch {args.batch}, {where}, torch {torch.__version__}")
+    print("ms per cloud: wall (process CPU)")
     print(
-        f"{'model':<10} {'params':>11} {'structure ms':>13} {'eval ms/cloud':>14} "
-        f"{'train ms/cloud':>15} {'eval vs smnet':>14}"
+        f"{'model':<10} {'params':>11} {'structure':>10} {'eval':>17} {'train step':>18} "
+        f"{'eval vs smnet':>14}"
     )
     for r in rows:
         print(
-            f"{r['model']:<10} {r['params']:>11,} {r['structure_ms']:>13.1f} {r['eval_ms']:>14.1f} "
-            f"{r['train_ms']:>15.1f} {r['eval_ms'] / base:>13.2f}x"
+            f"{r['model']:<10} {r['params']:>11,} {r['structure_ms']:>10.1f} "
+            f"{r['eval_ms']:>8.1f} ({r['eval_cpu_ms']:>6.1f}) "
+            f"{r['train_ms']:>8.1f} ({r['train_cpu_ms']:>7.1f}) "
+            f"{r['eval_cpu_ms'] / base:>13.2f}x"
         )
 
 

@@ -88,8 +88,15 @@ def scaled(channels: list[int], width: float) -> list[int]:
 class NaivePointNet2(nn.Module):
     """xyz (B, N, 3) -> commands (B, A), sampling and grouping inside forward."""
 
-    def __init__(self, n_actuators: int, centroids=(2048, 1024, 512), radii=(0.2, 0.4, 0.8),
-                 samples=(64, 32, 16), width: float = 1.0, head=(512, 256)):
+    def __init__(
+        self,
+        n_actuators: int,
+        centroids=(2048, 1024, 512),
+        radii=(0.2, 0.4, 0.8),
+        samples=(64, 32, 16),
+        width: float = 1.0,
+        head=(512, 256),
+    ):
         super().__init__()
         sa_widths = ([64, 64, 128], [128, 128, 256], [128, 128, 256])
         layers, c = [], 0

@@ -28,13 +28,28 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 
 A = 152  # thermal / pneumatic actuators
-COMPACT = {"centroids": [1024, 512, 256], "samples": [32, 16, 16], "pn_width": 0.25,
-           "head": [128, 64]}  # smnet-s's PointNet++ settings
-OURS = {"smnet": ("smnet", {}), "smnet-s": ("smnet-s", {}), "smnet-xs": ("smnet-xs", {}),
-        "pointnet2": ("pointnet2", {}), "pointnet2-s": ("pointnet2", COMPACT)}
-NAIVE = {"pointnet2": {}, "pointnet2-s": {"centroids": (1024, 512, 256),
-                                          "samples": (32, 16, 16), "width": 0.25,
-                                          "head": (128, 64)}}
+COMPACT = {
+    "centroids": [1024, 512, 256],
+    "samples": [32, 16, 16],
+    "pn_width": 0.25,
+    "head": [128, 64],
+}  # smnet-s's PointNet++ settings
+OURS = {
+    "smnet": ("smnet", {}),
+    "smnet-s": ("smnet-s", {}),
+    "smnet-xs": ("smnet-xs", {}),
+    "pointnet2": ("pointnet2", {}),
+    "pointnet2-s": ("pointnet2", COMPACT),
+}
+NAIVE = {
+    "pointnet2": {},
+    "pointnet2-s": {
+        "centroids": (1024, 512, 256),
+        "samples": (32, 16, 16),
+        "width": 0.25,
+        "head": (128, 64),
+    },
+}
 PAPER_EPOCH_S = 2050.0  # the paper's RTX 3090 epoch (20,000 ionic3d samples)
 
 
@@ -75,8 +90,14 @@ def bench_ours(label, clouds, batch, steps, device) -> dict:
     from smnet_cli.models.registry import build_model, resolve_config
 
     name, override = OURS[label]
-    info = {"device_spec": None, "preprocess": {}, "rest_points": None,
-            "n_points": len(clouds[0]), "fixed_node_order": False, "n_actuators": A}
+    info = {
+        "device_spec": None,
+        "preprocess": {},
+        "rest_points": None,
+        "n_points": len(clouds[0]),
+        "fixed_node_order": False,
+        "n_actuators": A,
+    }
     cfg = structure.prepare_config(name, resolve_config(name, override), info)
     t0 = time.perf_counter()
     items = [structure.compute(name, cfg, c) for c in clouds]
@@ -95,7 +116,7 @@ def bench_ours(label, clouds, batch, steps, device) -> dict:
     def step():  # what the train loop does per batch: collate, forward, backward, step
         s = state["i"] % (len(items) // batch)
         state["i"] += 1
-        x = tensors(items[s * batch:(s + 1) * batch])
+        x = tensors(items[s * batch : (s + 1) * batch])
         loss = torch.nn.functional.mse_loss(model(**x), target)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -104,7 +125,7 @@ def bench_ours(label, clouds, batch, steps, device) -> dict:
     model.train()
     t_step = timed(step, device, steps)
     model.eval()
-    one = [tensors(items[i:i + 1]) for i in range(min(len(items), steps + 1))]
+    one = [tensors(items[i : i + 1]) for i in range(min(len(items), steps + 1))]
 
     def infer():
         with torch.no_grad():
@@ -112,21 +133,27 @@ def bench_ours(label, clouds, batch, steps, device) -> dict:
         state["i"] += 1
 
     t_inf = timed(infer, device, steps)
-    return {"model": label, "params": sum(p.numel() for p in model.parameters()),
-            "structure_ms": 1e3 * t_struct, "train_samples_s": batch / t_step,
-            "infer_ms": 1e3 * t_inf, "infer_total_ms": 1e3 * (t_inf + t_struct)}
+    return {
+        "model": label,
+        "params": sum(p.numel() for p in model.parameters()),
+        "structure_ms": 1e3 * t_struct,
+        "train_samples_s": batch / t_step,
+        "infer_ms": 1e3 * t_inf,
+        "infer_total_ms": 1e3 * (t_inf + t_struct),
+    }
 
 
 def bench_naive(label, clouds, batch, steps, device) -> dict:
     import torch
-
     from naive_pointnet2 import NaivePointNet2
 
     torch.manual_seed(0)
     model = NaivePointNet2(A, **NAIVE[label]).to(device)
     opt = torch.optim.SGD(model.parameters(), lr=1e-3, momentum=0.9)
-    xs = [torch.as_tensor(np.stack(clouds[i:i + batch])).to(device)
-          for i in range(0, len(clouds) - batch + 1, batch)]
+    xs = [
+        torch.as_tensor(np.stack(clouds[i : i + batch])).to(device)
+        for i in range(0, len(clouds) - batch + 1, batch)
+    ]
     target = torch.zeros(batch, A, device=device)
     state = {"i": 0}
 
@@ -141,7 +168,7 @@ def bench_naive(label, clouds, batch, steps, device) -> dict:
     model.train()
     t_step = timed(step, device, steps)
     model.eval()
-    one = [torch.as_tensor(c[None]).to(device) for c in clouds[:steps + 1]]
+    one = [torch.as_tensor(c[None]).to(device) for c in clouds[: steps + 1]]
 
     def infer():
         with torch.no_grad():
@@ -149,9 +176,14 @@ def bench_naive(label, clouds, batch, steps, device) -> dict:
         state["i"] += 1
 
     t_inf = timed(infer, device, steps)
-    return {"model": f"naive {label}", "params": sum(p.numel() for p in model.parameters()),
-            "structure_ms": 0.0, "train_samples_s": batch / t_step, "infer_ms": 1e3 * t_inf,
-            "infer_total_ms": 1e3 * t_inf}
+    return {
+        "model": f"naive {label}",
+        "params": sum(p.numel() for p in model.parameters()),
+        "structure_ms": 0.0,
+        "train_samples_s": batch / t_step,
+        "infer_ms": 1e3 * t_inf,
+        "infer_total_ms": 1e3 * t_inf,
+    }
 
 
 def main(argv=None) -> None:
@@ -195,20 +227,30 @@ def main(argv=None) -> None:
     if args.json:
         print(json.dumps({"args": vars(args), "rows": rows, "ratios": ratios, **extra}, indent=2))
         return
-    print(f"N = {args.points}, batch {args.batch_size}, {args.steps} timed steps, "
-          f"device {args.device}, {args.threads} thread(s), {A} outputs")
-    print(f"{'model':<20} {'params':>10} {'struct ms':>10} {'train smp/s':>12} "
-          f"{'infer ms':>10} {'+struct ms':>11}")
+    print(
+        f"N = {args.points}, batch {args.batch_size}, {args.steps} timed steps, "
+        f"device {args.device}, {args.threads} thread(s), {A} outputs"
+    )
+    print(
+        f"{'model':<20} {'params':>10} {'struct ms':>10} {'train smp/s':>12} "
+        f"{'infer ms':>10} {'+struct ms':>11}"
+    )
     for r in rows:
-        print(f"{r['model']:<20} {r['params'] / 1e6:>9.2f}M {r['structure_ms']:>10.1f} "
-              f"{r['train_samples_s']:>12.2f} {r['infer_ms']:>10.1f} {r['infer_total_ms']:>11.1f}")
+        print(
+            f"{r['model']:<20} {r['params'] / 1e6:>9.2f}M {r['structure_ms']:>10.1f} "
+            f"{r['train_samples_s']:>12.2f} {r['infer_ms']:>10.1f} {r['infer_total_ms']:>11.1f}"
+        )
     for label, q in ratios.items():
-        print(f"{label}: precomputed structure vs naive in-forward sampling: training "
-              f"{q['train']:.1f}x faster per sample, inference {q['infer']:.1f}x "
-              f"({q['infer_with_structure']:.1f}x counting the numpy structure)")
+        print(
+            f"{label}: precomputed structure vs naive in-forward sampling: training "
+            f"{q['train']:.1f}x faster per sample, inference {q['infer']:.1f}x "
+            f"({q['infer_with_structure']:.1f}x counting the numpy structure)"
+        )
     if extra:
-        print(f"smnet epoch of 20,000 samples on {extra['gpu']}: {extra['smnet_epoch_s_20000']:.0f} s "
-              f"(paper: ~{PAPER_EPOCH_S:.0f} s on an RTX 3090)")
+        print(
+            f"smnet epoch of 20,000 samples on {extra['gpu']}: {extra['smnet_epoch_s_20000']:.0f} s "
+            f"(paper: ~{PAPER_EPOCH_S:.0f} s on an RTX 3090)"
+        )
 
 
 if __name__ == "__main__":

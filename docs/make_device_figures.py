@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from smnet_cli.devices import get_device
-from smnet_cli.devices.catalog import EDGE, FACE_AXES, FACE_NORMALS, N, PITCH
+from smnet_cli.devices.catalog import EDGE, FACE_AXES, FACE_NORMALS, PITCH, N
 
 OUT = Path(__file__).resolve().parent / "img"
 GAP = 0.9
@@ -40,13 +40,26 @@ def draw(labels, title: str, path: Path) -> None:
         ax.add_patch(plt.Rectangle((x0, y0), N, N, fill=False, lw=2))
         u, v = FACE_AXES[face]
         axis = lambda a: ("+" if sum(a) > 0 else "-") + "xyz"[int(np.flatnonzero(a)[0])]  # noqa: E731
-        ax.text(x0 + N / 2, y0 + N + 0.15, f"face {face}   (u = {axis(u)} right, v = {axis(v)} up)",
-                ha="center", va="bottom", fontsize=8, weight="bold")
+        ax.text(
+            x0 + N / 2,
+            y0 + N + 0.15,
+            f"face {face}   (u = {axis(u)} right, v = {axis(v)} up)",
+            ha="center",
+            va="bottom",
+            fontsize=8,
+            weight="bold",
+        )
         for row in range(N):
             for col in range(N):
                 ax.add_patch(plt.Rectangle((x0 + col, y0 + row), 1, 1, fill=False, lw=0.4))
-                ax.text(x0 + col + 0.5, y0 + row + 0.5, labels(face, row, col), ha="center",
-                        va="center", fontsize=6.5)
+                ax.text(
+                    x0 + col + 0.5,
+                    y0 + row + 0.5,
+                    labels(face, row, col),
+                    ha="center",
+                    va="center",
+                    fontsize=6.5,
+                )
     ax.set_xlim(-0.5, 4 * (N + GAP))
     ax.set_ylim(-0.5, 3 * (N + GAP) + 0.5)
     ax.set_aspect("equal")
@@ -64,13 +77,19 @@ def main() -> None:
         a = cells[cell_index(face, row, col)]
         return f"{a.index}\n{a.name}"
 
-    draw(cell_label, "thermal / pneumatic: actuator index and name c{i}{j}{k} of the surface cell "
-         "under each square\n(edge and corner cells appear on 2-3 faces)",
-         OUT / "devices_cells_net.png")
+    draw(
+        cell_label,
+        "thermal / pneumatic: actuator index and name c{i}{j}{k} of the surface cell "
+        "under each square\n(edge and corner cells appear on 2-3 faces)",
+        OUT / "devices_cells_net.png",
+    )
     pix = {(a.face, a.row, a.col): a for a in get_device("ionic3d").actuators}
-    draw(lambda f, r, c: f"{pix[(f, r, c)].index}\nr{r}c{c}",
-         "ionic3d: actuator index = face * 36 + row * 6 + col, faces +x, -x, +y, -y, +z, -z "
-         "(row along v, col along u)", OUT / "devices_ionic3d_net.png")
+    draw(
+        lambda f, r, c: f"{pix[(f, r, c)].index}\nr{r}c{c}",
+        "ionic3d: actuator index = face * 36 + row * 6 + col, faces +x, -x, +y, -y, +z, -z "
+        "(row along v, col along u)",
+        OUT / "devices_ionic3d_net.png",
+    )
     print(f"wrote {OUT}/devices_cells_net.png and devices_ionic3d_net.png")
 
 

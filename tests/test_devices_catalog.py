@@ -107,3 +107,48 @@ def test_cli_build_refuses_without_builder_or_force(cli, tmp_path):
     code, _, err = cli("devices", "build", "thermal", "-o", tmp_path)
     assert code == 2 and "exists" in err
     assert (tmp_path / "thermal.npz").read_bytes() == b"x"
+
+
+def _tiny_builder():
+    from smnet_cli.devices import ForwardModel
+
+    rest = np.zeros((4, 3))
+    basis = np.ones((152, 4, 3)) * 1e-3
+    return ForwardModel(rest, basis, {"device": "thermal"}), {"mesh": "tiny", "element": "none",
+                                                               "solver": "none"}
+
+
+def test_cli_build_writes_basis_and_manifest(cli, tmp_path, monkeypatch):
+    pytest.importorskip("skfem")
+    import sys
+    import types
+
+    from smnet_cli import sim
+
+    fake = types.ModuleType("fake_builder")
+    fake.build = _tiny_builder
+    monkeypatch.setitem(sys.modules, "fake_builder", fake)
+    monkeypatch.setitem(sim.BUILDERS, "thermal", "fake_builder:build")
+    code, out, err = cli("devices", "build", "thermal", "-o", tmp_path, "--json")
+    assert code == 0, err
+    import json
+
+    summary = json.loads(out)
+    assert summary["actuators"] == 152 and summary["build_seconds"] >= 0
+    entry = json.loads((tmp_path / "manifest.json").read_text())["thermal"]
+    assert entry["mesh"] == "tiny" and len(entry["sha256"]) == 64 and "scikit_fem_version" in entry
+    from smnet_cli.devices import load_forward
+
+    assert load_forward("thermal", folder=tmp_path).n_nodes == 4
+    code, _, err = cli("devices", "build", "thermal", "-o", tmp_path)
+    assert code == 2 and "exists" in err
+    assert cli("devices", "build", "thermal", "-o", tmp_path, "--force", "-q")[0] == 0
+
+
+def test_cli_build_without_sim_extra(cli, tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "skfem", None)  # import skfem now raises ImportError
+    code, _, err = cli("devices", "build", "thermal", "-o", tmp_path)
+    assert code == 3 and "needs skfem" in err
+    assert "smnet-cli[sim]" in err and not (tmp_path / "thermal.npz").exists()

@@ -48,11 +48,21 @@ def test_bad_field_named(fixtures):
         ({"name": "x", "kind": "blob", "actuators": [{"centre": [0, 0, 0]}]}, "kind: expected"),
         ({"name": "x"}, "actuators: a non-empty list"),
         ({"name": "x", "actuators": [{"centre": [0, 0, 0], "index": 3}]}, "index: expected 0"),
-        ({"name": "x", "actuators": [{"name": "a", "centre": [1, 0, 0]},
-                                     {"name": "a", "centre": [0, 1, 0]}]}, "unique"),
+        (
+            {
+                "name": "x",
+                "actuators": [
+                    {"name": "a", "centre": [1, 0, 0]},
+                    {"name": "a", "centre": [0, 1, 0]},
+                ],
+            },
+            "unique",
+        ),
         ({"name": "x", "actuators": [{"centre": [0, 0, 0]}]}, "normal: zero vector"),
-        ({"name": "x", "command_range": [1, -1], "actuators": [{"centre": [1, 0, 0]}]},
-         "command_range"),
+        (
+            {"name": "x", "command_range": [1, -1], "actuators": [{"centre": [1, 0, 0]}]},
+            "command_range",
+        ),
         ({"name": "x", "colour": "red", "actuators": [{"centre": [1, 0, 0]}]}, "unknown field"),
         ({"name": "x", "actuators": [{"centre": [1, 0, float("nan")]}]}, "finite"),
     ],
@@ -91,13 +101,14 @@ def test_user_device_with_forward_file(tmp_path, cli):
     ForwardModel(rest, basis, {"device": "bar"}).save(tmp_path / "bar.npz")
     (tmp_path / "bar.toml").write_text(
         'name = "bar"\nkind = "plate"\nforward = "bar.npz"\n'
-        '[[actuators]]\ncentre = [0.0, 0.0, 0.0]\n[[actuators]]\ncentre = [0.02, 0.0, 0.0]\n'
+        "[[actuators]]\ncentre = [0.0, 0.0, 0.0]\n[[actuators]]\ncentre = [0.02, 0.0, 0.0]\n"
     )
     model = load_forward(tmp_path / "bar.toml")
     assert model.n_actuators == 2
     (tmp_path / "c.csv").write_text("1,0.5\n")
-    code, _, err = cli("reproduce", tmp_path / "c.csv", "--device", tmp_path / "bar.toml",
-                       "-o", tmp_path / "s.npy")
+    code, _, err = cli(
+        "reproduce", tmp_path / "c.csv", "--device", tmp_path / "bar.toml", "-o", tmp_path / "s.npy"
+    )
     assert code == 0, err
     s = np.load(tmp_path / "s.npy")
     assert np.allclose(s[0, :, 2], 0.0005, atol=1e-7)

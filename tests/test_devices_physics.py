@@ -63,8 +63,9 @@ def test_linearity(case):
     rng = np.random.default_rng(0)
     c1, c2 = rng.uniform(-1, 1, (2, dev.n_actuators))
     scale = np.abs(fm.displacement(c1)).max()
-    assert np.allclose(fm.displacement(c1 + c2), fm.displacement(c1) + fm.displacement(c2),
-                       atol=1e-5 * scale)
+    assert np.allclose(
+        fm.displacement(c1 + c2), fm.displacement(c1) + fm.displacement(c2), atol=1e-5 * scale
+    )
     assert np.allclose(fm.displacement(0.5 * c1), 0.5 * fm.displacement(c1), atol=1e-5 * scale)
 
 

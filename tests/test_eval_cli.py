@@ -39,8 +39,17 @@ def trained(tmp_path_factory):
         STATE.quiet = True
         runs = tmp / "runs"
         a = train(TrainOptions(data=str(toy), model="tiny", epochs=3, lr=0.05, project=str(runs)))
-        b = train(TrainOptions(data=str(toy), model="tiny", epochs=1, lr=0.05, project=str(runs),
-                               name="short", repeats=2))
+        b = train(
+            TrainOptions(
+                data=str(toy),
+                model="tiny",
+                epochs=1,
+                lr=0.05,
+                project=str(runs),
+                name="short",
+                repeats=2,
+            )
+        )
     return toy, Path(a["run"]), Path(b["run"]), tmp / "fwd.npz"
 
 
@@ -56,8 +65,13 @@ def test_eval_scores_files_and_reproduction(cli, tiny, trained):
         assert s["scores"][k] == pytest.approx(best[k], rel=1e-6)  # same test split, same model
     assert s["split"] == "test" and s["n_samples"] == 16 and len(s["per_actuator_mae"]) == 9
     folder = run / "eval_test"
-    for name in ("scores.json", "predictions.csv", "actuator_error.png", "reproduction.csv",
-                 "point_error.png"):
+    for name in (
+        "scores.json",
+        "predictions.csv",
+        "actuator_error.png",
+        "reproduction.csv",
+        "point_error.png",
+    ):
         assert (folder / name).is_file(), name
     with open(folder / "predictions.csv") as f:
         rows = list(csv.reader(f))

@@ -22,8 +22,9 @@ def point_cloud_models() -> list[str]:
     return sorted(n for n in MODELS if "fixed_node_order" not in DEFAULTS.get(n, {}))
 
 
-PARAMS = [pytest.param(n, marks=() if n in FAST else pytest.mark.slow)
-          for n in point_cloud_models()]
+PARAMS = [
+    pytest.param(n, marks=() if n in FAST else pytest.mark.slow) for n in point_cloud_models()
+]
 
 
 @pytest.fixture(scope="module")
@@ -98,8 +99,9 @@ def test_synthetic_clouds_when_the_training_set_is_gone(tmp_path):
 def test_cli_export_json_and_no_clobber(cli, tmp_path_factory, tmp_path):
     k = kit(tmp_path_factory)
     out = tmp_path / "m.onnx"
-    code, stdout, stderr = cli("export", k["checkpoint"], "-o", out, "--data", k["trainset"],
-                               "--json")
+    code, stdout, stderr = cli(
+        "export", k["checkpoint"], "-o", out, "--data", k["trainset"], "--json"
+    )
     assert code == 0, stderr
     report = json.loads(stdout)  # stdout carries only the JSON (no exporter chatter)
     assert report["max_abs_diff"] <= 1e-4 and out.is_file()

@@ -71,8 +71,17 @@ def test_round_trip_values(cli, batch, fixtures):
 
 
 def test_json_summary(cli, batch):
-    code, out, _ = cli("ingest", "--abaqus", *_files(batch), "-c", batch / "inputs.csv",
-                       "-o", batch / "raw.h5", "--json", "-q")
+    code, out, _ = cli(
+        "ingest",
+        "--abaqus",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "raw.h5",
+        "--json",
+        "-q",
+    )
     s = json.loads(out)
     assert code == 0 and s["trials"] == 3 and s["nodes"] == 32
     assert s["instances"] == ["FINGER-1", "BASE-1"] and s["skipped"] == []
@@ -82,15 +91,25 @@ def test_json_summary(cli, batch):
 
 def test_frame_selection_and_rest_frame0(cli, batch):
     out = batch / "f0.h5"
-    code, out_json, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", out,
-                              "--frame", "0", "--json")
+    code, out_json, err = cli(
+        "ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", out, "--frame", "0", "--json"
+    )
     assert code == 0, err
     s = json.loads(out_json)
     assert "Increment 0" in s["frame"]
     with RawDataset(out) as ds:
         assert np.abs(ds.displacement(slice(None))).max() == 0
-    code, out_json, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o",
-                              batch / "r0.h5", "--rest", "frame0", "--json")
+    code, out_json, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "r0.h5",
+        "--rest",
+        "frame0",
+        "--json",
+    )
     assert code == 0, err
     assert "frame 0" in json.loads(out_json)["rest"]
 
@@ -103,8 +122,19 @@ def test_rest_from_inp_and_u_only(cli, batch, fixtures):
     (batch / "one.csv").write_text("0.5,-0.2\n")
     code, _, err = cli("ingest", rpt / "trial_1.rpt", "-c", batch / "one.csv", "-o", batch / "a.h5")
     assert code == 1 and "U without COORD" in err and "--rest" in err
-    code, out, err = cli("ingest", rpt / "trial_1.rpt", "-c", batch / "one.csv", "-o",
-                         batch / "a.h5", "--rest", batch / "model.inp", "--step", "Step-1", "--json")
+    code, out, err = cli(
+        "ingest",
+        rpt / "trial_1.rpt",
+        "-c",
+        batch / "one.csv",
+        "-o",
+        batch / "a.h5",
+        "--rest",
+        batch / "model.inp",
+        "--step",
+        "Step-1",
+        "--json",
+    )
     assert code == 0, err
     s = json.loads(out)
     assert "Step-1" in s["frame"] and "Increment 10" in s["frame"]
@@ -115,8 +145,9 @@ def test_rest_from_inp_and_u_only(cli, batch, fixtures):
 
 
 def test_match_by_id_column(cli, batch):
-    code, out, err = cli("ingest", *_files(batch), "-c", batch / "inputs_ids.csv", "-o",
-                         batch / "raw.h5", "--json")
+    code, out, err = cli(
+        "ingest", *_files(batch), "-c", batch / "inputs_ids.csv", "-o", batch / "raw.h5", "--json"
+    )
     assert code == 0, err
     assert "id column" in json.loads(out)["matched"]
     with RawDataset(batch / "raw.h5") as ds:
@@ -124,8 +155,17 @@ def test_match_by_id_column(cli, batch):
 
 
 def test_match_by_pattern(cli, batch):
-    code, out, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o",
-                         batch / "raw.h5", "--match", r"trial_(\d+)", "--json")
+    code, out, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "raw.h5",
+        "--match",
+        r"trial_(\d+)",
+        "--json",
+    )
     assert code == 0, err
     assert "1-based" in json.loads(out)["matched"]
 
@@ -146,8 +186,9 @@ def test_shards_merge_back(cli, batch):
     parts = []
     for k in (1, 2):
         p = batch / f"part{k}.h5"
-        code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", p,
-                           "--shard", f"{k}/2")
+        code, _, err = cli(
+            "ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", p, "--shard", f"{k}/2"
+        )
         assert code == 0, err
         parts.append(p)
     code, _, err = cli("ingest", "--merge", parts[1], parts[0], "-o", batch / "all.h5")
@@ -159,18 +200,45 @@ def test_shards_merge_back(cli, batch):
 
 
 def test_device_checks_width_and_range(cli, batch):
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o",
-                       batch / "raw.h5", "--device", "thermal")
+    code, _, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "raw.h5",
+        "--device",
+        "thermal",
+    )
     assert code == 1 and "152 actuators" in err and _nothing_written(batch)
     (batch / "wide.csv").write_text("0.5,-0.2\n0.3,1.5\n0.1,0.1\n")
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "wide.csv", "-o", batch / "raw.h5",
-                       "--actuators", "2")
+    code, _, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "wide.csv",
+        "-o",
+        batch / "raw.h5",
+        "--actuators",
+        "2",
+    )
     assert code == 0  # no device: the observed range is recorded, nothing to check against
     dev = batch / "dev.json"
-    dev.write_text(json.dumps({"name": "pair", "command_range": [-1, 1], "actuators": [
-        {"index": i, "name": f"a{i}", "centre": [i, 0, 0], "normal": [0, 0, 1]} for i in range(2)]}))
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "wide.csv", "-o", batch / "d.h5",
-                       "--device", dev)
+    dev.write_text(
+        json.dumps(
+            {
+                "name": "pair",
+                "command_range": [-1, 1],
+                "actuators": [
+                    {"index": i, "name": f"a{i}", "centre": [i, 0, 0], "normal": [0, 0, 1]}
+                    for i in range(2)
+                ],
+            }
+        )
+    )
+    code, _, err = cli(
+        "ingest", *_files(batch), "-c", batch / "wide.csv", "-o", batch / "d.h5", "--device", dev
+    )
     assert code == 1 and "wide.csv:2" in err and "outside the range [-1, 1]" in err
 
 
@@ -193,7 +261,9 @@ def _corrupt(batch, name, fn):
 )
 def test_bad_trial_is_named_and_nothing_written(cli, batch, name, corruption, message):
     _corrupt(batch, "trial_002.rpt", corruption)
-    code, out, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", batch / "raw.h5")
+    code, out, err = cli(
+        "ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", batch / "raw.h5"
+    )
     assert code == 1, err
     assert "trial_002.rpt" in err and message in err
     assert _nothing_written(batch)
@@ -201,8 +271,14 @@ def test_bad_trial_is_named_and_nothing_written(cli, batch, name, corruption, me
 
 def _last_row(lines: list[bytes], label: int) -> int:
     """Index of the FINGER-1 row `label` in the last frame (the one ingested)."""
-    return max(i for i, ln in enumerate(lines) if ln.split()[:1] == [str(label).encode()]
-               and len(ln.split()) == 8 and i > len(lines) // 2 and i < len(lines) * 0.8)
+    return max(
+        i
+        for i, ln in enumerate(lines)
+        if ln.split()[:1] == [str(label).encode()]
+        and len(ln.split()) == 8
+        and i > len(lines) // 2
+        and i < len(lines) * 0.8
+    )
 
 
 def _drop_row(b: bytes, label: int) -> bytes:
@@ -220,8 +296,16 @@ def _edit_row(b: bytes, label: int, fn) -> bytes:
 
 def test_skip_bad_lists_the_trial(cli, batch):
     _corrupt(batch, "trial_002.rpt", lambda b: _drop_row(b, 17))
-    code, out, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o",
-                         batch / "raw.h5", "--skip-bad", "--json")
+    code, out, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "raw.h5",
+        "--skip-bad",
+        "--json",
+    )
     assert code == 0, err
     s = json.loads(out)
     assert s["trials"] == 2 and s["skipped"][0]["trial"] == "trial_002"
@@ -234,8 +318,11 @@ def test_skip_bad_lists_the_trial(cli, batch):
 def test_mismatched_node_sets_across_trials(cli, batch, fixtures):
     """A trial whose mesh differs (an extra instance) is an error naming the extra nodes."""
     p = batch / "out" / "trial_003.rpt"
-    extra = format_block([("TOOL-1", np.array([1, 2]), np.zeros((2, 3)), np.ones((2, 3)))],
-                         step="Inflate", frame="Increment     20: Step Time =    1.000")
+    extra = format_block(
+        [("TOOL-1", np.array([1, 2]), np.zeros((2, 3)), np.ones((2, 3)))],
+        step="Inflate",
+        frame="Increment     20: Step Time =    1.000",
+    )
     p.write_bytes(p.read_bytes() + extra.replace("\n", "\r\n").encode())
     code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", batch / "raw.h5")
     assert code == 1 and "trial_003.rpt" in err and "2 extra (TOOL-1.1, TOOL-1.2)" in err
@@ -264,17 +351,49 @@ def test_usage_errors(cli, batch):
     assert code == 2 and "give trial files" in err
     code, _, err = cli("ingest", *_files(batch), "-o", batch / "raw.h5")
     assert code == 2 and "--controls" in err
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o",
-                       batch / "raw.h5", "--shard", "3/2")
+    code, _, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "raw.h5",
+        "--shard",
+        "3/2",
+    )
     assert code == 2 and "--shard" in err
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o",
-                       batch / "raw.h5", "--rest", "nowhere.inp")
+    code, _, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "raw.h5",
+        "--rest",
+        "nowhere.inp",
+    )
     assert code == 2 and "nowhere.inp" in err
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o",
-                       batch / "raw.h5", "--format", "ansys")
+    code, _, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "raw.h5",
+        "--format",
+        "ansys",
+    )
     assert code == 2 and "unknown format" in err
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o",
-                       batch / "raw.h5", "--step", "Deflate")
+    code, _, err = cli(
+        "ingest",
+        *_files(batch),
+        "-c",
+        batch / "inputs.csv",
+        "-o",
+        batch / "raw.h5",
+        "--step",
+        "Deflate",
+    )
     assert code == 1 and "no step 'Deflate'" in err and "'Inflate'" in err
     assert _nothing_written(batch)
 
@@ -284,9 +403,19 @@ def test_comsol_through_the_cli(cli, tmp_path, fixtures):
     for k in (1, 2):
         shutil.copy(src / "comsol_6x_spreadsheet_mm_m.txt", tmp_path / f"run{k}.txt")
     (tmp_path / "c.csv").write_text("trial,a\nrun2,0.5\nrun1,1\n")
-    code, out, err = cli("ingest", "--comsol", tmp_path / "run1.txt", tmp_path / "run2.txt",
-                         "-c", tmp_path / "c.csv", "-o", tmp_path / "c.h5", "--solution", "0.5",
-                         "--json")
+    code, out, err = cli(
+        "ingest",
+        "--comsol",
+        tmp_path / "run1.txt",
+        tmp_path / "run2.txt",
+        "-c",
+        tmp_path / "c.csv",
+        "-o",
+        tmp_path / "c.h5",
+        "--solution",
+        "0.5",
+        "--json",
+    )
     assert code == 0, err
     s = json.loads(out)
     assert s["frame"] == "solution t=0.5" and "file: mm" in s["length_unit"]
@@ -299,8 +428,64 @@ def test_comsol_through_the_cli(cli, tmp_path, fixtures):
 def test_help_teaches(cli):
     code, out, _ = cli("ingest", "--help")
     assert code == 0
-    for flag in ("--abaqus", "--comsol", "--paper-csv", "--controls", "--rest", "--length-unit",
-                 "--device", "--jobs", "--shard", "--merge", "--skip-bad", "--strict", "--step",
-                 "--frame", "--solution", "--format", "--json", "--match"):
+    for flag in (
+        "--abaqus",
+        "--comsol",
+        "--paper-csv",
+        "--controls",
+        "--rest",
+        "--length-unit",
+        "--device",
+        "--jobs",
+        "--shard",
+        "--merge",
+        "--skip-bad",
+        "--strict",
+        "--step",
+        "--frame",
+        "--solution",
+        "--format",
+        "--json",
+        "--match",
+    ):
         assert flag in out
     assert "smnet ingest --abaqus out/*.rpt --controls inputs.csv -o raw.h5" in out
+
+
+def test_different_rest_geometry_is_refused(cli, batch):
+    """Same labels, other mesh: COORD - U disagrees with the first trial."""
+    _corrupt(batch, "trial_003.rpt", lambda b: _edit_row(b, 6, lambda t: t[:5] + [b"99."] + t[6:]))
+    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", batch / "raw.h5")
+    assert code == 1 and "trial_003.rpt: rest positions differ from trial_001.rpt" in err
+    assert "FINGER-1.6" in err and "--rest coord" in err and _nothing_written(batch)
+
+
+def test_strict_and_forced_format(cli, batch, fixtures):
+    reg = batch / "reg"
+    reg.mkdir()
+    shutil.copy(fixtures / "ingest" / "abaqus_regions_novalue.rpt", reg / "t1.dat")
+    (batch / "one.csv").write_text("0.5,-0.2\n")
+    code, out, err = cli(
+        "ingest",
+        reg / "t1.dat",
+        "-c",
+        batch / "one.csv",
+        "-o",
+        batch / "r.h5",
+        "--format",
+        "abaqus-rpt",
+        "--json",
+    )
+    assert code == 0, err
+    assert any("averaged" in w for w in json.loads(out)["warnings"]) and "averaged" in err
+    code, _, err = cli(
+        "ingest",
+        "--abaqus",
+        reg / "t1.dat",
+        "-c",
+        batch / "one.csv",
+        "-o",
+        batch / "s.h5",
+        "--strict",
+    )
+    assert code == 1 and "appears 2 times" in err and not (batch / "s.h5").exists()

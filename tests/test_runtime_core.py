@@ -71,8 +71,9 @@ def test_shipped_models_are_sha256_checked(model, tmp_path):
     with pytest.raises(UsageError, match=r"no shipped model for 'thermal' \(shipped: none yet\)"):
         shipped.resolve_shipped("thermal", tmp_path)
     shutil.copy(k["onnx"], tmp_path / "thermal.onnx")
-    entry = shipped.add_to_manifest(tmp_path / "thermal.onnx", "thermal", {"preset": "tiny"},
-                                    models_dir=tmp_path)
+    entry = shipped.add_to_manifest(
+        tmp_path / "thermal.onnx", "thermal", {"preset": "tiny"}, models_dir=tmp_path
+    )
     assert entry["device"] == "thermal" and entry["model"] == "anchored"
     assert shipped.resolve_shipped("thermal", tmp_path) == tmp_path / "thermal.onnx"
     assert shipped.shipped_names(tmp_path) == ["thermal"]

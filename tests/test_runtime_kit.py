@@ -2,7 +2,8 @@
 
 `kit(tmp_path_factory)` builds, once per test process: a synthetic raw dataset of a built-in
 device (rest surface + a smooth bump per actuator, linear in the commands), its training set
-(`preprocess_dataset`), a checkpoint of a tiny model (`train`, one epoch) and its ONNX export.
+(`preprocess_dataset`), a checkpoint of a tiny model (`save_checkpoint` of an untrained model;
+`make_checkpoint` runs the real train loop for one epoch) and its ONNX export.
 Other test modules import these helpers (`from test_runtime_kit import ...`).
 """
 
@@ -21,8 +22,14 @@ TINY = {
     "pointnet2": {"centroids": [64, 32, 16], "samples": [8, 8, 4], "pn_width": 0.125, "head": [16]},
     "kpconv": {"kp_width": 8, "head": [16]},
     "rsconv": {"centroids": [64, 16], "samples": [8, 8], "channels": [8, 16, 32], "head": [16]},
-    "smnet": {"kp_width": 4, "centroids": [64, 32, 16], "samples": [8, 8, 4], "pn_width": 0.0625,
-              "pn_features": 16, "head": [16]},
+    "smnet": {
+        "kp_width": 4,
+        "centroids": [64, 32, 16],
+        "samples": [8, 8, 4],
+        "pn_width": 0.0625,
+        "pn_features": 16,
+        "head": [16],
+    },
 }
 TINY["smnet-s"] = TINY["smnet-xs"] = TINY["smnet"]
 N_POINTS = 400
@@ -68,10 +75,16 @@ def make_raw(path: Path, name: str = "thermal", n_trials: int = 48, seed: int = 
     rng = np.random.default_rng(seed)
     cmds = rng.uniform(-1, 1, (n_trials, dev.n_actuators))
     disp = np.tensordot(cmds, b, axes=1).astype(np.float32)  # (T, M, 3)
-    meta = RawMeta(device=dev.name, n_actuators=dev.n_actuators, device_spec=dev.to_dict(),
-                   surface_only=True, fixed_node_order=True)
-    with RawDatasetWriter(path, rest, ["dev"] * len(rest), np.arange(len(rest)), n_trials,
-                          meta) as w:
+    meta = RawMeta(
+        device=dev.name,
+        n_actuators=dev.n_actuators,
+        device_spec=dev.to_dict(),
+        surface_only=True,
+        fixed_node_order=True,
+    )
+    with RawDatasetWriter(
+        path, rest, ["dev"] * len(rest), np.arange(len(rest)), n_trials, meta
+    ) as w:
         w.write(0, disp, cmds, [f"t{i:03d}" for i in range(n_trials)])
     return path
 
@@ -89,8 +102,16 @@ def make_checkpoint(folder: Path, trainset: Path, model: str = "anchored") -> Pa
     """One epoch of `train` on the tiny set: a real checkpoint, produced the real way."""
     from smnet_cli.training.loop import TrainOptions, train
 
-    opts = TrainOptions(data=str(trainset), model=model, config=TINY.get(model, {}), epochs=1,
-                        batch_size=8, project=str(folder / "runs"), name=model, threads=1)
+    opts = TrainOptions(
+        data=str(trainset),
+        model=model,
+        config=TINY.get(model, {}),
+        epochs=1,
+        batch_size=8,
+        project=str(folder / "runs"),
+        name=model,
+        threads=1,
+    )
     summary = train(opts)
     return Path(summary["run"]) / "best.pt"
 
@@ -101,14 +122,19 @@ def make_forward(path: Path, name: str = "thermal") -> Path:
 
     dev = device(name)
     rest = rest_surface(dev)
-    ForwardModel(rest=rest.astype(np.float32), basis=basis(dev, rest),
-                 meta={"device": dev.name}).save(path)
+    ForwardModel(
+        rest=rest.astype(np.float32), basis=basis(dev, rest), meta={"device": dev.name}
+    ).save(path)
     return path
 
 
-def hand_checkpoint(path: Path, trainset: Path, model: str, config: dict | None = None,
-                    seed: int = 0) -> Path:
-    """A checkpoint of an untrained model (random weights), without the train loop: fast."""
+def hand_checkpoint(
+    path: Path, trainset: Path, model: str, config: dict | None = None, seed: int = 0
+) -> Path:
+    """A checkpoint of an untrained model (random weights), without the train loop: fast.
+
+    `config` None: the tiny test config; `{}`: the model's default preset.
+    """
     import torch
 
     from smnet_cli import structure
@@ -118,17 +144,33 @@ def hand_checkpoint(path: Path, trainset: Path, model: str, config: dict | None 
 
     with TrainSet(trainset) as ts:
         spec, rec, rest = ts.meta.device_spec, ts.preprocess, ts.rest_points
-        info = {"device_spec": spec, "preprocess": rec, "rest_points": rest,
-                "n_points": ts.n_points, "fixed_node_order": ts.meta.fixed_node_order}
-    cfg = structure.prepare_config(model, resolve_config(model, config or TINY.get(model)), info)
+        info = {
+            "device_spec": spec,
+            "preprocess": rec,
+            "rest_points": rest,
+            "n_points": ts.n_points,
+            "fixed_node_order": ts.meta.fixed_node_order,
+        }
+    cfg = TINY.get(model) if config is None else config  # {}: the model's default (preset)
+    cfg = structure.prepare_config(model, resolve_config(model, cfg), info)
     torch.manual_seed(seed)
     net = build_model(model, cfg, len(spec["actuators"]), spec)
-    save_checkpoint(path, {
-        "model_name": model, "config": cfg, "state_dict": net.state_dict(),
-        "n_actuators": len(spec["actuators"]), "input_names": list(net.input_names),
-        "device_spec": spec, "preprocess": rec, "seed": seed, "data": str(trainset),
-        "scores": {"r2": 0.5, "mse": 0.1, "mae": 0.2}, "epoch": 0,
-    })
+    save_checkpoint(
+        path,
+        {
+            "model_name": model,
+            "config": cfg,
+            "state_dict": net.state_dict(),
+            "n_actuators": len(spec["actuators"]),
+            "input_names": list(net.input_names),
+            "device_spec": spec,
+            "preprocess": rec,
+            "seed": seed,
+            "data": str(trainset),
+            "scores": {"r2": 0.5, "mse": 0.1, "mae": 0.2},
+            "epoch": 0,
+        },
+    )
     return path
 
 
@@ -143,7 +185,7 @@ def _built(root: str, name: str, model: str) -> dict[str, Path]:
     folder = Path(root) / f"{name}-{model}"
     folder.mkdir(parents=True, exist_ok=True)
     ts = make_trainset(folder, name)
-    ckpt = make_checkpoint(folder, ts, model)
+    ckpt = hand_checkpoint(folder / f"{model}.pt", ts, model)
     onnx = folder / f"{name}.onnx"
     export_model(ckpt, onnx)
     return {"trainset": ts, "checkpoint": ckpt, "onnx": onnx, "folder": folder}

@@ -79,11 +79,25 @@ def test_refuses_existing_output_and_bad_options(cli, tmp_path):
 
 def test_write_exports(cli, tmp_path, thermal):
     out = tmp_path / "raw.h5"
-    code, _, err = cli("simulate", "thermal", "-n", "2", "-o", out, "--write-abaqus",
-                       tmp_path / "rpt", "--write-comsol", tmp_path / "txt", "-q")
+    code, _, err = cli(
+        "simulate",
+        "thermal",
+        "-n",
+        "2",
+        "-o",
+        out,
+        "--write-abaqus",
+        tmp_path / "rpt",
+        "--write-comsol",
+        tmp_path / "txt",
+        "-q",
+    )
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "rpt").iterdir()) == [
-        "inputs.csv", "trial_00001.rpt", "trial_00002.rpt"]
+        "inputs.csv",
+        "trial_00001.rpt",
+        "trial_00002.rpt",
+    ]
     rpt = (tmp_path / "rpt" / "trial_00001.rpt").read_bytes().decode()
     assert "\r\n" in rpt and "Field Output reported at nodes for part: thermal" in rpt
     assert "COORD.COOR1" in rpt and "@Loc 1" in rpt
@@ -96,21 +110,50 @@ def test_write_exports(cli, tmp_path, thermal):
         inputs = (tmp_path / "rpt" / "inputs.csv").read_text().splitlines()
         assert inputs[0].startswith("trial,c000,c001") and inputs[1].startswith("trial_00001,")
         assert np.array_equal(np.array(inputs[2].split(",")[1:], dtype=float), ds.commands[1])
-    code, _, err = cli("simulate", "thermal", "-n", "2", "-o", tmp_path / "r2.h5",
-                       "--write-abaqus", tmp_path / "rpt")
+    code, _, err = cli(
+        "simulate",
+        "thermal",
+        "-n",
+        "2",
+        "-o",
+        tmp_path / "r2.h5",
+        "--write-abaqus",
+        tmp_path / "rpt",
+    )
     assert code == 2 and "trial_00001.rpt" in err and not (tmp_path / "r2.h5").exists()
 
 
 def test_round_trip_through_ingest(cli, tmp_path):
     """simulate --write-abaqus, then ingest the reports: the same dataset to printed precision."""
     raw = tmp_path / "sim.h5"
-    code, _, err = cli("simulate", "thermal", "-n", "3", "--seed", "7", "-o", raw,
-                       "--write-abaqus", tmp_path / "rpt", "-q")
+    code, _, err = cli(
+        "simulate",
+        "thermal",
+        "-n",
+        "3",
+        "--seed",
+        "7",
+        "-o",
+        raw,
+        "--write-abaqus",
+        tmp_path / "rpt",
+        "-q",
+    )
     assert code == 0, err
     files = sorted((tmp_path / "rpt").glob("*.rpt"))
     back = tmp_path / "ingested.h5"
-    code, _, err = cli("ingest", "--abaqus", *files, "--controls", tmp_path / "rpt" / "inputs.csv",
-                       "--device", "thermal", "-o", back, "-q")
+    code, _, err = cli(
+        "ingest",
+        "--abaqus",
+        *files,
+        "--controls",
+        tmp_path / "rpt" / "inputs.csv",
+        "--device",
+        "thermal",
+        "-o",
+        back,
+        "-q",
+    )
     assert code == 0, err
     with RawDataset(raw) as a, RawDataset(back) as b:
         assert b.n_trials == a.n_trials and b.trial_ids == a.trial_ids
@@ -128,8 +171,9 @@ def test_round_trip_through_ingest(cli, tmp_path):
 def test_thermal_nl_small_run(cli, tmp_path):
     pytest.importorskip("skfem")
     out = tmp_path / "nl.h5"
-    code, stdout, err = cli("simulate", "thermal-nl", "-n", "2", "--fea-mesh", "1", "-o", out,
-                            "--json")
+    code, stdout, err = cli(
+        "simulate", "thermal-nl", "-n", "2", "--fea-mesh", "1", "-o", out, "--json"
+    )
     assert code == 0, err
     s = json.loads(stdout)
     assert s["newton_iterations"]["max"] <= 10 and s["seconds_per_sample"] > 0

@@ -96,3 +96,24 @@ def test_shipped_thermal_basis_matches_rebuild():
     assert np.array_equal(shipped.rest, fresh.rest)
     scale = np.abs(shipped.basis).max()
     assert np.abs(shipped.basis - fresh.basis).max() <= 1e-6 * scale
+
+
+def test_thermal_nl_jobs_agree():
+    from smnet_cli.sim.thermal_nl import simulate_blocks
+
+    c = np.random.default_rng(2).uniform(-1, 1, (3, 152))
+    one = np.concatenate([d for _, d, _ in simulate_blocks(c, jobs=1, per_cell=1, block=2)])
+    two = np.concatenate([d for _, d, _ in simulate_blocks(c, jobs=2, per_cell=1, block=2)])
+    assert one.shape == (3, 3458, 3) and np.allclose(one, two, atol=1e-9)
+
+
+def test_reproduce_thermal_nl(cli, tmp_path):
+    (tmp_path / "c.csv").write_text(",".join(["0.5"] * 152) + "\n" + ",".join(["0"] * 152) + "\n")
+    code, _, err = cli("reproduce", tmp_path / "c.csv", "--device", "thermal-nl", "--fea-mesh",
+                       "1", "-o", tmp_path / "s.npy")
+    assert code == 0, err
+    s = np.load(tmp_path / "s.npy")
+    from smnet_cli.sim.thermal_nl import output_rest
+
+    assert s.shape == (2, 3458, 3) and np.allclose(s[1], output_rest(), atol=1e-9)
+    assert np.linalg.norm(s[0] - output_rest(), axis=1).max() > 1e-3  # uniform expansion moves it

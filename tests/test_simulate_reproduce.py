@@ -68,7 +68,9 @@ def test_header_with_names_and_ids_many_rows(cli, tmp_path, ionic2d_like):
     assert code == 0, err
     assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["s0.ply", "s1.ply", "s2.ply"]
     assert np.allclose(read_ply(tmp_path / "d" / "s1.ply"), model.shape(c[1]), atol=1e-7)
-    code, _, err = cli("reproduce", csv, "--forward", path, "-d", "ionic2d", "-o", tmp_path / "s.h5")
+    code, _, err = cli(
+        "reproduce", csv, "--forward", path, "-d", "ionic2d", "-o", tmp_path / "s.h5"
+    )
     assert code == 0, err
     with RawDataset(tmp_path / "s.h5") as ds:
         assert ds.trial_ids == ["s0", "s1", "s2"] and np.allclose(ds.commands, c)
@@ -79,10 +81,16 @@ def test_header_with_names_and_ids_many_rows(cli, tmp_path, ionic2d_like):
     "text, message",
     [
         ("0.1,0.2\n", ":1: expected 36 commands per row, found 2 columns"),
-        (",".join(["0"] * 36) + "\n" + ",".join(["0"] * 35) + "\n", ":2: expected 36 columns (36 commands), found 35"),
+        (
+            ",".join(["0"] * 36) + "\n" + ",".join(["0"] * 35) + "\n",
+            ":2: expected 36 columns (36 commands), found 35",
+        ),
         (",".join(["0"] * 35 + ["nan"]) + "\n", ":1: column 36: nan is not a finite command"),
         (",".join(["0"] * 35 + ["abc"]) + "\n", ":1: column 36: not a number"),
-        ("\n# note\n" + ",".join(["0"] * 35 + ["1.5"]) + "\n", ":3: column 36 (r5c5): 1.5 is outside"),
+        (
+            "\n# note\n" + ",".join(["0"] * 35 + ["1.5"]) + "\n",
+            ":3: column 36 (r5c5): 1.5 is outside",
+        ),
         ("", "no command rows"),
     ],
 )
@@ -109,14 +117,22 @@ def test_clip_and_usage_errors(cli, tmp_path, ionic2d_like):
     assert code == 2 and "exists" in err
     code, _, err = cli("reproduce", csv, "--device", "thermal", "-o", tmp_path / "u.npy")
     assert code == 1 and "expected 152 commands" in err
-    code, _, err = cli("reproduce", csv, "--device", "thermal-nl", "--forward", path,
-                       "-o", tmp_path / "v.npy")
+    code, _, err = cli(
+        "reproduce", csv, "--device", "thermal-nl", "--forward", path, "-o", tmp_path / "v.npy"
+    )
     assert code == 1 and "actuators" in err
 
 
 def test_stdin(cli, tmp_path, ionic2d_like):
     path, model = ionic2d_like
-    code, _, err = cli("reproduce", "-", "--forward", path, "-o", tmp_path / "s.ply",
-                       input=",".join(["0.5"] * 36) + "\n")
+    code, _, err = cli(
+        "reproduce",
+        "-",
+        "--forward",
+        path,
+        "-o",
+        tmp_path / "s.ply",
+        input=",".join(["0.5"] * 36) + "\n",
+    )
     assert code == 0, err
     assert np.allclose(read_ply(tmp_path / "s.ply"), model.shape(np.full(36, 0.5)), atol=1e-7)

@@ -12,9 +12,16 @@ from smnet_cli.training.checkpoint import load_checkpoint, save_checkpoint  # no
 
 def _payload(name="x"):
     m = torch.nn.Linear(3, 2)
-    return {"model_name": name, "config": {"w": [1, 2]}, "state_dict": m.state_dict(),
-            "n_actuators": 2, "device_spec": {"name": "d"}, "scores": {"r2": 0.5},
-            "rng": {"torch": torch.get_rng_state()}, "history": [{"epoch": 1, "x": 0.25}]}
+    return {
+        "model_name": name,
+        "config": {"w": [1, 2]},
+        "state_dict": m.state_dict(),
+        "n_actuators": 2,
+        "device_spec": {"name": "d"},
+        "scores": {"r2": 0.5},
+        "rng": {"torch": torch.get_rng_state()},
+        "history": [{"epoch": 1, "x": 0.25}],
+    }
 
 
 def test_roundtrip_with_weights_only(tmp_path):

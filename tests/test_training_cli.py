@@ -26,17 +26,46 @@ def tiny(monkeypatch):
 
 def test_train_writes_a_run_and_prints_its_folder(cli, tiny, tmp_path):
     toy = tiny.make_trainset(tmp_path / "toy.h5")
-    code, out, err = cli("train", toy, "--model", "tiny", "--epochs", "2", "--lr", "0.05",
-                         "--config", "hidden=8", "-c", "dropout=0.1", "--project",
-                         tmp_path / "runs", "--name", "cli", "--threads", "1")
+    code, out, err = cli(
+        "train",
+        toy,
+        "--model",
+        "tiny",
+        "--epochs",
+        "2",
+        "--lr",
+        "0.05",
+        "--config",
+        "hidden=8",
+        "-c",
+        "dropout=0.1",
+        "--project",
+        tmp_path / "runs",
+        "--name",
+        "cli",
+        "--threads",
+        "1",
+    )
     assert code == 0, err
     run = Path(out.strip())
     assert run == tmp_path / "runs" / "tiny" / "cli" and (run / "best.pt").is_file()
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["model_config"]["hidden"] == 8 and cfg["model_config"]["dropout"] == 0.1
     assert "epoch 2/2" in err and "R2" in err
-    code, out, err = cli("train", toy, "--model", "tiny", "--epochs", "1", "--project",
-                         tmp_path / "runs", "--name", "cli", "--json", "-q")
+    code, out, err = cli(
+        "train",
+        toy,
+        "--model",
+        "tiny",
+        "--epochs",
+        "1",
+        "--project",
+        tmp_path / "runs",
+        "--name",
+        "cli",
+        "--json",
+        "-q",
+    )
     assert code == 0 and err == ""
     s = json.loads(out)
     assert s["name"] == "cli2" and s["repeats"][0]["epochs"] == 1
@@ -66,8 +95,9 @@ def test_unknown_model_says_did_you_mean(cli, tiny, tmp_path):
 
 
 def test_missing_file_and_wrong_schema(cli, tiny, tmp_path):
-    code, out, err = cli("train", tmp_path / "nope.h5", "--model", "tiny",
-                         "--project", tmp_path / "runs")
+    code, out, err = cli(
+        "train", tmp_path / "nope.h5", "--model", "tiny", "--project", tmp_path / "runs"
+    )
     assert code == 1 and "nope.h5: no such file" in err and out == ""
     raw = tmp_path / "raw.h5"
     with h5py.File(raw, "w") as f:
@@ -88,11 +118,13 @@ def test_train_without_torch_exits_3_with_an_install_hint(tmp_path):
         f"app(['train', {str(tmp_path / 'x.h5')!r}, '--model', 'anchored'])\n"
     )
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                       timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
     assert r.returncode == 3, r.stderr
     assert "needs torch" in r.stderr and "pip install 'smnet-cli[train]'" in r.stderr
     code = code.replace("'train', ", "'eval', ").replace(", '--model', 'anchored'", "")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                       timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
     assert r.returncode == 3 and "smnet-cli[train]" in r.stderr

@@ -24,10 +24,28 @@ def test_two_processes_equal_one_with_the_same_effective_batch(tmp_path, monkeyp
     dump.mkdir()
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     # 48 samples / (2 ranks x batch 4): 6 steps per epoch, no padding; rank 0 builds the cache
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-           str(FIX / "ddp_worker.py"), str(dump), "train", str(toy), "--model", "tiny",
-           "--epochs", "2", "--batch-size", "4", "--lr", "0.05", "--project",
-           str(tmp_path / "ddp")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc-per-node",
+        "2",
+        str(FIX / "ddp_worker.py"),
+        str(dump),
+        "train",
+        str(toy),
+        "--model",
+        "tiny",
+        "--epochs",
+        "2",
+        "--batch-size",
+        "4",
+        "--lr",
+        "0.05",
+        "--project",
+        str(tmp_path / "ddp"),
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=240)
     assert r.returncode == 0, r.stderr[-3000:]
     ranks = [torch.load(dump / f"rank{i}.pt", weights_only=True) for i in (0, 1)]
@@ -42,8 +60,17 @@ def test_two_processes_equal_one_with_the_same_effective_batch(tmp_path, monkeyp
     from smnet_cli.training.loop import TrainOptions, train
 
     STATE.quiet = True
-    single = train(TrainOptions(data=str(toy), model="tiny", epochs=2, batch_size=8, lr=0.05,
-                                project=str(tmp_path / "one"), threads=1))
+    single = train(
+        TrainOptions(
+            data=str(toy),
+            model="tiny",
+            epochs=2,
+            batch_size=8,
+            lr=0.05,
+            project=str(tmp_path / "one"),
+            threads=1,
+        )
+    )
     ddp_ck = load_checkpoint(run / "last.pt")
     one = load_checkpoint(Path(single["run"]) / "last.pt")["state_dict"]
     for k, v in ddp_ck["state_dict"].items():

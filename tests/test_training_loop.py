@@ -31,8 +31,15 @@ def toy(tiny, tmp_path):
 def _opts(toy, tmp_path, **kw):
     from smnet_cli.training.loop import TrainOptions
 
-    base = dict(data=str(toy), model="tiny", epochs=2, lr=0.05, batch_size=8,
-                project=str(tmp_path / "runs"), threads=1)
+    base = dict(
+        data=str(toy),
+        model="tiny",
+        epochs=2,
+        lr=0.05,
+        batch_size=8,
+        project=str(tmp_path / "runs"),
+        threads=1,
+    )
     return TrainOptions(**{**base, **kw})
 
 
@@ -56,16 +63,34 @@ def test_run_folder_contents_and_auto_increment(toy, tmp_path):
     a = Path(train(_opts(toy, tmp_path))["run"])
     b = Path(train(_opts(toy, tmp_path))["run"])
     assert a.name == "exp" and b.name == "exp2" and a.parent == b.parent == tmp_path / "runs/tiny"
-    for name in ("config.json", "metrics.csv", "best.pt", "last.pt", "learning_curve.png",
-                 "summary.json"):
+    for name in (
+        "config.json",
+        "metrics.csv",
+        "best.pt",
+        "last.pt",
+        "learning_curve.png",
+        "summary.json",
+    ):
         assert (a / name).is_file(), name
     assert not list(a.glob(".*.tmp"))  # no temporary files left behind
     cfg = json.loads((a / "config.json").read_text())
     assert cfg["options"]["optimizer"] == "sgd" and cfg["options"]["lr"] == 0.05
     assert cfg["model_config"]["n_points"] == 32  # filled by prepare_config
     ck = load_checkpoint(a / "last.pt")
-    for key in ("model_name", "config", "state_dict", "device_spec", "preprocess", "scores",
-                "epoch", "optimizer", "seed", "n_actuators", "input_names", "data"):
+    for key in (
+        "model_name",
+        "config",
+        "state_dict",
+        "device_spec",
+        "preprocess",
+        "scores",
+        "epoch",
+        "optimizer",
+        "seed",
+        "n_actuators",
+        "input_names",
+        "data",
+    ):
         assert key in ck, key
     assert ck["model_name"] == "tiny" and ck["epoch"] == 2 and ck["seed"] == 0
     assert ck["preprocess"] == {"normalize": "sphere"}
@@ -101,7 +126,11 @@ def test_default_optimisers():
 
     paper = defaults_for("smnet")
     assert (paper["optimizer"], paper["lr"], paper["momentum"], paper["batch_size"]) == (
-        "sgd", 0.1, 0.9, 8)
+        "sgd",
+        0.1,
+        0.9,
+        8,
+    )
     anchored = defaults_for("anchored")
     assert (anchored["optimizer"], anchored["scheduler"]) == ("adamw", "cosine")
     switched = defaults_for("smnet", "adamw")

@@ -42,8 +42,9 @@ def test_r2_edge_cases():
     p[0, 0] = 1.5  # constant column predicted wrongly scores 0, the other 1
     assert r2(y, p) == pytest.approx(0.5)
     assert r2(y, np.full_like(y, y.mean(0))) == pytest.approx(0.5)  # mean predictor: 0 and 1
-    assert r2(np.arange(5.0), np.arange(5.0)[::-1]) == pytest.approx(_r2_reference(
-        np.arange(5.0)[:, None], np.arange(5.0)[::-1, None]))
+    assert r2(np.arange(5.0), np.arange(5.0)[::-1]) == pytest.approx(
+        _r2_reference(np.arange(5.0)[:, None], np.arange(5.0)[::-1, None])
+    )
     with pytest.raises(ValueError):
         r2(y, y[:, :1])
 

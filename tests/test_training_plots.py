@@ -65,8 +65,10 @@ def test_point_map_and_compare_bars(tmp_path):
     assert out.is_file()
     out = plots.point_error_map(pts[:, :], np.ones(len(pts)), {"kind": "plate"}, tmp_path / "q.png")
     assert out.is_file()
-    rows = [{"label": "a/exp", "r2_mean": 0.9, "r2_std": 0.01},
-            {"label": "b/exp", "r2_mean": 0.5, "r2_std": None}]
+    rows = [
+        {"label": "a/exp", "r2_mean": 0.9, "r2_std": 0.01},
+        {"label": "b/exp", "r2_mean": 0.5, "r2_std": None},
+    ]
     assert plots.compare_bars(rows, tmp_path / "bars.png").is_file()
     with pytest.raises(Exception, match="exists"):
         plots.compare_bars(rows, tmp_path / "bars.png")  # never clobbers without force

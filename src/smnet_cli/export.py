@@ -32,6 +32,7 @@ from . import __version__
 from .atomic import atomic_path, check_output
 from .errors import SmnetError, require
 from .runtime.metadata import METADATA_KEY, ModelMeta
+from .runtime.shipped import sha256_file
 
 
 def software_versions() -> dict[str, str]:
@@ -53,21 +54,25 @@ def load_for_export(checkpoint: str | os.PathLike):
 
     ckpt = load_checkpoint(checkpoint)
     spec = ckpt["device_spec"]
-    model = build_model(ckpt["model_name"], ckpt["config"], len(spec["actuators"]), spec)
+    n_act = int(ckpt.get("n_actuators") or len(spec["actuators"]))
+    model = build_model(ckpt["model_name"], ckpt["config"], n_act, spec)
     try:
         model.load_state_dict(ckpt["state_dict"])
     except RuntimeError as exc:
         first = str(exc).strip().splitlines()[0]
-        raise SmnetError(f"{checkpoint}: weights do not fit model {ckpt['model_name']!r} ({first})",
-                         hint="the checkpoint's config and state_dict disagree") from None
+        raise SmnetError(
+            f"{checkpoint}: weights do not fit model {ckpt['model_name']!r} ({first})",
+            hint="the checkpoint's config and state_dict disagree",
+        ) from None
     return model.eval(), ckpt
 
 
 def _batch(model_name: str, config: dict, clouds: list[np.ndarray], spec: dict) -> dict[str, Any]:
     from . import structure
 
-    return structure.collate(model_name, [structure.compute(model_name, config, c, spec)
-                                          for c in clouds])
+    return structure.collate(
+        model_name, [structure.compute(model_name, config, c, spec) for c in clouds]
+    )
 
 
 def _torch_inputs(batch: dict[str, np.ndarray], names: list[str]):
@@ -79,8 +84,10 @@ def _torch_inputs(batch: dict[str, np.ndarray], names: list[str]):
 @contextlib.contextmanager
 def _quiet_exporter():
     """The exporter logs to stdout and the root logger: keep stdout for data, stderr clean."""
-    loggers = [logging.getLogger(n) for n in ("torch.onnx", "torch.export", "torch._dynamo",
-                                               "torch.fx", "onnxscript")]
+    loggers = [
+        logging.getLogger(n)
+        for n in ("torch.onnx", "torch.export", "torch._dynamo", "torch.fx", "onnxscript", "onnx_ir")
+    ]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
         lg.setLevel(logging.ERROR)
@@ -103,18 +110,33 @@ def to_onnx_program(model, example: dict[str, Any]):
     with _quiet_exporter(), torch.no_grad():
         try:
             return torch.onnx.export(
-                model, (), kwargs=example, dynamic_shapes=dynamic, input_names=names,
-                output_names=["commands"], dynamo=True, external_data=False, optimize=True,
+                model,
+                (),
+                kwargs=example,
+                dynamic_shapes=dynamic,
+                input_names=names,
+                output_names=["commands"],
+                dynamo=True,
+                external_data=False,
+                optimize=True,
                 verbose=False,
             )
         except Exception as exc:
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise SmnetError(f"ONNX export failed: {type(exc).__name__}: {msg}",
-                             hint="run with --debug for the exporter's trace") from exc
+            raise SmnetError(
+                f"ONNX export failed: {type(exc).__name__}: {msg}",
+                hint="run with --debug for the exporter's trace",
+            ) from exc
 
 
-def parity(model, onnx_path: Path, model_name: str, config: dict, spec: dict,
-           groups: list[list[np.ndarray]]) -> float:
+def parity(
+    model,
+    onnx_path: Path,
+    model_name: str,
+    config: dict,
+    spec: dict,
+    groups: list[list[np.ndarray]],
+) -> float:
     """Max abs difference, torch vs onnxruntime, over batches of clouds."""
     import torch
 
@@ -137,10 +159,17 @@ def parity(model, onnx_path: Path, model_name: str, config: dict, spec: dict,
     return worst
 
 
-def export_onnx(checkpoint: str | os.PathLike, output: str | os.PathLike, *,
-                data: str | os.PathLike | None = None, tolerance: float = 1e-4,
-                n_clouds: int = 4, force: bool = False, seed: int = 0,
-                log=lambda msg: None) -> dict[str, Any]:
+def export_onnx(
+    checkpoint: str | os.PathLike,
+    output: str | os.PathLike,
+    *,
+    data: str | os.PathLike | None = None,
+    tolerance: float = 1e-4,
+    n_clouds: int = 4,
+    force: bool = False,
+    seed: int = 0,
+    log=lambda msg: None,
+) -> dict[str, Any]:
     """Export, check parity, write `output` atomically; returns a report (JSON-able)."""
     require("torch", "train", "smnet export")
     require("onnxscript", "train", "the ONNX exporter")
@@ -161,22 +190,38 @@ def export_onnx(checkpoint: str | os.PathLike, output: str | os.PathLike, *,
 
     versions = software_versions()
     meta = ModelMeta(
-        model_name=name, config=cfg, device_spec=spec,
+        model_name=name,
+        config=cfg,
+        device_spec=spec,
         command_range=tuple(float(x) for x in spec.get("command_range", (-1.0, 1.0))),
-        n_actuators=len(spec["actuators"]), preprocess=ckpt.get("preprocess") or {},
-        input_names=list(model.input_names), output_name="commands",
-        scores=ckpt.get("scores") or {}, versions=versions,
-        source={"checkpoint": str(checkpoint), "data": ckpt.get("data"), "epoch": ckpt.get("epoch"),
-                "seed": ckpt.get("seed")},
+        n_actuators=len(spec["actuators"]),
+        preprocess=ckpt.get("preprocess") or {},
+        input_names=list(model.input_names),
+        output_name="commands",
+        scores=ckpt.get("scores") or {},
+        versions=versions,
+        source={
+            "checkpoint": str(ckpt.get("path", checkpoint)),
+            "checkpoint_sha256": sha256_file(ckpt.get("path", checkpoint)),
+            "data": ckpt.get("data"),
+            "epoch": ckpt.get("epoch"),
+            "seed": ckpt.get("seed"),
+        },
         geometry=ref.geometry(seed),
     )
     # batch sizes 1 and 3, point counts N and N - N/8: proves the dynamic axes really are dynamic
     n = min(len(c) for c in clouds)
-    fewer = [c[np.random.default_rng(seed).permutation(len(c))[: max(8, n - n // 8)]] for c in clouds]
+    fewer = [
+        c[np.random.default_rng(seed).permutation(len(c))[: max(8, n - n // 8)]] for c in clouds
+    ]
     groups = [clouds[:1], clouds[:3], fewer[:3], clouds[3:]]
     groups = [g for g in groups if g]
     with atomic_path(out, force) as tmp:
-        meta.parity = {"tolerance": tolerance, "clouds": source, "batches": [len(g) for g in groups]}
+        meta.parity = {
+            "tolerance": tolerance,
+            "clouds": source,
+            "batches": [len(g) for g in groups],
+        }
         program.model.metadata_props[METADATA_KEY] = meta.to_json()
         with _quiet_exporter():
             program.save(str(tmp), external_data=False)
@@ -192,8 +237,13 @@ def export_onnx(checkpoint: str | os.PathLike, output: str | os.PathLike, *,
         with _quiet_exporter():
             program.save(str(tmp), external_data=False)
     return {
-        "output": str(out), "bytes": out.stat().st_size, "model_name": name,
-        "device": spec.get("name"), "max_abs_diff": diff, "tolerance": tolerance,
-        "parity_clouds": source, "seconds": round(time.perf_counter() - t0, 2),
+        "output": str(out),
+        "bytes": out.stat().st_size,
+        "model_name": name,
+        "device": spec.get("name"),
+        "max_abs_diff": diff,
+        "tolerance": tolerance,
+        "parity_clouds": source,
+        "seconds": round(time.perf_counter() - t0, 2),
         "versions": versions,
     }

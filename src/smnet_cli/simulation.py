@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -53,7 +53,9 @@ def sample_commands(
         return np.where(active, rng.uniform(lo, hi, size=(n, n_act)), rest)
     if dist == "binary":
         return np.where(rng.random((n, n_act)) < 0.5, lo, hi)
-    raise UsageError(f"--dist {dist!r}: unknown distribution", hint=f"one of {', '.join(DISTRIBUTIONS)}")
+    raise UsageError(
+        f"--dist {dist!r}: unknown distribution", hint=f"one of {', '.join(DISTRIBUTIONS)}"
+    )
 
 
 @dataclass
@@ -82,12 +84,16 @@ class Simulator:
             from .sim.thermal_nl import simulate_blocks
 
             iters: list[int] = []
-            for s, d, it in simulate_blocks(commands, self.jobs, self.fea_mesh, block=min(block, 16)):
+            for s, d, it in simulate_blocks(
+                commands, self.jobs, self.fea_mesh, block=min(block, 16)
+            ):
                 iters += it
                 yield s, d
             if iters:
-                self.stats["newton_iterations"] = {"mean": round(float(np.mean(iters)), 2),
-                                                   "max": int(np.max(iters))}
+                self.stats["newton_iterations"] = {
+                    "mean": round(float(np.mean(iters)), 2),
+                    "max": int(np.max(iters)),
+                }
         secs = time.perf_counter() - t0
         self.stats["seconds"] = round(secs, 3)
         if len(commands):
@@ -115,9 +121,15 @@ def device_for_forward(forward: str | os.PathLike) -> Device:
         except UsageError:
             pass
     rng = tuple(float(x) for x in model.meta.get("command_range", (-1.0, 1.0)))
-    acts = [Actuator(i, f"a{i}", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)) for i in range(model.n_actuators)]
-    return Device(name=str(name or Path(forward).stem), actuators=acts, command_range=rng,
-                  description=f"from forward model {os.fspath(forward)}")
+    acts = [
+        Actuator(i, f"a{i}", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)) for i in range(model.n_actuators)
+    ]
+    return Device(
+        name=str(name or Path(forward).stem),
+        actuators=acts,
+        command_range=rng,
+        description=f"from forward model {os.fspath(forward)}",
+    )
 
 
 def make_simulator(
@@ -133,7 +145,9 @@ def make_simulator(
         if model.n_actuators != dev.n_actuators:
             raise InputError(
                 f"forward model has {model.n_actuators} actuators, device {dev.name!r} has "
-                f"{dev.n_actuators}", forward, hint="give the forward model fitted for this device",
+                f"{dev.n_actuators}",
+                forward,
+                hint="give the forward model fitted for this device",
             )
         from .io.hdf5 import sha256_file
 
@@ -143,9 +157,16 @@ def make_simulator(
         require("skfem", "sim", "simulating thermal-nl")
         from .sim.thermal_nl import output_rest
 
-        src = {"simulator": "thermal-nl", "fea_elements_per_cell": fea_mesh,
-               "element": "Hex1", "model": "total-Lagrangian compressible neo-Hooke"}
+        src = {
+            "simulator": "thermal-nl",
+            "fea_elements_per_cell": fea_mesh,
+            "element": "Hex1",
+            "model": "total-Lagrangian compressible neo-Hooke",
+        }
         return Simulator(dev, output_rest(), src, jobs=jobs, fea_mesh=fea_mesh)
     model = load_forward(dev)
-    src = {"forward": dev.forward, **{k: model.meta.get(k) for k in ("mesh", "element") if k in model.meta}}
+    src = {
+        "forward": dev.forward,
+        **{k: model.meta.get(k) for k in ("mesh", "element") if k in model.meta},
+    }
     return Simulator(dev, model.rest.astype(np.float64), src, forward=model)

@@ -33,17 +33,19 @@ def _rows() -> list[dict]:
     out = []
     for dev in [*list_devices(), *(make() for make in VARIANTS.values())]:
         shipped = bool(dev.forward) and (BASES_DIR / f"{dev.forward}.npz").exists()
-        out.append({
-            "name": dev.name,
-            "kind": dev.kind,
-            "actuators": dev.n_actuators,
-            "command_range": list(dev.command_range),
-            "size_m": dev.size,
-            "forward": dev.forward,
-            "forward_shipped": shipped,
-            "simulated_by": "forward model" if dev.forward else dev.extra.get("simulator"),
-            "description": dev.description,
-        })
+        out.append(
+            {
+                "name": dev.name,
+                "kind": dev.kind,
+                "actuators": dev.n_actuators,
+                "command_range": list(dev.command_range),
+                "size_m": dev.size,
+                "forward": dev.forward,
+                "forward_shipped": shipped,
+                "simulated_by": "forward model" if dev.forward else dev.extra.get("simulator"),
+                "description": dev.description,
+            }
+        )
     return out
 
 
@@ -71,11 +73,21 @@ def devices(
 
     t = Table("name", "kind", "actuators", "range", "size (m)", "shapes from", "description")
     for r in rows:
-        how = (f"basis {r['forward']}" + ("" if r["forward_shipped"] else " (not built)")
-               if r["forward"] else f"FEA per sample ({r['simulated_by']})")
+        how = (
+            f"basis {r['forward']}" + ("" if r["forward_shipped"] else " (not built)")
+            if r["forward"]
+            else f"FEA per sample ({r['simulated_by']})"
+        )
         lo, hi = r["command_range"]
-        t.add_row(r["name"], r["kind"], str(r["actuators"]), f"[{lo:g}, {hi:g}]",
-                  f"{r['size_m']:g}", how, r["description"])
+        t.add_row(
+            r["name"],
+            r["kind"],
+            str(r["actuators"]),
+            f"[{lo:g}, {hi:g}]",
+            f"{r['size_m']:g}",
+            how,
+            r["description"],
+        )
     _stdout_console().print(t)
 
 
@@ -101,13 +113,32 @@ def show(
     if json_:
         emit_json(dev.to_dict())
         return
-    cols = ["index", "name", "face", "row", "col", "i", "j", "k", "cx", "cy", "cz", "nx", "ny", "nz"]
+    cols = [
+        "index",
+        "name",
+        "face",
+        "row",
+        "col",
+        "i",
+        "j",
+        "k",
+        "cx",
+        "cy",
+        "cz",
+        "nx",
+        "ny",
+        "nz",
+    ]
 
     def cells(a) -> list[str]:
         ijk = a.ijk or (None, None, None)
         opt = [a.face, a.row, a.col, *ijk]
-        return [str(a.index), a.name, *("" if v is None else str(v) for v in opt),
-                *(f"{x:.6g}" for x in (*a.centre, *a.normal))]
+        return [
+            str(a.index),
+            a.name,
+            *("" if v is None else str(v) for v in opt),
+            *(f"{x:.6g}" for x in (*a.centre, *a.normal)),
+        ]
 
     if csv:
         import csv as _csv
@@ -120,8 +151,11 @@ def show(
     from rich.table import Table
 
     lo, hi = dev.command_range
-    t = Table(*cols, title=f"{dev.name}: {dev.n_actuators} actuators, {dev.kind}, range "
-              f"[{lo:g}, {hi:g}], metres")
+    t = Table(
+        *cols,
+        title=f"{dev.name}: {dev.n_actuators} actuators, {dev.kind}, range "
+        f"[{lo:g}, {hi:g}], metres",
+    )
     for a in dev.actuators:
         t.add_row(*cells(a))
     _stdout_console().print(t)
@@ -130,9 +164,17 @@ def show(
 @app.command("build")
 @command
 def build(
-    name: Annotated[str, typer.Argument(help="Built-in device whose basis to rebuild (e.g. thermal).")],
-    out_dir: Annotated[Path | None, typer.Option(
-        "--output", "-o", help="Folder for <name>.npz and manifest.json (default: the package assets).")] = None,
+    name: Annotated[
+        str, typer.Argument(help="Built-in device whose basis to rebuild (e.g. thermal).")
+    ],
+    out_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--output",
+            "-o",
+            help="Folder for <name>.npz and manifest.json (default: the package assets).",
+        ),
+    ] = None,
     force: Force = False,
     json_: Json = False,
     quiet: Quiet = False,
@@ -151,8 +193,9 @@ def build(
     from ..sim import build as run_build
 
     if name not in BUILDERS:
-        raise UsageError(f"no FEA builder for device {name!r}",
-                         hint=f"buildable: {', '.join(sorted(BUILDERS))}")
+        raise UsageError(
+            f"no FEA builder for device {name!r}", hint=f"buildable: {', '.join(sorted(BUILDERS))}"
+        )
     folder = Path(out_dir) if out_dir else BASES_DIR
     if out_dir is not None and not folder.is_dir():
         raise UsageError(f"{folder}: folder does not exist", hint="create it first (mkdir -p)")
@@ -163,11 +206,18 @@ def build(
     info(f"Building the {name} basis (FEA, one solve per actuator) ...")
     model, meta = run_build(name)
     path = save_basis(name, model, meta, folder)
-    summary = {"device": name, "output": str(path), "nodes": model.n_nodes,
-               "actuators": model.n_actuators, "build_seconds": meta["build_seconds"],
-               "convergence": meta.get("convergence")}
+    summary = {
+        "device": name,
+        "output": str(path),
+        "nodes": model.n_nodes,
+        "actuators": model.n_actuators,
+        "build_seconds": meta["build_seconds"],
+        "convergence": meta.get("convergence"),
+    }
     if json_:
         emit_json(summary)
     else:
-        info(f"Wrote {path}: {model.n_actuators} actuators x {model.n_nodes} surface nodes "
-             f"in {meta['build_seconds']:.1f} s")
+        info(
+            f"Wrote {path}: {model.n_actuators} actuators x {model.n_nodes} surface nodes "
+            f"in {meta['build_seconds']:.1f} s"
+        )

@@ -15,21 +15,30 @@ from .common import Debug, Force, Json, Quiet, command, emit_json, info
 def eval_(
     paths: Annotated[
         list[Path] | None,
-        typer.Argument(help="CHECKPOINT [TRAIN.h5] (a .pt, a run folder, or an .onnx from smnet "
-                       "export; the training set "
-                       "defaults to the one it was trained on), or with --compare: run folders."),
+        typer.Argument(
+            help="CHECKPOINT [TRAIN.h5] (a .pt, a run folder, or an .onnx from smnet "
+            "export; the training set "
+            "defaults to the one it was trained on), or with --compare: run folders."
+        ),
     ] = None,
     split: Annotated[
         str, typer.Option("--split", help="Which samples: test, train or all.")
     ] = "test",
     output: Annotated[
         Path | None,
-        typer.Option("--output", "-o", help="Output folder (default: <run>/eval_<split>; with "
-                     "--compare: the current folder)."),
+        typer.Option(
+            "--output",
+            "-o",
+            help="Output folder (default: `RUN/eval_SPLIT`; with --compare: the current folder).",
+        ),
     ] = None,
     compare: Annotated[
-        bool, typer.Option("--compare", help="Compare run folders: the paper-style table of "
-                           "MSE, MAE, R2 (mean ± std over repeats) and a bar chart.")
+        bool,
+        typer.Option(
+            "--compare",
+            help="Compare run folders: the paper-style table of "
+            "MSE, MAE, R2 (mean ± std over repeats) and a bar chart.",
+        ),
     ] = False,
     scores_of: Annotated[
         str, typer.Option("--scores", help="With --compare: final (last epoch) or best epoch.")
@@ -39,13 +48,19 @@ def eval_(
     ] = 16,
     device: Annotated[str, typer.Option("--device", help="cpu or cuda.")] = "cpu",
     reproduce: Annotated[
-        bool, typer.Option("--reproduce/--no-reproduce",
-                           help="Reproduction error through the device's forward model, if any.")
+        bool,
+        typer.Option(
+            "--reproduce/--no-reproduce",
+            help="Reproduction error through the device's forward model, if any.",
+        ),
     ] = True,
     forward: Annotated[
         str | None,
-        typer.Option("--forward", help="Forward model for the reproduction error: a .npz (smnet "
-                     "fit-forward) or a device name (default: the device's own)."),
+        typer.Option(
+            "--forward",
+            help="Forward model for the reproduction error: a .npz (smnet "
+            "fit-forward) or a device name (default: the device's own).",
+        ),
     ] = None,
     cache_dir: Annotated[
         Path | None, typer.Option("--cache-dir", help="Structure cache folder (as for train).")
@@ -78,12 +93,12 @@ def eval_(
         _compare(paths, output, scores_of, force, json_)
         return
     if len(paths) > 2:
-        raise UsageError("expected CHECKPOINT [TRAIN.h5]",
-                         hint="to compare run folders, add --compare")
+        raise UsageError(
+            "expected CHECKPOINT [TRAIN.h5]", hint="to compare run folders, add --compare"
+        )
     if split not in ("test", "train", "all"):
         raise UsageError(f"--split {split!r}", hint="use test, train or all")
     from ..errors import InputError, require
-
     from ..training.report import check_outputs, eval_report
 
     ckpt_path = paths[0]
@@ -103,14 +118,23 @@ def eval_(
         if len(paths) == 1 and (data is None or not Path(data).is_file()):
             raise InputError(
                 "no training set given, and the one the checkpoint was trained on is not found"
-                + (f" ({data})" if data else ""), ckpt["path"],
+                + (f" ({data})" if data else ""),
+                ckpt["path"],
                 hint="pass it: smnet eval CHECKPOINT TRAIN.h5",
             )
         predictor = TorchPredictor.from_checkpoint(ckpt, device)
         source = {"checkpoint": ckpt["path"], "epoch": ckpt.get("epoch"), "seed": ckpt.get("seed")}
     summary = eval_report(
-        predictor, data, out, split=split, force=force, reproduce=reproduce,
-        batch_size=batch_size, cache_dir=cache_dir, forward=forward, source=source,
+        predictor,
+        data,
+        out,
+        split=split,
+        force=force,
+        reproduce=reproduce,
+        batch_size=batch_size,
+        cache_dir=cache_dir,
+        forward=forward,
+        source=source,
     )
     info(f"wrote {out}")
     if json_:
@@ -118,13 +142,16 @@ def eval_(
         return
     s = summary["scores"]
     typer.echo(f"{'split':<6} {'samples':>7} {'MSE':>10} {'MAE':>10} {'R2':>8}")
-    typer.echo(f"{split:<6} {summary['n_samples']:>7} {s['mse']:>10.4g} {s['mae']:>10.4g} "
-               f"{s['r2']:>8.4f}")
+    typer.echo(
+        f"{split:<6} {summary['n_samples']:>7} {s['mse']:>10.4g} {s['mae']:>10.4g} {s['r2']:>8.4f}"
+    )
     rep = summary.get("reproduction")
     if rep:
         u = rep["unit"]
-        typer.echo(f"reproduction: Chamfer {rep['chamfer']:.4g} {u}^2  Hausdorff "
-                   f"{rep['hausdorff']:.4g} {u}  mean point error {rep['point_error']:.4g} {u}")
+        typer.echo(
+            f"reproduction: Chamfer {rep['chamfer']:.4g} {u}^2  Hausdorff "
+            f"{rep['hausdorff']:.4g} {u}  mean point error {rep['point_error']:.4g} {u}"
+        )
 
 
 def _compare(paths, output, which, force, json_) -> None:
@@ -143,7 +170,8 @@ def _compare(paths, output, which, force, json_) -> None:
     compare_bars(rows, png_path, force)
     info(f"wrote {csv_path} and {png_path}")
     if json_:
-        emit_json({"scores": which, "runs": rows,
-                   "files": {"csv": str(csv_path), "chart": str(png_path)}})
+        emit_json(
+            {"scores": which, "runs": rows, "files": {"csv": str(csv_path), "chart": str(png_path)}}
+        )
     else:
         typer.echo(cmp.table(rows))

@@ -26,7 +26,9 @@ def export(
     ] = None,
     tolerance: Annotated[
         float,
-        typer.Option("--tolerance", min=0.0, help="Largest allowed |torch - onnxruntime| difference."),
+        typer.Option(
+            "--tolerance", min=0.0, help="Largest allowed |torch - onnxruntime| difference."
+        ),
     ] = 1e-4,
     clouds: Annotated[
         int, typer.Option("--clouds", min=3, help="Held-out clouds used for the parity check.")
@@ -52,8 +54,14 @@ def export(
     from ..export import export_onnx
 
     report = export_onnx(
-        checkpoint, output, data=data, tolerance=tolerance, n_clouds=clouds, force=force,
-        seed=seed, log=info,
+        checkpoint,
+        output,
+        data=data,
+        tolerance=tolerance,
+        n_clouds=clouds,
+        force=force,
+        seed=seed,
+        log=info,
     )
     info(
         f"wrote {report['output']} ({report['bytes'] / 1e6:.1f} MB, {report['model_name']}, "

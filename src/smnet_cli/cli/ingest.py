@@ -28,95 +28,156 @@ def ingest(
         ),
     ] = None,
     abaqus: Annotated[
-        bool, typer.Option("--abaqus", help="FILES are Abaqus field reports (.rpt).",
-                           rich_help_panel=_EXPORTS)
+        bool,
+        typer.Option(
+            "--abaqus", help="FILES are Abaqus field reports (.rpt).", rich_help_panel=_EXPORTS
+        ),
     ] = False,
     comsol: Annotated[
-        bool, typer.Option("--comsol", help="FILES are COMSOL text exports (spreadsheet .txt, "
-                           ".csv, or sectionwise).", rich_help_panel=_EXPORTS)
+        bool,
+        typer.Option(
+            "--comsol",
+            help="FILES are COMSOL text exports (spreadsheet .txt, .csv, or sectionwise).",
+            rich_help_panel=_EXPORTS,
+        ),
     ] = False,
     paper_csv: Annotated[
         Path | None,
-        typer.Option("--paper-csv", help="Folder in the paper's layout: x_/y_/z_<name>.csv and "
-                     "input<name>.csv (deformed positions per trial).", rich_help_panel=_EXPORTS),
+        typer.Option(
+            "--paper-csv",
+            help="Folder in the paper's layout: x_NAME.csv, y_NAME.csv, z_NAME.csv and "
+            "inputNAME.csv (deformed positions per trial).",
+            rich_help_panel=_EXPORTS,
+        ),
     ] = None,
     format_: Annotated[
         str | None,
-        typer.Option("--format", help="Force a reader: abaqus-rpt, comsol-spreadsheet, comsol-csv, "
-                     "comsol-sectionwise (default: by extension and content).",
-                     rich_help_panel=_EXPORTS),
+        typer.Option(
+            "--format",
+            help="Force a reader: abaqus-rpt, comsol-spreadsheet, comsol-csv, "
+            "comsol-sectionwise (default: by extension and content).",
+            rich_help_panel=_EXPORTS,
+        ),
     ] = None,
     merge: Annotated[
-        bool, typer.Option("--merge", help="Join shard datasets (FILES) from --shard runs into -o.",
-                           rich_help_panel=_EXPORTS)
+        bool,
+        typer.Option(
+            "--merge",
+            help="Join shard datasets (FILES) from --shard runs into -o.",
+            rich_help_panel=_EXPORTS,
+        ),
     ] = False,
     controls: Annotated[
         Path | None,
-        typer.Option("--controls", "-c", help="Commands table (CSV, header optional): one row per "
-                     "trial, one column per actuator, optional id column 'trial'.",
-                     rich_help_panel=_TABLE),
+        typer.Option(
+            "--controls",
+            "-c",
+            help="Commands table (CSV, header optional): one row per "
+            "trial, one column per actuator, optional id column 'trial'.",
+            rich_help_panel=_TABLE,
+        ),
     ] = None,
     match: Annotated[
         str | None,
-        typer.Option("--match", help="Regex on the file name whose group 1 is the trial id (matched "
-                     "to the id column) or the row number, e.g. 'trial_(\\d+)' (default: by id "
-                     "column if any, else by order of the naturally sorted files).",
-                     rich_help_panel=_TABLE),
+        typer.Option(
+            "--match",
+            help="Regex on the file name whose group 1 is the trial id (matched "
+            "to the id column) or the row number, e.g. 'trial_(\\d+)' (default: by id "
+            "column if any, else by order of the naturally sorted files).",
+            rich_help_panel=_TABLE,
+        ),
     ] = None,
     device: Annotated[
         str | None,
-        typer.Option("--device", "-d", help="Built-in device name or a device file (.toml/.json): "
-                     "fixes the actuator count and the command range that is checked.",
-                     rich_help_panel=_TABLE),
+        typer.Option(
+            "--device",
+            "-d",
+            help="Built-in device name or a device file (.toml/.json): "
+            "fixes the actuator count and the command range that is checked.",
+            rich_help_panel=_TABLE,
+        ),
     ] = None,
     actuators: Annotated[
         int | None,
-        typer.Option("--actuators", min=1, help="Actuator count when there is no --device "
-                     "(default: the table's width; stored as device 'custom').",
-                     rich_help_panel=_TABLE),
+        typer.Option(
+            "--actuators",
+            min=1,
+            help="Actuator count when there is no --device "
+            "(default: the table's width; stored as device 'custom').",
+            rich_help_panel=_TABLE,
+        ),
     ] = None,
     rest: Annotated[
         str | None,
-        typer.Option("--rest", help="Undeformed positions: a FILE (.inp, .rpt, COMSOL export, or "
-                     "x,y,z table), or coord-u (COORD - U), coord (small-deformation COORD), "
-                     "frame0 (COORD at frame 0) (default: auto).", rich_help_panel=_REST),
+        typer.Option(
+            "--rest",
+            help="Undeformed positions: a FILE (.inp, .rpt, COMSOL export, or "
+            "x,y,z table), or coord-u (COORD - U), coord (small-deformation COORD), "
+            "frame0 (COORD at frame 0) (default: auto).",
+            rich_help_panel=_REST,
+        ),
     ] = None,
     length_unit: Annotated[
         str | None,
-        typer.Option("--length-unit", "-u", help="Length unit of files that state none (Abaqus, the "
-                     "paper's CSVs): m, cm, mm, um, in (default: m). Stored in metres.",
-                     rich_help_panel=_REST),
+        typer.Option(
+            "--length-unit",
+            "-u",
+            help="Length unit of files that state none (Abaqus, the "
+            "paper's CSVs): m, cm, mm, um, in (default: m). Stored in metres.",
+            rich_help_panel=_REST,
+        ),
     ] = None,
     step: Annotated[
         str | None,
-        typer.Option("--step", help="Abaqus step name (or 1-based number) (default: the last).",
-                     rich_help_panel=_PICK),
+        typer.Option(
+            "--step",
+            help="Abaqus step name (or 1-based number) (default: the last).",
+            rich_help_panel=_PICK,
+        ),
     ] = None,
     frame: Annotated[
         str | None,
-        typer.Option("--frame", help="Abaqus frame: increment/mode number, first or last "
-                     "(default: last).", rich_help_panel=_PICK),
+        typer.Option(
+            "--frame",
+            help="Abaqus frame: increment/mode number, first or last (default: last).",
+            rich_help_panel=_PICK,
+        ),
     ] = None,
     solution: Annotated[
         str | None,
-        typer.Option("--solution", help="COMSOL solution tag (t=1) or its value (1), first or last "
-                     "(default: last).", rich_help_panel=_PICK),
+        typer.Option(
+            "--solution",
+            help="COMSOL solution tag (t=1) or its value (1), first or last (default: last).",
+            rich_help_panel=_PICK,
+        ),
     ] = None,
     strict: Annotated[
-        bool, typer.Option("--strict", help="Refuse duplicated nodes instead of averaging them.",
-                           rich_help_panel=_PICK)
+        bool,
+        typer.Option(
+            "--strict",
+            help="Refuse duplicated nodes instead of averaging them.",
+            rich_help_panel=_PICK,
+        ),
     ] = False,
     skip_bad: Annotated[
-        bool, typer.Option("--skip-bad", help="Leave out bad trials (listed in the summary) "
-                           "instead of stopping at the first.", rich_help_panel=_RUN)
+        bool,
+        typer.Option(
+            "--skip-bad",
+            help="Leave out bad trials (listed in the summary) instead of stopping at the first.",
+            rich_help_panel=_RUN,
+        ),
     ] = False,
     jobs: Annotated[
         int, typer.Option("--jobs", "-j", min=1, help="Worker processes.", rich_help_panel=_RUN)
     ] = 1,
     shard: Annotated[
         str | None,
-        typer.Option("--shard", help="Take part K of N (1-based) of the sorted trials, for array "
-                     "jobs; join the parts with --merge.", rich_help_panel=_RUN),
+        typer.Option(
+            "--shard",
+            help="Take part K of N (1-based) of the sorted trials, for array "
+            "jobs; join the parts with --merge.",
+            rich_help_panel=_RUN,
+        ),
     ] = None,
     force: Force = False,
     json_: Json = False,
@@ -154,25 +215,40 @@ def ingest(
         return
     if abaqus and comsol:
         raise UsageError("--abaqus and --comsol are exclusive: ingest one kind of file per run")
-    from ..ingest import IngestOptions
+    from ..ingest import IngestOptions, shard_range
     from ..ingest import ingest as run
 
     opts = IngestOptions(
-        output=output, files=files, family="abaqus" if abaqus else "comsol" if comsol else None,
-        paper_csv=paper_csv, controls=controls, rest=rest, length_unit=length_unit, device=device,
-        actuators=actuators, force=force, jobs=jobs, shard=parse_shard(shard), skip_bad=skip_bad,
-        strict=strict, step=step, frame=frame, solution=solution, format=format_, match=match,
+        output=output,
+        files=files,
+        family="abaqus" if abaqus else "comsol" if comsol else None,
+        paper_csv=paper_csv,
+        controls=controls,
+        rest=rest,
+        length_unit=length_unit,
+        device=device,
+        actuators=actuators,
+        force=force,
+        jobs=jobs,
+        shard=parse_shard(shard),
+        skip_bad=skip_bad,
+        strict=strict,
+        step=step,
+        frame=frame,
+        solution=solution,
+        format=format_,
+        match=match,
     )
-    total = len(files) if files else None
+    total = len(shard_range(len(set(files)), opts.shard)) if files else None
     with progress("Ingesting", total=total) as advance:
-        summary = run(opts, advance=advance, log=info)
+        summary = run(opts, advance=advance)
     for w in summary["warnings"]:
         warn(w)
     for s in summary["skipped"]:
         warn(f"skipped {s['trial']}: {s['reason']}")
     info(
         f"wrote {summary['output']}: {summary['trials']} trials x {summary['nodes']} nodes "
-        f"({', '.join(summary['instances']) or 'one instance'}), {summary['actuators']} actuators "
+        f"({', '.join(summary['instances']) or 'one unnamed instance'}), {summary['actuators']} actuators "
         f"({summary['device']}); {summary['frame']}; rest {summary['rest']}; "
         f"{summary['length_unit']}; {len(summary['skipped'])} skipped; {summary['seconds']:.1f} s"
     )
@@ -186,8 +262,10 @@ def _merge(files: list[Path], output: Path, force: bool, json_: bool) -> None:
     from ..io.hdf5 import merge_raw
 
     if len(files) < 2:
-        raise UsageError("--merge needs at least two shard datasets",
-                         hint="smnet ingest --merge part*.h5 -o raw.h5")
+        raise UsageError(
+            "--merge needs at least two shard datasets",
+            hint="smnet ingest --merge part*.h5 -o raw.h5",
+        )
     check_output(output, force)
     ordered = sorted(files, key=_shard_order)
     summary = merge_raw(ordered, output, force=force)

@@ -34,11 +34,15 @@ def expand_sources(scans: list[str], list_file: Path | None = None) -> list[str]
             lines = [ln.strip() for ln in p.read_text().splitlines()]
             out += expand_sources([ln for ln in lines if ln and not ln.startswith("#")])
         elif Path(a).is_dir():
-            found = sorted(str(f) for f in Path(a).iterdir()
-                           if f.is_file() and f.suffix.lower() in EXTENSIONS)
+            found = sorted(
+                str(f) for f in Path(a).iterdir() if f.is_file() and f.suffix.lower() in EXTENSIONS
+            )
             if not found:
-                raise InputError("folder has no scan files", a,
-                                 hint=f"scan extensions: {', '.join(sorted(EXTENSIONS))}")
+                raise InputError(
+                    "folder has no scan files",
+                    a,
+                    hint=f"scan extensions: {', '.join(sorted(EXTENSIONS))}",
+                )
             out += found
         elif _GLOB & set(a) and not Path(a).exists():
             found = sorted(glob.glob(a))
@@ -58,13 +62,16 @@ def expand_sources(scans: list[str], list_file: Path | None = None) -> list[str]
 def invert(
     scans: Annotated[
         list[str] | None,
-        typer.Argument(help="Scans (PLY/OBJ/STL/OFF/GLB/XYZ/TXT/NPY/PCD), folders, globs, "
-                       "@list.txt, or - for stdin (with --format)."),
+        typer.Argument(
+            help="Scans (PLY/OBJ/STL/OFF/GLB/XYZ/TXT/NPY/PCD), folders, globs, "
+            "@list.txt, or - for stdin (with --format)."
+        ),
     ] = None,
     mech: Annotated[
         str | None,
-        typer.Option("--mech", help="Shipped model of a mechanism: thermal, pneumatic, ionic3d, "
-                     "ionic2d."),
+        typer.Option(
+            "--mech", help="Shipped model of a mechanism: thermal, pneumatic, ionic3d, ionic2d."
+        ),
     ] = None,
     model: Annotated[
         Path | None, typer.Option("--model", "-m", help="An .onnx model from smnet export.")
@@ -73,8 +80,12 @@ def invert(
         Path | None, typer.Option("--output", "-o", help="CSV to write (default: stdout).")
     ] = None,
     wide: Annotated[
-        bool, typer.Option("--wide", help="One row per scan, one column per actuator name "
-                           "(default: long, one row per scan and actuator).")
+        bool,
+        typer.Option(
+            "--wide",
+            help="One row per scan, one column per actuator name "
+            "(default: long, one row per scan and actuator).",
+        ),
     ] = False,
     list_file: Annotated[
         Path | None, typer.Option("--list", help="A file with one scan path per line.")
@@ -83,21 +94,33 @@ def invert(
         str | None, typer.Option("--format", help="Force the scan format (needed for -).")
     ] = None,
     align: Annotated[
-        bool, typer.Option("--align", help="Rigidly align each scan to the device's rest shape "
-                           "(ICP, at most 15 degrees).")
+        bool,
+        typer.Option(
+            "--align",
+            help="Rigidly align each scan to the device's rest shape (ICP, at most 15 degrees).",
+        ),
     ] = False,
     remove_outliers: Annotated[
-        bool, typer.Option("--remove-outliers", help="Drop statistical outliers (stray scanner "
-                           "points) first.")
+        bool,
+        typer.Option(
+            "--remove-outliers", help="Drop statistical outliers (stray scanner points) first."
+        ),
     ] = False,
     reproduce: Annotated[
         Path | None,
-        typer.Option("--reproduce", help="Folder: write the shape the device will take (PLY, via "
-                     "its forward model) and Chamfer/Hausdorff/complexity (reproduce.csv)."),
+        typer.Option(
+            "--reproduce",
+            help="Folder: write the shape the device will take (PLY, via "
+            "its forward model) and Chamfer/Hausdorff/complexity (reproduce.csv).",
+        ),
     ] = None,
     forward: Annotated[
-        str | None, typer.Option("--forward", help="Forward model for --reproduce: a .npz from "
-                                 "smnet fit-forward or a device name (default: the model's device).")
+        str | None,
+        typer.Option(
+            "--forward",
+            help="Forward model for --reproduce: a .npz from "
+            "smnet fit-forward or a device name (default: the model's device).",
+        ),
     ] = None,
     batch_size: Annotated[
         int, typer.Option("--batch-size", "-b", min=1, help="Scans per model call.")
@@ -106,8 +129,12 @@ def invert(
         int, typer.Option("--threads", "-t", min=1, help="onnxruntime intra-op threads.")
     ] = 1,
     skip_bad: Annotated[
-        bool, typer.Option("--skip-bad", help="Warn about and skip unreadable or implausible "
-                           "scans instead of stopping (they are listed in --json).")
+        bool,
+        typer.Option(
+            "--skip-bad",
+            help="Warn about and skip unreadable or implausible "
+            "scans instead of stopping (they are listed in --json).",
+        ),
     ] = False,
     seed: Seed = 0,
     force: Force = False,
@@ -136,29 +163,42 @@ def invert(
     if json_ and output is None:
         raise UsageError("--json prints the summary on stdout: pass -o FILE.csv for the commands")
     sources = expand_sources(scans or [], list_file)
+    if output is not None:  # a folder of scans may hold the CSV of an earlier run
+        sources = [s for s in sources if s == "-" or Path(s).resolve() != output.resolve()]
     if not sources:
         raise UsageError("no scans given", hint="smnet invert SCAN... --mech NAME (or --list FILE)")
     if forward is not None and reproduce is None:
         raise UsageError("--forward only applies with --reproduce DIR")
     if output is not None:
         check_output(output, force)
-    opts = Options(fmt=fmt, align=align, remove_outliers=remove_outliers, seed=seed,
-                   batch_size=batch_size, skip_bad=skip_bad, reproduce=reproduce,
-                   forward=forward, force=force)
+    opts = Options(
+        fmt=fmt,
+        align=align,
+        remove_outliers=remove_outliers,
+        seed=seed,
+        batch_size=batch_size,
+        skip_bad=skip_bad,
+        reproduce=reproduce,
+        forward=forward,
+        force=force,
+    )
     check_outputs(opts, sources)
     t0 = time.perf_counter()
     pred = load_model(model=model, mech=mech, threads=threads)
     meta = pred.meta
-    info(f"{pred.path.name}: {meta.model_name} for {meta.device_name} "
-         f"({meta.n_actuators} actuators, {meta.preprocess.get('points')} points per scan)")
+    info(
+        f"{pred.path.name}: {meta.model_name} for {meta.device_name} "
+        f"({meta.n_actuators} actuators, {meta.preprocess.get('points')} points per scan)"
+    )
 
     def run(f):
         writer = CommandWriter(f, meta.device_spec, wide=wide)
         with progress("Inverting", total=len(sources)) as advance:
             results = invert_scans(pred, sources, writer, opts, advance, warn)
         if all("skipped" in r for r in results):  # raised inside atomic_open: no file is left
-            raise InputError(f"none of the {len(results)} scans could be inverted",
-                             hint="see the warnings above")
+            raise InputError(
+                f"none of the {len(results)} scans could be inverted", hint="see the warnings above"
+            )
         return results
 
     if output is None:
@@ -172,12 +212,24 @@ def invert(
     clipped = sum(r["clipped"] for r in done)
     if clipped:
         warn(f"{clipped} commands were outside {list(meta.command_range)} and were clipped")
-    info(f"inverted {len(done)} scan(s) in {total:.2f} s ({total / len(done):.3f} s per scan)"
-         + (f"; wrote {output}" if output else ""))
+    info(
+        f"inverted {len(done)} scan(s) in {total:.2f} s ({total / len(done):.3f} s per scan)"
+        + (f"; wrote {output}" if output else "")
+    )
     if json_:
-        emit_json({
-            "model": str(pred.path), "model_name": meta.model_name, "device": meta.device_name,
-            "output": str(output), "format": "wide" if wide else "long", "seed": seed,
-            "threads": threads, "batch_size": batch_size, "total_s": round(total, 4),
-            "n_scans": len(results), "n_skipped": len(results) - len(done), "scans": results,
-        })
+        emit_json(
+            {
+                "model": str(pred.path),
+                "model_name": meta.model_name,
+                "device": meta.device_name,
+                "output": str(output),
+                "format": "wide" if wide else "long",
+                "seed": seed,
+                "threads": threads,
+                "batch_size": batch_size,
+                "total_s": round(total, 4),
+                "n_scans": len(results),
+                "n_skipped": len(results) - len(done),
+                "scans": results,
+            }
+        )

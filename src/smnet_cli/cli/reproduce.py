@@ -12,17 +12,48 @@ from .common import Debug, Force, Jobs, Json, Quiet, command, emit_json, info, w
 
 @command
 def reproduce(
-    commands: Annotated[Path, typer.Argument(
-        help="CSV of commands, one row per shape, one column per actuator ('-' for stdin).")],
-    output_text: Annotated[str, typer.Option(
-        "--output", "-o",
-        help="shape.ply (one row), shapes.npy or shapes.h5 (many rows), or a folder/ for one PLY per row.")],
-    device: Annotated[str | None, typer.Option(
-        "--device", "-d", help="Device name or device file (default: the --forward model's device).")] = None,
-    forward: Annotated[Path | None, typer.Option(
-        "--forward", help="A forward model (.npz, e.g. from smnet fit-forward) instead of the shipped one.")] = None,
-    clip: Annotated[bool, typer.Option(
-        "--clip", help="Clip commands outside the device's range instead of failing.")] = False,
+    commands: Annotated[
+        Path,
+        typer.Argument(
+            help="CSV of commands, one row per shape, one column per actuator ('-' for stdin)."
+        ),
+    ],
+    output_text: Annotated[
+        str,
+        typer.Option(
+            "--output",
+            "-o",
+            help="shape.ply (one row), shapes.npy or shapes.h5 (many rows), or a folder/ for one PLY per row.",
+        ),
+    ],
+    device: Annotated[
+        str | None,
+        typer.Option(
+            "--device",
+            "-d",
+            help="Device name or device file (default: the --forward model's device).",
+        ),
+    ] = None,
+    forward: Annotated[
+        Path | None,
+        typer.Option(
+            "--forward",
+            help="A forward model (.npz, e.g. from smnet fit-forward) instead of the shipped one.",
+        ),
+    ] = None,
+    clip: Annotated[
+        bool,
+        typer.Option("--clip", help="Clip commands outside the device's range instead of failing."),
+    ] = False,
+    fea_mesh: Annotated[
+        int,
+        typer.Option(
+            "--fea-mesh",
+            min=1,
+            max=4,
+            help="thermal-nl only: Hex1 elements per unit-cube edge (as in smnet simulate).",
+        ),
+    ] = 2,
     jobs: Jobs = 1,
     force: Force = False,
     json_: Json = False,
@@ -48,27 +79,36 @@ def reproduce(
     from ..simulation import device_for_forward, make_simulator
 
     if device is None and forward is None:
-        raise UsageError("give --device NAME (or --forward FILE.npz)",
-                         hint="e.g. --device thermal; `smnet devices` lists the devices")
+        raise UsageError(
+            "give --device NAME (or --forward FILE.npz)",
+            hint="e.g. --device thermal; `smnet devices` lists the devices",
+        )
     output = Path(output_text)  # a str option: Path() would drop the trailing '/' of a folder
     to_dir = output_text.endswith(("/", "\\")) or output.is_dir()
     suffix = output.suffix.lower()
     if not to_dir and suffix not in (".ply", ".npy", ".h5", ".hdf5"):
-        raise UsageError(f"{output}: unknown output type {suffix or '(none)'}",
-                         hint="use .ply, .npy, .h5, or a folder ending in /")
+        raise UsageError(
+            f"{output}: unknown output type {suffix or '(none)'}",
+            hint="use .ply, .npy, .h5, or a folder ending in /",
+        )
     if not to_dir:
         check_output(output, force)
     dev = device if device is not None else device_for_forward(forward)
-    sim = make_simulator(dev, forward, jobs=jobs)
+    sim = make_simulator(dev, forward, jobs=jobs, fea_mesh=fea_mesh)
     dev = sim.device
-    ids, cmds, clipped = read_commands(commands, [a.name for a in dev.actuators],
-                                       dev.command_range, clip)
+    ids, cmds, clipped = read_commands(
+        commands, [a.name for a in dev.actuators], dev.command_range, clip
+    )
     if clipped:
-        warn(f"{clipped} command value(s) clipped into [{dev.command_range[0]:g}, "
-             f"{dev.command_range[1]:g}]")
+        warn(
+            f"{clipped} command value(s) clipped into [{dev.command_range[0]:g}, "
+            f"{dev.command_range[1]:g}]"
+        )
     if suffix == ".ply" and not to_dir and len(cmds) > 1:
-        raise UsageError(f"{output}: a PLY holds one shape, the table has {len(cmds)} rows",
-                         hint="use -o shapes.npy, -o shapes.h5, or -o folder/ for one PLY per row")
+        raise UsageError(
+            f"{output}: a PLY holds one shape, the table has {len(cmds)} rows",
+            hint="use -o shapes.npy, -o shapes.h5, or -o folder/ for one PLY per row",
+        )
     if to_dir:
         output.mkdir(parents=True, exist_ok=True)
         names = [f"{i}.ply" for i in ids]
@@ -81,15 +121,25 @@ def reproduce(
     if suffix in (".h5", ".hdf5") and not to_dir:
         from ..io.hdf5 import RawDatasetWriter, RawMeta
 
-        meta = RawMeta(device=dev.name, n_actuators=dev.n_actuators,
-                       command_range=dev.command_range, device_spec=dev.to_dict(),
-                       surface_only=True, fixed_node_order=True,
-                       extra={"generator": "smnet reproduce", "source": sim.source,
-                              "commands": str(commands), "clipped": clipped})
+        meta = RawMeta(
+            device=dev.name,
+            n_actuators=dev.n_actuators,
+            command_range=dev.command_range,
+            device_spec=dev.to_dict(),
+            surface_only=True,
+            fixed_node_order=True,
+            extra={
+                "generator": "smnet reproduce",
+                "source": sim.source,
+                "commands": str(commands),
+                "clipped": clipped,
+            },
+        )
         labels = np.arange(1, sim.n_nodes + 1)
         peak = []
-        with RawDatasetWriter(output, sim.rest, [dev.name] * sim.n_nodes, labels, len(cmds),
-                              meta, force=force) as w:
+        with RawDatasetWriter(
+            output, sim.rest, [dev.name] * sim.n_nodes, labels, len(cmds), meta, force=force
+        ) as w:
             for s, d in sim.blocks(cmds):
                 w.write(s, d, cmds[s : s + len(d)], ids[s : s + len(d)])
                 peak += np.linalg.norm(d, axis=2).max(axis=1).tolist()
@@ -99,7 +149,7 @@ def reproduce(
         peak = np.linalg.norm(shapes - sim.rest, axis=2).max(axis=1).tolist()
         if to_dir:
             written = []
-            for nm, shp, rid in zip(names, shapes, ids):
+            for nm, shp, rid in zip(names, shapes, ids, strict=True):
                 write_ply(output / nm, shp, force=force, comment=f"{src}, row {rid}")
                 written.append(str(output / nm))
         elif suffix == ".ply":
@@ -114,12 +164,16 @@ def reproduce(
         "rows": len(cmds),
         "nodes": sim.n_nodes,
         "clipped": clipped,
-        "outputs": written if len(written) <= 20 else [*written[:20], f"... {len(written) - 20} more"],
+        "outputs": written
+        if len(written) <= 20
+        else [*written[:20], f"... {len(written) - 20} more"],
         "max_displacement_m": {"min": round(min(peak), 7), "max": round(max(peak), 7)},
         **{k: v for k, v in sim.stats.items()},
     }
     if json_:
         emit_json(summary)
     else:
-        info(f"Wrote {len(written)} file(s): {len(cmds)} shape(s) of {dev.name}, "
-             f"{sim.n_nodes} surface points each")
+        info(
+            f"Wrote {len(written)} file(s): {len(cmds)} shape(s) of {dev.name}, "
+            f"{sim.n_nodes} surface points each"
+        )

@@ -7,32 +7,90 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json, info, parse_shard, progress
+from .common import (
+    Debug,
+    Force,
+    Jobs,
+    Json,
+    Quiet,
+    Seed,
+    command,
+    emit_json,
+    info,
+    parse_shard,
+    progress,
+)
 
 
 @command
 def simulate(
-    device: Annotated[str, typer.Argument(
-        help="Built-in device (thermal, thermal-nl, pneumatic, ionic3d, ionic2d) or a device file.")],
+    device: Annotated[
+        str,
+        typer.Argument(
+            help="Built-in device (thermal, thermal-nl, pneumatic, ionic3d, ionic2d) or a device file."
+        ),
+    ],
     output: Annotated[Path, typer.Option("--output", "-o", help="Raw dataset to write (.h5).")],
-    n: Annotated[int, typer.Option("-n", "--trials", min=1, help="Number of random trials.")] = 1000,
-    dist: Annotated[str, typer.Option(
-        "--dist", help="Command distribution: uniform, normal, sparse or binary.")] = "uniform",
-    sigma: Annotated[float, typer.Option(
-        "--sigma", min=0.0, help="normal: standard deviation as a fraction of the half-range.")] = 0.5,
-    density: Annotated[float, typer.Option(
-        "--density", min=0.0, max=1.0, help="sparse: probability that an actuator is active.")] = 0.1,
-    shard: Annotated[str | None, typer.Option(
-        "--shard", help="K/N: write only the K-th of N contiguous parts (SLURM array jobs).")] = None,
-    forward: Annotated[Path | None, typer.Option(
-        "--forward", help="Use this forward model (.npz) instead of the device's shipped one.")] = None,
-    write_abaqus: Annotated[Path | None, typer.Option(
-        "--write-abaqus", help="Also write each trial as an Abaqus .rpt report in this folder.")] = None,
-    write_comsol: Annotated[Path | None, typer.Option(
-        "--write-comsol", help="Also write each trial as a COMSOL spreadsheet .txt in this folder.")] = None,
-    fea_mesh: Annotated[int, typer.Option(
-        "--fea-mesh", min=1, max=4,
-        help="thermal-nl only: Hex1 elements per unit-cube edge (1 is ~5x faster but coarse).")] = 2,
+    n: Annotated[
+        int, typer.Option("-n", "--trials", min=1, help="Number of random trials.")
+    ] = 1000,
+    dist: Annotated[
+        str, typer.Option("--dist", help="Command distribution: uniform, normal, sparse or binary.")
+    ] = "uniform",
+    sigma: Annotated[
+        float,
+        typer.Option(
+            "--sigma", min=0.0, help="normal: standard deviation as a fraction of the half-range."
+        ),
+    ] = 0.5,
+    density: Annotated[
+        float,
+        typer.Option(
+            "--density", min=0.0, max=1.0, help="sparse: probability that an actuator is active."
+        ),
+    ] = 0.1,
+    shard: Annotated[
+        str | None,
+        typer.Option(
+            "--shard", help="K/N: write only the K-th of N contiguous parts (SLURM array jobs)."
+        ),
+    ] = None,
+    forward: Annotated[
+        Path | None,
+        typer.Option(
+            "--forward", help="Use this forward model (.npz) instead of the device's shipped one."
+        ),
+    ] = None,
+    write_abaqus: Annotated[
+        Path | None,
+        typer.Option(
+            "--write-abaqus", help="Also write each trial as an Abaqus .rpt report in this folder."
+        ),
+    ] = None,
+    write_comsol: Annotated[
+        Path | None,
+        typer.Option(
+            "--write-comsol",
+            help="Also write each trial as a COMSOL spreadsheet .txt in this folder.",
+        ),
+    ] = None,
+    fea_mesh: Annotated[
+        int,
+        typer.Option(
+            "--fea-mesh",
+            min=1,
+            max=4,
+            help="thermal-nl only: Hex1 elements per unit-cube edge (1 is ~5x faster but coarse).",
+        ),
+    ] = 2,
+    compression: Annotated[
+        str,
+        typer.Option(
+            "--compression",
+            help="HDF5 filter for displacements: none (default: float32 FEA fields shrink by "
+            "only ~7% with gzip, which costs ~10x the time) or gzip (as ingest writes).",
+        ),
+    ] = "none",
     jobs: Jobs = 1,
     seed: Seed = 0,
     force: Force = False,
@@ -55,12 +113,16 @@ def simulate(
 
     from ..atomic import check_output
     from ..errors import UsageError
-    from ..io.hdf5 import RawDatasetWriter, RawMeta
-    from ..simulation import DISTRIBUTIONS, make_simulator, sample_commands
     from ..io.fea_export import TrialExporter
+    from ..io.hdf5 import RawDatasetWriter, RawMeta, compress_trial
+    from ..simulation import DISTRIBUTIONS, make_simulator, sample_commands
 
+    if compression not in ("gzip", "none"):
+        raise UsageError(f"--compression {compression!r}: expected gzip or none")
     if dist not in DISTRIBUTIONS:
-        raise UsageError(f"--dist {dist!r}: unknown distribution", hint=f"one of {', '.join(DISTRIBUTIONS)}")
+        raise UsageError(
+            f"--dist {dist!r}: unknown distribution", hint=f"one of {', '.join(DISTRIBUTIONS)}"
+        )
     check_output(output, force)
     sim = make_simulator(device, forward, jobs=jobs, fea_mesh=fea_mesh)
     dev = sim.device
@@ -84,8 +146,11 @@ def simulate(
         extra={
             "generator": "smnet simulate",
             "seed": seed,
-            "distribution": {"name": dist, **({"sigma": sigma} if dist == "normal" else {}),
-                             **({"density": density} if dist == "sparse" else {})},
+            "distribution": {
+                "name": dist,
+                **({"sigma": sigma} if dist == "normal" else {}),
+                **({"density": density} if dist == "sparse" else {}),
+            },
             "n_trials_total": n,
             "trial_range": [start, stop],
             "source": sim.source,
@@ -94,10 +159,19 @@ def simulate(
     )
     labels = np.arange(1, sim.n_nodes + 1)
     instance = [dev.name] * sim.n_nodes
-    with RawDatasetWriter(output, sim.rest, instance, labels, len(ids), meta, force=force) as w, \
-            progress(f"Simulating {dev.name}", len(ids)) as advance:
+    comp = None if compression == "none" else compression
+    with (
+        RawDatasetWriter(
+            output, sim.rest, instance, labels, len(ids), meta, force=force, compression=comp
+        ) as w,
+        progress(f"Simulating {dev.name}", len(ids)) as advance,
+    ):
         for s, d in sim.blocks(commands):
-            w.write(s, d, commands[s : s + len(d)], ids[s : s + len(d)])
+            if comp == "gzip":  # zlib level 1 (RLE) per trial: ~2x faster than h5py's gzip 4
+                for j, dj in enumerate(d):
+                    w.write_chunk(s + j, compress_trial(dj), commands[s + j], ids[s + j])
+            else:
+                w.write(s, d, commands[s : s + len(d)], ids[s : s + len(d)])
             exports.write(s, sim.rest, d, labels, dev)
             advance(len(d))
         exports.finish(dev, commands)
@@ -119,5 +193,7 @@ def simulate(
     if json_:
         emit_json(summary)
     else:
-        info(f"Wrote {output}: {len(ids)} trials x {sim.n_nodes} nodes of {dev.name} "
-             f"({dist}, seed {seed}) in {secs:.1f} s")
+        info(
+            f"Wrote {output}: {len(ids)} trials x {sim.n_nodes} nodes of {dev.name} "
+            f"({dist}, seed {seed}) in {secs:.1f} s"
+        )

@@ -19,7 +19,9 @@ def parse_config(items: list[str] | None) -> dict[str, Any]:
     for item in items or []:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise UsageError(f"--config {item!r}: expected key=value", hint="e.g. --config width=64")
+            raise UsageError(
+                f"--config {item!r}: expected key=value", hint="e.g. --config width=64"
+            )
         try:
             out[key.strip()] = json.loads(value)
         except json.JSONDecodeError:
@@ -34,15 +36,19 @@ def check_model(name: str, config: dict[str, Any]) -> None:
     if name not in MODELS:
         close = difflib.get_close_matches(name, list(MODELS), n=1)
         hint = f"did you mean {close[0]!r}? " if close else ""
-        raise UsageError(f"unknown model {name!r}",
-                         hint=f"{hint}models: {', '.join(sorted(MODELS)) or 'none registered'}")
+        raise UsageError(
+            f"unknown model {name!r}",
+            hint=f"{hint}models: {', '.join(sorted(MODELS)) or 'none registered'}",
+        )
     known = DEFAULTS.get(name, {})
     for key in config:
         if key not in known:
             close = difflib.get_close_matches(key, list(known), n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
-            raise UsageError(f"model {name!r} has no option {key!r}",
-                             hint=f"{hint}options: {', '.join(sorted(known))}")
+            raise UsageError(
+                f"model {name!r} has no option {key!r}",
+                hint=f"{hint}options: {', '.join(sorted(known))}",
+            )
 
 
 @command
@@ -59,21 +65,29 @@ def train(
     ] = None,
     batch_size: Annotated[
         int | None,
-        typer.Option("--batch-size", "-b", min=1,
-                     help="Samples per step and process (default: the model's; paper 8)."),
+        typer.Option(
+            "--batch-size",
+            "-b",
+            min=1,
+            help="Samples per step and process (default: the model's; paper 8).",
+        ),
     ] = None,
     lr: Annotated[
         float | None, typer.Option("--lr", help="Learning rate (default: the optimiser's).")
     ] = None,
     optimizer: Annotated[
         str | None,
-        typer.Option("--optimizer", help="sgd (the paper's: momentum 0.9) or adamw "
-                     "(default: the model's)."),
+        typer.Option(
+            "--optimizer", help="sgd (the paper's: momentum 0.9) or adamw (default: the model's)."
+        ),
     ] = None,
     scheduler: Annotated[
         str | None,
-        typer.Option("--scheduler", help="none (constant rate) or cosine (decay to 0 over the run) "
-                     "(default: none for sgd, cosine for adamw)."),
+        typer.Option(
+            "--scheduler",
+            help="none (constant rate) or cosine (decay to 0 over the run) "
+            "(default: none for sgd, cosine for adamw).",
+        ),
     ] = None,
     weight_decay: Annotated[
         float | None,
@@ -81,12 +95,18 @@ def train(
     ] = None,
     config: Annotated[
         list[str] | None,
-        typer.Option("--config", "-c", help="Model option key=value (repeatable; values in JSON, "
-                     "e.g. width=64 or widths=[32,64])."),
+        typer.Option(
+            "--config",
+            "-c",
+            help="Model option key=value (repeatable; values in JSON, "
+            "e.g. width=64 or widths=[32,64]).",
+        ),
     ] = None,
     repeats: Annotated[
-        int, typer.Option("--repeats", min=1, help="Train K times with seeds seed..seed+K-1; "
-                          "report mean and std.")
+        int,
+        typer.Option(
+            "--repeats", min=1, help="Train K times with seeds seed..seed+K-1; report mean and std."
+        ),
     ] = 1,
     limit_train: Annotated[
         int | None,
@@ -96,31 +116,43 @@ def train(
         str, typer.Option("--device", help="auto, cpu or cuda (under torchrun: cuda:LOCAL_RANK).")
     ] = "auto",
     threads: Annotated[
-        int, typer.Option("--threads", min=0, help="CPU threads per process (0: torch's default; "
-                          "1 is often fastest on a 2-core machine).")
+        int,
+        typer.Option(
+            "--threads",
+            min=0,
+            help="CPU threads per process (0: torch's default; "
+            "1 is often fastest on a 2-core machine).",
+        ),
     ] = 0,
     workers: Annotated[
-        int, typer.Option("--workers", min=0, help="DataLoader worker processes (0: load in the "
-                          "main process).")
+        int,
+        typer.Option(
+            "--workers", min=0, help="DataLoader worker processes (0: load in the main process)."
+        ),
     ] = 0,
     jobs: Annotated[
         int, typer.Option("--jobs", "-j", min=1, help="Processes that compute the structure cache.")
     ] = 1,
     cache_dir: Annotated[
         Path | None,
-        typer.Option("--cache-dir", help="Structure cache folder (default: next to the training "
-                     "set, or ~/.cache/smnet).")
+        typer.Option(
+            "--cache-dir",
+            help="Structure cache folder (default: next to the training set, or ~/.cache/smnet).",
+        ),
     ] = None,
     project: Annotated[
-        Path, typer.Option("--project", help="Folder of run folders (runs/<model>/<name>).")
+        Path, typer.Option("--project", help="Folder of run folders (`runs/<model>/<name>`).")
     ] = Path("runs"),
     name: Annotated[
         str, typer.Option("--name", help="Run name; exp2, exp3, ... when it exists.")
     ] = "exp",
     resume: Annotated[
         Path | None,
-        typer.Option("--resume", help="Continue a run folder from its last.pt (identical "
-                     "continuation; --epochs may extend it)."),
+        typer.Option(
+            "--resume",
+            help="Continue a run folder from its last.pt (identical "
+            "continuation; --epochs may extend it).",
+        ),
     ] = None,
     seed: Seed = 0,
     json_: Json = False,
@@ -134,7 +166,7 @@ def train(
     16); `--optimizer` picks either for any model. The per-sample neighbourhood structure is
     computed once and cached next to the training set, so later epochs and runs skip it.
 
-    The run folder runs/<model>/<name> holds config.json, metrics.csv (per epoch: train/test
+    The run folder `runs/<model>/<name>` holds config.json, metrics.csv (per epoch: train/test
     loss, MAE, R2, time), best.pt (best test R2), last.pt (every epoch), learning_curve.png and
     summary.json. Its path is printed on stdout. Under `torchrun --nproc-per-node N -m smnet_cli
     train ...` the same command trains with DistributedDataParallel (--batch-size per process).
@@ -151,8 +183,13 @@ def train(
     from ..training.loop import train as train_run
 
     if resume is not None:
-        summary = resume_run(resume, epochs=epochs, device=device if device != "auto" else None,
-                             threads=threads or None, workers=workers or None)
+        summary = resume_run(
+            resume,
+            epochs=epochs,
+            device=device if device != "auto" else None,
+            threads=threads or None,
+            workers=workers or None,
+        )
     else:
         if trainset is None:
             raise UsageError("missing TRAIN.h5", hint="smnet train TRAIN.h5 --model NAME")
@@ -161,11 +198,25 @@ def train(
         cfg = parse_config(config)
         check_model(model, cfg)
         opts = TrainOptions(
-            data=str(trainset), model=model, config=cfg, epochs=epochs, batch_size=batch_size,
-            lr=lr, optimizer=optimizer, scheduler=scheduler, weight_decay=weight_decay,
-            seed=seed, repeats=repeats, device=device, threads=threads, limit_train=limit_train,
-            workers=workers, jobs=jobs, cache_dir=None if cache_dir is None else str(cache_dir),
-            project=str(project), name=name,
+            data=str(trainset),
+            model=model,
+            config=cfg,
+            epochs=epochs,
+            batch_size=batch_size,
+            lr=lr,
+            optimizer=optimizer,
+            scheduler=scheduler,
+            weight_decay=weight_decay,
+            seed=seed,
+            repeats=repeats,
+            device=device,
+            threads=threads,
+            limit_train=limit_train,
+            workers=workers,
+            jobs=jobs,
+            cache_dir=None if cache_dir is None else str(cache_dir),
+            project=str(project),
+            name=name,
         )
         summary = train_run(opts)
     _report(summary)
@@ -185,6 +236,8 @@ def _report(summary: dict[str, Any]) -> None:
         m, s = f[k]["mean"], f[k]["std"]
         return f"{m:.4g}" if s is None else f"{m:.4g} ± {s:.2g}"
 
-    info(f"{summary['model']}: test MSE {fmt('mse')}  MAE {fmt('mae')}  R2 {fmt('r2')} "
-         f"({len(reps)} run{'s' if len(reps) > 1 else ''}, {reps[0]['epochs']} epochs) -> "
-         f"{summary['run']}")
+    info(
+        f"{summary['model']}: test MSE {fmt('mse')}  MAE {fmt('mae')}  R2 {fmt('r2')} "
+        f"({len(reps)} run{'s' if len(reps) > 1 else ''}, {reps[0]['epochs']} epochs) -> "
+        f"{summary['run']}"
+    )

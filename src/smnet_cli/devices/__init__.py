@@ -69,7 +69,9 @@ def _manifest(folder: Path) -> dict:
         raise InputError(f"corrupt manifest ({exc.msg})", path, exc.lineno) from None
 
 
-def load_forward(device_or_name: str | os.PathLike | Device, folder: Path | None = None) -> ForwardModel:
+def load_forward(
+    device_or_name: str | os.PathLike | Device, folder: Path | None = None
+) -> ForwardModel:
     """The forward model of a device: its shipped basis (sha256-checked) or its own .npz file.
 
     Also accepts the path of a ForwardModel .npz directly.
@@ -82,8 +84,10 @@ def load_forward(device_or_name: str | os.PathLike | Device, folder: Path | None
     if device.forward is None:
         hint = "give a forward model with --forward FILE.npz (smnet fit-forward makes one)"
         if device.extra.get("variant_of"):
-            hint = (f"{device.name} is simulated per sample (smnet simulate {device.name}); "
-                    f"the linear basis of {device.extra['variant_of']} is its first-order model")
+            hint = (
+                f"{device.name} is simulated per sample (smnet simulate {device.name}); "
+                f"the linear basis of {device.extra['variant_of']} is its first-order model"
+            )
         raise InputError(f"device {device.name!r} has no shipped forward model", hint=hint)
     if device.forward.endswith(".npz"):
         model = ForwardModel.load(device.forward)
@@ -93,15 +97,21 @@ def load_forward(device_or_name: str | os.PathLike | Device, folder: Path | None
         entry = _manifest(folder).get(device.forward)
         rebuild = f"rebuild it with: smnet devices build {device.forward}"
         if not path.exists() or entry is None:
-            raise InputError(f"no shipped forward model {device.forward!r} in {folder}",
-                             hint=rebuild + " (needs the sim extra)")
+            raise InputError(
+                f"no shipped forward model {device.forward!r} in {folder}",
+                hint=rebuild + " (needs the sim extra)",
+            )
         if sha256_file(path) != entry.get("sha256"):
-            raise InputError("sha256 does not match assets/bases/manifest.json (corrupted file)",
-                             path, hint=rebuild)
+            raise InputError(
+                "sha256 does not match assets/bases/manifest.json (corrupted file)",
+                path,
+                hint=rebuild,
+            )
         model = ForwardModel.load(path)
     if model.n_actuators != device.n_actuators:
         raise InputError(
             f"forward model has {model.n_actuators} actuators, device {device.name!r} has "
-            f"{device.n_actuators}", device.forward,
+            f"{device.n_actuators}",
+            device.forward,
         )
     return model

@@ -85,11 +85,23 @@ def _opt_int(p: Path, field: str, v: Any) -> int | None:
 
 
 def _validate(p: Path, d: dict[str, Any]) -> Device:
-    known = {"name", "kind", "size", "length_unit", "description", "command_range",
-             "fixed_points", "forward", "extra", "actuators"}
+    known = {
+        "name",
+        "kind",
+        "size",
+        "length_unit",
+        "description",
+        "command_range",
+        "fixed_points",
+        "forward",
+        "extra",
+        "actuators",
+    }
     unknown = sorted(set(d) - known)
     if unknown:
-        raise InputError(f"unknown field {unknown[0]!r}", p, hint=f"fields: {', '.join(sorted(known))}")
+        raise InputError(
+            f"unknown field {unknown[0]!r}", p, hint=f"fields: {', '.join(sorted(known))}"
+        )
     name = d.get("name")
     if not isinstance(name, str) or not name.strip():
         raise InputError("name: a non-empty string is required", p, hint=_HINT)
@@ -100,12 +112,18 @@ def _validate(p: Path, d: dict[str, Any]) -> Device:
     if not isinstance(size, int | float) or isinstance(size, bool) or not size > 0:
         raise InputError(f"size: expected a positive number (metres), found {size!r}", p)
     if d.get("length_unit", "m") != "m":
-        raise InputError("length_unit: device files are in metres ('m')", p,
-                         hint="convert centres, size and fixed points to metres")
+        raise InputError(
+            "length_unit: device files are in metres ('m')",
+            p,
+            hint="convert centres, size and fixed points to metres",
+        )
     rng = d.get("command_range", [-1.0, 1.0])
-    if (not isinstance(rng, list) or len(rng) != 2
-            or not all(isinstance(x, int | float) and math.isfinite(x) for x in rng)
-            or not rng[0] < rng[1]):
+    if (
+        not isinstance(rng, list)
+        or len(rng) != 2
+        or not all(isinstance(x, int | float) and math.isfinite(x) for x in rng)
+        or not rng[0] < rng[1]
+    ):
         raise InputError(f"command_range: expected [low, high] with low < high, found {rng!r}", p)
     fixed = d.get("fixed_points", [])
     if not isinstance(fixed, list):
@@ -113,8 +131,11 @@ def _validate(p: Path, d: dict[str, Any]) -> Device:
     fixed_arr = np.array([_vec3(p, f"fixed_points[{i}]", v) for i, v in enumerate(fixed)])
     acts_in = d.get("actuators")
     if not isinstance(acts_in, list) or not acts_in:
-        raise InputError("actuators: a non-empty list of actuator tables is required", p,
-                         hint="TOML: one [[actuators]] table per actuator")
+        raise InputError(
+            "actuators: a non-empty list of actuator tables is required",
+            p,
+            hint="TOML: one [[actuators]] table per actuator",
+        )
     acts, names = [], set()
     for i, a in enumerate(acts_in):
         where = f"actuators[{i}]"
@@ -122,11 +143,14 @@ def _validate(p: Path, d: dict[str, Any]) -> Device:
             raise InputError(f"{where}: expected a table/object", p, hint=_HINT)
         index = _opt_int(p, f"{where}.index", a.get("index", i))
         if index != i:
-            raise InputError(f"{where}.index: expected {i} (actuators listed in index order), "
-                             f"found {index}", p)
+            raise InputError(
+                f"{where}.index: expected {i} (actuators listed in index order), found {index}", p
+            )
         aname = a.get("name", f"a{i}")
         if not isinstance(aname, str) or not aname or aname in names:
-            raise InputError(f"{where}.name: expected a unique non-empty string, found {aname!r}", p)
+            raise InputError(
+                f"{where}.name: expected a unique non-empty string, found {aname!r}", p
+            )
         names.add(aname)
         if "centre" not in a:
             raise InputError(f"{where}.centre: required ([x, y, z] in metres)", p, hint=_HINT)
@@ -140,31 +164,44 @@ def _validate(p: Path, d: dict[str, Any]) -> Device:
         if np.linalg.norm(normal) == 0:
             raise InputError(f"{where}.normal: zero vector (give the outward normal)", p)
         ijk = a.get("ijk")
-        if ijk is not None and (not isinstance(ijk, list) or len(ijk) != 3
-                                or not all(isinstance(x, int) for x in ijk)):
+        if ijk is not None and (
+            not isinstance(ijk, list) or len(ijk) != 3 or not all(isinstance(x, int) for x in ijk)
+        ):
             raise InputError(f"{where}.ijk: expected 3 integers, found {ijk!r}", p)
         face = a.get("face")
         if face is not None and not isinstance(face, str):
             raise InputError(f"{where}.face: expected a string such as '+x', found {face!r}", p)
-        acts.append(Actuator(
-            index=i, name=aname, centre=centre,
-            normal=tuple(float(x) for x in normal / np.linalg.norm(normal)),
-            face=face, row=_opt_int(p, f"{where}.row", a.get("row")),
-            col=_opt_int(p, f"{where}.col", a.get("col")),
-            ijk=None if ijk is None else tuple(ijk),
-        ))
+        acts.append(
+            Actuator(
+                index=i,
+                name=aname,
+                centre=centre,
+                normal=tuple(float(x) for x in normal / np.linalg.norm(normal)),
+                face=face,
+                row=_opt_int(p, f"{where}.row", a.get("row")),
+                col=_opt_int(p, f"{where}.col", a.get("col")),
+                ijk=None if ijk is None else tuple(ijk),
+            )
+        )
     forward = d.get("forward")
     if forward is not None:
         if not isinstance(forward, str):
-            raise InputError(f"forward: expected a file name or built-in basis, found {forward!r}", p)
+            raise InputError(
+                f"forward: expected a file name or built-in basis, found {forward!r}", p
+            )
         if forward.endswith(".npz"):
             forward = str((p.parent / forward).resolve())
     extra = d.get("extra", {})
     if not isinstance(extra, dict):
         raise InputError("extra: expected a table/object", p)
     return Device(
-        name=name.strip(), actuators=acts, command_range=(float(rng[0]), float(rng[1])),
-        kind=kind, size=float(size), description=str(d.get("description", "")),
-        fixed_points=fixed_arr.reshape(-1, 3), forward=forward,
+        name=name.strip(),
+        actuators=acts,
+        command_range=(float(rng[0]), float(rng[1])),
+        kind=kind,
+        size=float(size),
+        description=str(d.get("description", "")),
+        fixed_points=fixed_arr.reshape(-1, 3),
+        forward=forward,
         extra=dict(extra, source_file=str(p)),
     )

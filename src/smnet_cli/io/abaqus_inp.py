@@ -45,7 +45,9 @@ def _floats(line: str, path, no: int, what: str) -> list[float]:
     try:
         return [float(x) for x in line.replace(",", " ").split()]
     except ValueError:
-        raise ReadError(f"expected numbers for {what}, found {line.strip()[:50]!r}", path, no) from None
+        raise ReadError(
+            f"expected numbers for {what}, found {line.strip()[:50]!r}", path, no
+        ) from None
 
 
 def _lines(path: Path, text: str, depth: int = 0):
@@ -117,9 +119,7 @@ def read_buffer(
         if target is not None:
             vals = _floats(line, fp, no, "a node (label, x, y[, z])")
             if len(vals) not in (3, 4) or vals[0] != int(vals[0]):
-                raise ReadError(
-                    f"expected label, x, y[, z], found {line[:50]!r}", fp, no
-                )
+                raise ReadError(f"expected label, x, y[, z], found {line[:50]!r}", fp, no)
             target[int(vals[0])] = (vals[1:] + [0.0])[:3]
         elif transform_next and len(inst_lines) < 2:  # only right after *Instance
             vals = _floats(line, fp, no, "an *Instance transform")
@@ -155,10 +155,10 @@ def read_buffer(
         names.append(name)
         blocks.append((lab, np.array([nodes[i] for i in lab], dtype=np.float64).reshape(-1, 3)))
     if not blocks or sum(b[0].size for b in blocks) == 0:
-        raise ReadError("expected *Node definitions, found none", path, hint="is this an .inp file?")
-    keys = np.concatenate(
-        [(np.int64(i) << LABEL_BITS) | lab for i, (lab, _) in enumerate(blocks)]
-    )
+        raise ReadError(
+            "expected *Node definitions, found none", path, hint="is this an .inp file?"
+        )
+    keys = np.concatenate([(np.int64(i) << LABEL_BITS) | lab for i, (lab, _) in enumerate(blocks)])
     xyz = np.concatenate([x for _, x in blocks]) * scale
     return NodalData(
         path=os.fspath(path),

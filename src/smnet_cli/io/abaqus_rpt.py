@@ -88,6 +88,14 @@ def _is_number(tok: str) -> bool:
     return True
 
 
+def _loadtxt(block: str) -> np.ndarray | None:
+    """numpy's C parser on a numeric block (it checks every row's column count), or None."""
+    try:
+        return np.loadtxt(io.StringIO(block), comments=None, ndmin=2)
+    except ValueError:
+        return None
+
+
 def _looks_like_row(line: str) -> bool:
     toks = line.split()
     return len(toks) >= 2 and _INT.fullmatch(toks[0]) is not None and _is_number(toks[1])
@@ -115,10 +123,21 @@ class _Parser:
     # -- the structure between tables ----------------------------------------------------------
     def gap(self, lines: list[tuple[int, str]], table_follows: bool):
         """Handle the lines between two tables; return (header group, title group) if one follows."""
+        header: list[tuple[int, str]] = []
+        title: list[tuple[int, str]] = []
+        if table_follows:
+            j = len(lines)  # the header: the lines right above the dash line, none with a ':'
+            while j > 0 and lines[j - 1][1].strip() and ":" not in lines[j - 1][1]:
+                j -= 1
+            header, lines = lines[j:], lines[:j]
+            if lines and lines[-1][1].strip():  # a title line right above the header
+                title, lines = [lines[-1]], lines[:-1]
         groups = _groups(lines)
-        header = groups.pop() if table_follows and groups else []
-        title = groups.pop() if table_follows and groups else []
+        if table_follows and not title and groups:
+            title = groups.pop()  # the title and its indented continuation lines
         for g in groups:
+            if self.blocks[-1].tables and sum(bool(_KEYVAL.match(ln)) for _, ln in g) >= 2:
+                self.blocks.append(Block(line=g[0][0]))  # ODB/Step/Frame lines: a block without *s
             for no, ln in g:
                 s = ln.strip()
                 if len(s) >= 10 and set(s) == {"*"}:
@@ -185,22 +204,41 @@ class _Parser:
     def table_rows(self, start: int, line: int, counts: list[int]) -> tuple[np.ndarray, int, int]:
         """Rows from offset `start`: ((rows, ncols) values, offset after the table, lines used)."""
         text, ncols = self.text, sum(counts)
-        # the table ends at a blank line; str.find is far cheaper than a regex over the rows
-        end = text.find("\r\n\r\n" if text[start - 2 : start] == "\r\n" else "\n\n", start)
-        end = len(text) if end < 0 else end + (1 if text[end] == "\r" else 0)
+        end = self._table_end(start)
         block = text[start:end]
         if len(counts) == 1:
-            if "NoValue" in block:
-                block = block.replace("NoValue", "nan")
-            try:  # bulk: numpy's C parser, which also checks every row's column count
-                vals = np.loadtxt(io.StringIO(block), comments=None, ndmin=2)
-            except ValueError:
-                vals = None
+            vals = _loadtxt(block)
+            if vals is None and "NoValue" in block:
+                vals = _loadtxt(block.replace("NoValue", "nan"))
             if vals is not None and vals.shape[1] == ncols:
                 lab = vals[:, 0]
-                if np.all(np.isfinite(lab)) and np.array_equal(lab, lab.astype(np.int64)) and lab.min() >= 0:
+                if (
+                    np.isfinite(lab).all()
+                    and np.array_equal(lab, lab.astype(np.int64))
+                    and lab.min() >= 0
+                ):
                     return vals, end, vals.shape[0]  # no blank line inside: one row per line
         return self._rows_slow(start, line, counts)
+
+    def _table_end(self, start: int) -> int:
+        """Offset of the newline ending the table's last row (the table ends at a blank line).
+
+        Rows of one width (Abaqus pads every column to 16 characters) are counted from every
+        width-th character, without reading the rows; otherwise the blank line is searched for.
+        """
+        text = self.text
+        first = text.find("\n", start)
+        if first < 0:
+            return len(text)
+        width = first + 1 - start
+        ends = text[start + width - 1 :: width]  # each row's last character, if all are `width`
+        n = len(ends) - len(ends.lstrip("\n"))  # rows of that width in a row
+        after = start + n * width  # where the next line starts
+        if n and (after >= len(text) or text[after] in "\r\n"):
+            return after - 1
+        crlf = text[start - 2 : start] == "\r\n"
+        end = text.find("\r\n\r\n" if crlf else "\n\n", start)
+        return len(text) if end < 0 else end + (1 if crlf else 0)
 
     def _rows_slow(self, start: int, line: int, counts: list[int]) -> tuple[np.ndarray, int, int]:
         text = self.text
@@ -231,9 +269,13 @@ class _Parser:
                 cur = []
             pos, line = stop + 1, line + 1
         if k != 0:
-            self.fail(line, f"expected the rest of a wrapped row ({counts[k]} values), found the end")
+            self.fail(
+                line,
+                f"expected the rest of a wrapped row ({counts[k]} values), found "
+                "the end of the table",
+            )
         vals = np.array(rows, dtype=np.float64).reshape(len(rows), sum(counts))
-        return vals, min(pos, len(text)), len(rows) * len(counts)
+        return vals, min(pos - 1, len(text)), len(rows) * len(counts)  # at the row's newline
 
     def parse(self) -> list[Block]:
         text, pos, line = self.text, 0, 1
@@ -478,7 +520,9 @@ def read_buffer(
         k0 = (remap[k0 >> LABEL_BITS] << LABEL_BITS) | (k0 & ((1 << LABEL_BITS) - 1))
         order = np.argsort(k0)
         if not np.array_equal(k0[order], keys):
-            raise ReadError("frame 0 reports other nodes than the chosen frame", path, first[0].line)
+            raise ReadError(
+                "frame 0 reports other nodes than the chosen frame", path, first[0].line
+            )
         rest = c0[order] * scale
     where = f"step {s!r}, frame {f!r}" if (s or f) else "the only frame"
     return NodalData(
@@ -529,10 +573,22 @@ def format_block(
 
     `exact=False` prints `%.6G`-style numbers, fast enough to write benchmark batches.
     """
-    out = ["*" * 80, "Field Output Report, written Tue Mar 11 14:02:37 2025", "", "Source 1",
-           "---------", "", "   ODB: C:/Users/lab/trials/Job-1.odb", f"   Step: {step}",
-           f"   Frame: {frame}", "", "Loc 1 : Nodal values from source 1", "",
-           'Output sorted by column "Node Label".', ""]
+    out = [
+        "*" * 80,
+        "Field Output Report, written Tue Mar 11 14:02:37 2025",
+        "",
+        "Source 1",
+        "---------",
+        "",
+        "   ODB: C:/Users/lab/trials/Job-1.odb",
+        f"   Step: {step}",
+        f"   Frame: {frame}",
+        "",
+        "Loc 1 : Nodal values from source 1",
+        "",
+        'Output sorted by column "Node Label".',
+        "",
+    ]
     for inst, labels, u, c in sections:
         names, cols = [], []
         if u is not None:
@@ -543,9 +599,13 @@ def format_block(
             cols.append(c)
         vals = np.hstack(cols)  # (n, k)
         if region:
-            out += [f"Field Output reported at nodes for region: {inst}.Region_1",
-                    "Computation algorithm: EXTRAPOLATE_COMPUTE_AVERAGE",
-                    "Averaged at nodes", "Averaging regions: ODB_REGIONS", ""]
+            out += [
+                f"Field Output reported at nodes for region: {inst}.Region_1",
+                "Computation algorithm: EXTRAPOLATE_COMPUTE_AVERAGE",
+                "Averaged at nodes",
+                "Averaging regions: ODB_REGIONS",
+                "",
+            ]
         else:
             out += [f"Field Output reported at nodes for part: {inst}", ""]
         if two_line:
@@ -566,13 +626,22 @@ def format_block(
         out += ["", ""]
         if footer and len(labels):
             lo, hi = vals.min(axis=0), vals.max(axis=0)
-            out += ["  Minimum".ljust(16) + "".join(f"{abaqus_number(v):>16}" for v in lo),
-                    "         At Node" + "".join(f"{int(labels[np.argmin(vals[:, j])]):16d}"
-                                                 for j in range(vals.shape[1])), "",
-                    "  Maximum".ljust(16) + "".join(f"{abaqus_number(v):>16}" for v in hi),
-                    "         At Node" + "".join(f"{int(labels[np.argmax(vals[:, j])]):16d}"
-                                                 for j in range(vals.shape[1])), "",
-                    f"{'Total':>16}" + "".join(f"{abaqus_number(v):>16}" for v in vals.sum(axis=0)),
-                    "", ""]
+            out += [
+                "  Minimum".ljust(16) + "".join(f"{abaqus_number(v):>16}" for v in lo),
+                "         At Node"
+                + "".join(
+                    f"{int(labels[np.argmin(vals[:, j])]):16d}" for j in range(vals.shape[1])
+                ),
+                "",
+                "  Maximum".ljust(16) + "".join(f"{abaqus_number(v):>16}" for v in hi),
+                "         At Node"
+                + "".join(
+                    f"{int(labels[np.argmax(vals[:, j])]):16d}" for j in range(vals.shape[1])
+                ),
+                "",
+                f"{'Total':>16}" + "".join(f"{abaqus_number(v):>16}" for v in vals.sum(axis=0)),
+                "",
+                "",
+            ]
     text = "\n".join(out) + "\n"
     return text if newline == "\n" else text.replace("\n", newline)

@@ -57,7 +57,9 @@ def read_commands(
     rows = [(i + 1, [c.strip() for c in r]) for i, r in enumerate(reader)]
     rows = [(ln, r) for ln, r in rows if r and any(r) and not r[0].startswith("#")]
     if not rows:
-        raise InputError("no command rows", label, hint="one row per command vector, one column per actuator")
+        raise InputError(
+            "no command rows", label, hint="one row per command vector, one column per actuator"
+        )
     n_act = len(names)
     take: list[int] | None = None  # column indices of the actuators, in device order
     id_col: int | None = None
@@ -77,7 +79,9 @@ def read_commands(
         else:
             raise InputError(
                 f"header has {len(first)} columns, the device has {n_act} actuators",
-                label, first_line, hint="one column per actuator (optionally an id column first)",
+                label,
+                first_line,
+                hint="one column per actuator (optionally an id column first)",
             )
         rows = rows[1:]
     ids, out = [], []
@@ -90,28 +94,42 @@ def read_commands(
             elif len(r) == n_act:
                 take = list(range(n_act))
             else:
-                raise InputError(f"expected {n_act} commands per row, found {len(r)} columns",
-                                 label, ln, hint="one column per actuator, in the device's order")
+                raise InputError(
+                    f"expected {n_act} commands per row, found {len(r)} columns",
+                    label,
+                    ln,
+                    hint="one column per actuator, in the device's order",
+                )
         if width is None:
             width = n_act + (id_col is not None)
         if len(r) != width:
             what = f"{n_act} commands" + (" and an id column" if id_col is not None else "")
-            raise InputError(f"expected {width} columns ({what}), found {len(r)}", label, ln,
-                             hint="one column per actuator, in the device's order")
+            raise InputError(
+                f"expected {width} columns ({what}), found {len(r)}",
+                label,
+                ln,
+                hint="one column per actuator, in the device's order",
+            )
         vals = []
         for j in take:
             v = _num(r[j])
             if v is None:
                 raise InputError(f"column {j + 1}: not a number: {r[j]!r}", label, ln)
             if not math.isfinite(v):
-                raise InputError(f"column {j + 1}: {r[j]} is not a finite command", label, ln,
-                                 hint="every actuator needs a finite command")
+                raise InputError(
+                    f"column {j + 1}: {r[j]} is not a finite command",
+                    label,
+                    ln,
+                    hint="every actuator needs a finite command",
+                )
             if not lo <= v <= hi:
                 if not clip:
                     name = names[len(vals)]
                     raise InputError(
                         f"column {j + 1} ({name}): {v:g} is outside the command range [{lo:g}, {hi:g}]",
-                        label, ln, hint="pass --clip to clip commands into the range",
+                        label,
+                        ln,
+                        hint="pass --clip to clip commands into the range",
                     )
                 clipped += 1
                 v = min(max(v, lo), hi)

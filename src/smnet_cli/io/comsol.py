@@ -73,7 +73,9 @@ def parse_names(text: str, path, line: int) -> list[Column]:
             i = j + 1
         if i < len(toks) and toks[i] == "@":
             if i + 1 >= len(toks):
-                raise ReadError(f"expected a solution tag after '@' in {text.strip()!r}", path, line)
+                raise ReadError(
+                    f"expected a solution tag after '@' in {text.strip()!r}", path, line
+                )
             parts = [toks[i + 1]]
             i += 2
             while parts[-1].endswith(",") and i < len(toks):  # `@ p=1, q=2`
@@ -87,7 +89,7 @@ def parse_names(text: str, path, line: int) -> list[Column]:
 def _header(lines: list[str], path, sep: str | None):
     """(meta dict, column line text, column line number) from the `%` lines."""
     meta: dict[str, str] = {}
-    for no, ln in enumerate(lines[:-1], 1):
+    for ln in lines[:-1]:
         body = ln[1:].strip()
         if sep is None:
             if ":" in body:
@@ -164,7 +166,9 @@ def _assemble(path, meta, cols, vals, coord_n, data_line, solution, strict, leng
     if not disp_cols:
         found = ", ".join(c.name for c in cols[coord_n:]) or "none"
         raise ReadError(
-            f"expected displacement columns u, v[, w], found {found}", path, data_line - 1,
+            f"expected displacement columns u, v[, w], found {found}",
+            path,
+            data_line - 1,
             hint="export the expressions u, v, w",
         )
     tags = list(dict.fromkeys(c.tag for _, _, c in disp_cols))
@@ -180,12 +184,14 @@ def _assemble(path, meta, cols, vals, coord_n, data_line, solution, strict, leng
         elif is_length_unit(c.unit):
             f = length_factor(c.unit)
         else:
-            raise ReadError(f"column {c.name}: {c.unit!r} is not a length unit", path, data_line - 1)
+            raise ReadError(
+                f"column {c.name}: {c.unit!r} is not a length unit", path, data_line - 1
+            )
         u[:, comp] = vals[:, j] * f
     bad = np.flatnonzero(~np.isfinite(u).all(axis=1) | ~np.isfinite(rest).all(axis=1))
     if bad.size:
         raise ReadError(
-            f"NaN or infinite value at point {bad[0] + 1} (row {first_row(bad[0])})",
+            f"NaN or infinite value at point {bad[0] + 1}",
             path,
             first_row(bad[0]),
             hint="COMSOL writes NaN where an expression is undefined: export on the domain only",
@@ -223,20 +229,26 @@ def _pick_solution(tags: list, solution: str | None, path, line: int):
             pass
     avail = ", ".join(str(t) for t in tags)
     raise ReadError(
-        f"no solution {solution!r}; the file has {avail}", path, line,
+        f"no solution {solution!r}; the file has {avail}",
+        path,
+        line,
         hint="--solution takes a tag (t=1), its value (1), or first/last",
     )
 
 
 def _dedupe(rest, u, path, strict, warnings):
-    _, first, inv, counts = np.unique(rest, axis=0, return_index=True, return_inverse=True,
-                                      return_counts=True)
+    _, first, inv, counts = np.unique(
+        rest, axis=0, return_index=True, return_inverse=True, return_counts=True
+    )
     if counts.max() == 1:
         return rest, u
     if strict:
         i = int(np.flatnonzero(counts > 1)[0])
-        raise ReadError(f"point {first[i] + 1} appears {counts[i]} times (same coordinates)", path,
-                        hint="drop --strict to merge duplicated points")
+        raise ReadError(
+            f"point {first[i] + 1} appears {counts[i]} times (same coordinates)",
+            path,
+            hint="drop --strict to merge duplicated points",
+        )
     order = np.argsort(first)  # keep file order of first occurrences
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
@@ -276,8 +288,18 @@ def _finish(path, meta, cols, vals, col_line, solution, strict, length_unit):
             col_line + vals.shape[0],
         )
     coord_n = _coord_count(cols, meta, path, col_line)
-    return _assemble(path, meta, cols, vals, coord_n, col_line + 1, solution, strict, length_unit,
-                     lambda i: col_line + 1 + int(i))
+    return _assemble(
+        path,
+        meta,
+        cols,
+        vals,
+        coord_n,
+        col_line + 1,
+        solution,
+        strict,
+        length_unit,
+        lambda i: col_line + 1 + int(i),
+    )
 
 
 def read_csv(data, path="<text>", solution=None, strict=False, length_unit=None, **_):
@@ -305,7 +327,9 @@ def read_csv(data, path="<text>", solution=None, strict=False, length_unit=None,
     body = "\n".join(body_lines).rstrip()
     if sep == ";" and "," in body:
         if "." in body:
-            raise ReadError("both '.' and ',' in numbers: ambiguous decimal separator", path, n_head + 1)
+            raise ReadError(
+                "both '.' and ',' in numbers: ambiguous decimal separator", path, n_head + 1
+            )
         body = body.replace(",", ".")  # decimal commas: unambiguous with ';' separators
     vals = _numbers(body, path, n_head + 1, len(cols), sep=sep)
     return _finish(path, meta, cols, vals, col_line, solution, strict, length_unit)
@@ -337,8 +361,8 @@ def read_sectionwise(data, path="<text>", solution=None, strict=False, length_un
     for title, no, rows in sections:
         if not title.lower().startswith("data"):
             continue
-        inner = title[title.index("(") + 1 : title.rindex(")")] if "(" in title else ""
-        col = parse_names(inner, path, no)
+        m = re.fullmatch(r"data\s*\((.*)\)", title.strip(), re.I | re.S)
+        col = parse_names(m.group(1), path, no) if m else []
         if len(col) != 1:
             raise ReadError(f"expected one expression in {title!r}", path, no)
         v = _numbers("\n".join(rows), path, no + 1, 1) if rows else np.zeros((0, 1))

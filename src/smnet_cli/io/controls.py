@@ -3,8 +3,8 @@
 - Separator `,`, `;`, tab or whitespace, sniffed; `#` comment lines skipped; with `;` a decimal
   comma is accepted.
 - Header optional: a first row with a non-numeric field is a header. A trial-id column is one named
-  trial/trial_id/id/name/file/sample/run/case/job (or pandas' unnamed index), or one holding text.
-  Without a header, a text first column is the id column.
+  trial/trial_id/id/name/file/sample/run/case/job (or pandas' unnamed index), or a first column
+  holding text (with or without a header).
 - Matching to trials (`match_rows`): by id column (against the file stem, the file name, or the
   number captured by `--match`), else by the number captured by `--match` as a row number
   (0-based if some file carries 0, else 1-based), else by order.
@@ -25,8 +25,22 @@ import numpy as np
 from ..errors import InputError, ReadError, UsageError
 from .registry import decode_text, read_bytes
 
-ID_NAMES = {"trial", "trial_id", "trialid", "id", "name", "file", "filename", "sample", "run",
-            "case", "job", "index", "sample_id", "run_id"}
+ID_NAMES = {
+    "trial",
+    "trial_id",
+    "trialid",
+    "id",
+    "name",
+    "file",
+    "filename",
+    "sample",
+    "run",
+    "case",
+    "job",
+    "index",
+    "sample_id",
+    "run_id",
+}
 _LAST_INT = re.compile(r"(\d+)(?!.*\d)")
 
 
@@ -127,15 +141,17 @@ def read_controls(path: str | os.PathLike, n_actuators: int | None = None) -> Co
         values=values,
         lines=np.array([ln for ln, _ in rows]),
         ids=None if id_col is None else [r[id_col] for _, r in rows],
-        id_column=None if id_col is None else (header[id_col] if header else f"column {id_col + 1}"),
+        id_column=None
+        if id_col is None
+        else (header[id_col] if header else f"column {id_col + 1}"),
         names=None if header is None else [header[j] for j in cols],
         note=note,
     )
 
 
 def _id_column(header, rows) -> int | None:
-    width = len(rows[0][1])
-    text_cols = [j for j in range(width) if any(not _num(r[j]) for _, r in rows)]
+    """A column named like an id, or a first column holding text; other text is an error later."""
+    text_cols = [0] if any(not _num(r[0]) for _, r in rows) else []
     named = []
     if header is not None:
         named = [j for j, h in enumerate(header) if h.strip().lower() in ID_NAMES]
@@ -167,16 +183,21 @@ def match_rows(
         for n in names:
             m = rx.search(n)
             if m is None:
-                raise InputError(f"--match {pattern!r} does not match the file name", n,
-                                 hint="the pattern must match every trial file name")
+                raise InputError(
+                    f"--match {pattern!r} does not match the file name",
+                    n,
+                    hint="the pattern must match every trial file name",
+                )
             keys.append(m.group(1) if rx.groups else m.group(0))
     if ctl.ids is not None:
         return _match_ids(ctl, names, stems, keys, pattern is not None)
     if pattern is not None:
         if not all(k.isdigit() for k in keys):
             bad = next(k for k in keys if not k.isdigit())
-            raise UsageError(f"--match captured {bad!r}, not a row number",
-                             hint="capture the trial number, e.g. --match 'trial_(\\d+)'")
+            raise UsageError(
+                f"--match captured {bad!r}, not a row number",
+                hint="capture the trial number, e.g. --match 'trial_(\\d+)'",
+            )
         nums = np.array([int(k) for k in keys])
         base = 0 if nums.min() == 0 else 1
         rows = nums - base
@@ -198,8 +219,35 @@ def _match_ids(ctl, names, stems, keys, by_pattern):
     for t, (name, stem, key) in enumerate(zip(names, stems, keys, strict=True)):
         r = exact.get(key, exact.get(name, exact.get(stem)))
         if r is None:
-            num = key if by_pattern else (_LAST_INT.search(stem).group(1) if _LAST_INT.search(stem) else None)
+            num = (
+                key
+                if by_pattern
+                else (_LAST_INT.search(stem).group(1) if _LAST_INT.search(stem) else None)
+            )
             if num is not None and num.isdigit():
                 r = ints.get(int(num))
         rows[t] = -1 if r is None else r
     return rows, f"by the id column {ctl.id_column!r}"
+
+
+def command_problems(
+    values: np.ndarray, command_range, device: str, where: str, lines: np.ndarray | None = None
+) -> list[str | None]:
+    """Per row: None if fine, else why not (NaN or infinite, outside the device's range)."""
+    lo, hi = command_range
+    slack = 1e-9 * max(1.0, hi - lo)
+    finite = np.isfinite(values).all(axis=1)
+    out: list[str | None] = []
+    for r in range(values.shape[0]):
+        at = f"{where}:{int(lines[r])}" if lines is not None else f"{where} row {r + 1}"
+        if not finite[r]:
+            out.append(f"{at}: NaN or infinite command")
+        elif values[r].min() < lo - slack or values[r].max() > hi + slack:
+            j = int(np.argmax(np.maximum(lo - values[r], values[r] - hi)))
+            out.append(
+                f"{at}: command {values[r, j]:g} (column {j + 1}) is outside the "
+                f"range [{lo:g}, {hi:g}] of {device}"
+            )
+        else:
+            out.append(None)
+    return out

@@ -58,8 +58,16 @@ def abaqus_rpt_text(
     d = np.asarray(displacement, dtype=np.float64)  # (n, 3)
     coord = np.asarray(rest, dtype=np.float64) + d  # deformed, as Abaqus reports COORD
     mag = np.linalg.norm(d, axis=1)
-    names = ["Node Label", "U.Magnitude", "U.U1", "U.U2", "U.U3",
-             "COORD.COOR1", "COORD.COOR2", "COORD.COOR3"]
+    names = [
+        "Node Label",
+        "U.Magnitude",
+        "U.U1",
+        "U.U2",
+        "U.U3",
+        "COORD.COOR1",
+        "COORD.COOR2",
+        "COORD.COOR3",
+    ]
     head = [
         "*" * 80,
         f"Field Output Report, written {when.strftime('%a %b %d %H:%M:%S %Y')}",
@@ -84,13 +92,14 @@ def abaqus_rpt_text(
     vals = np.column_stack([mag, d, coord])  # (n, 7)
     rows = [
         f"{int(lab):{_W}d}" + "".join(abaqus_number(v).rjust(_W) for v in row)
-        for lab, row in zip(labels, vals.tolist())
+        for lab, row in zip(labels, vals.tolist(), strict=True)
     ]
     return "\r\n".join([*head, *rows, "", ""]) + "\r\n"
 
 
-def comsol_txt_text(rest: np.ndarray, displacement: np.ndarray, model: str,
-                    when: _dt.datetime | None = None) -> str:
+def comsol_txt_text(
+    rest: np.ndarray, displacement: np.ndarray, model: str, when: _dt.datetime | None = None
+) -> str:
     """A COMSOL spreadsheet export of one trial: rest X Y Z (m), then u v w (m)."""
     when = when or _dt.datetime.now()
     rest = np.asarray(rest, dtype=np.float64)
@@ -115,7 +124,7 @@ def comsol_txt_text(rest: np.ndarray, displacement: np.ndarray, model: str,
     # rest: shortest repr that round-trips float64; displacements: 9 digits round-trip float32
     rows = [
         "".join(repr(x).ljust(25) for x in r) + "".join(f"{x:.9G}".ljust(25) for x in u).rstrip()
-        for r, u in zip(rest.tolist(), d.tolist())
+        for r, u in zip(rest.tolist(), d.tolist(), strict=True)
     ]
     return "\n".join([*head, *rows]) + "\n"
 
@@ -128,8 +137,10 @@ def write_text(path: str | os.PathLike, text: str, force: bool = False) -> None:
 def inputs_csv_text(trial_ids: Sequence[str], names: Sequence[str], commands: np.ndarray) -> str:
     """The controls table: `trial,<names>`, one row per trial, float64 at full precision."""
     lines = [",".join(["trial", *names])]
-    lines += [",".join([t, *(repr(float(v)) for v in row)])
-              for t, row in zip(trial_ids, np.asarray(commands, dtype=np.float64).tolist())]
+    lines += [
+        ",".join([t, *(repr(float(v)) for v in row)])
+        for t, row in zip(trial_ids, np.asarray(commands, dtype=np.float64).tolist(), strict=True)
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -140,8 +151,14 @@ class TrialExporter:
     without it is recognisably incomplete.
     """
 
-    def __init__(self, abaqus_dir, comsol_dir, trial_ids: Sequence[str], force: bool = False,
-                 suffix: str = ""):
+    def __init__(
+        self,
+        abaqus_dir,
+        comsol_dir,
+        trial_ids: Sequence[str],
+        force: bool = False,
+        suffix: str = "",
+    ):
         from pathlib import Path
 
         from ..errors import OutputExistsError, UsageError
@@ -163,14 +180,16 @@ class TrialExporter:
             self.dirs[kind] = folder
         self.when = _dt.datetime.now()
 
-    def write(self, start: int, rest: np.ndarray, displacement: np.ndarray, labels: np.ndarray,
-              device) -> None:
+    def write(
+        self, start: int, rest: np.ndarray, displacement: np.ndarray, labels: np.ndarray, device
+    ) -> None:
         """Trials [start, start + b): displacement (b, n, 3)."""
         for j, d in enumerate(displacement):
             tid = self.ids[start + j]
             if "abaqus" in self.dirs:
-                text = abaqus_rpt_text(labels, rest, d, device.name, f"{device.name}/{tid}.odb",
-                                       when=self.when)
+                text = abaqus_rpt_text(
+                    labels, rest, d, device.name, f"{device.name}/{tid}.odb", when=self.when
+                )
                 write_text(self.dirs["abaqus"] / f"{tid}.rpt", text, self.force)
             if "comsol" in self.dirs:
                 text = comsol_txt_text(rest, d, f"{device.name}_{tid}.mph", when=self.when)
@@ -179,8 +198,11 @@ class TrialExporter:
     def finish(self, device, commands: np.ndarray) -> None:
         names = [a.name for a in device.actuators]
         for folder in self.dirs.values():
-            write_text(folder / f"inputs{self.suffix}.csv",
-                       inputs_csv_text(self.ids, names, commands), self.force)
+            write_text(
+                folder / f"inputs{self.suffix}.csv",
+                inputs_csv_text(self.ids, names, commands),
+                self.force,
+            )
 
     def summary(self) -> dict:
         return {f"{k}_folder": str(v) for k, v in self.dirs.items()}

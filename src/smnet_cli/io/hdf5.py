@@ -74,7 +74,7 @@ def current_command_line() -> str:
 
 
 def compress_trial(displacement: np.ndarray) -> bytes:
-    """One trial's (n_nodes, 3) displacement as a gzip chunk for `RawDatasetWriter.write_chunk`.
+    """One trial's (n_nodes, 3) displacement as a gzip chunk for `RawDatasetWriter.write_chunks`.
 
     zlib's run-length strategy: on float32 fields as small as level 4, three times faster.
     """
@@ -183,19 +183,30 @@ class RawDatasetWriter:
         self._f["trial_id"][start : start + b] = np.array([str(t) for t in trial_ids], dtype=object)
         self._written[start : start + b] = True
 
-    def write_chunk(self, index: int, chunk: bytes, commands: np.ndarray, trial_id: str) -> None:
-        """Write trial `index` from `compress_trial(displacement)` bytes, stored as they are.
+    def write_chunks(
+        self, start: int, chunks: Sequence[bytes], commands: np.ndarray, trial_ids: Sequence[str]
+    ) -> None:
+        """Write trials [start, start + len) from `compress_trial` bytes, stored as they are.
 
         Lets worker processes do the compression (as costly as parsing a report), so the writing
         process only moves bytes. Needs the default gzip layout (one trial per chunk).
         """
         ds = self._f["displacement"]
         if self.compression != "gzip" or ds.chunks != (1, *self.rest.shape):
-            raise ValueError("write_chunk needs gzip compression with one trial per chunk")
-        ds.id.write_direct_chunk((index, 0, 0), chunk)
-        self._f["commands"][index] = np.asarray(commands, dtype=np.float64)
-        self._f["trial_id"][index] = str(trial_id)
-        self._written[index] = True
+            raise ValueError("write_chunks needs gzip compression with one trial per chunk")
+        c = np.asarray(commands, dtype=np.float64)
+        if c.shape != (len(chunks), self.meta.n_actuators) or len(trial_ids) != len(chunks):
+            raise ValueError("one commands row and one trial id per chunk")
+        for k, chunk in enumerate(chunks):
+            ds.id.write_direct_chunk((start + k, 0, 0), chunk)
+        b = len(chunks)
+        self._f["commands"][start : start + b] = c
+        self._f["trial_id"][start : start + b] = np.array([str(t) for t in trial_ids], dtype=object)
+        self._written[start : start + b] = True
+
+    def write_chunk(self, index: int, chunk: bytes, commands: np.ndarray, trial_id: str) -> None:
+        """One trial's `compress_trial` bytes (see `write_chunks`, faster for many trials)."""
+        self.write_chunks(index, [chunk], np.asarray(commands).reshape(1, -1), [trial_id])
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:

@@ -46,7 +46,9 @@ def find_splits(folder: str | os.PathLike) -> list[Split]:
         for p in (y, z):
             if not p.exists():
                 raise InputError(f"expected {p.name} beside {x.name}", p)
-        inputs = next((p for p in (d / f"input{name}.csv", d / f"input_{name}.csv") if p.exists()), None)
+        inputs = next(
+            (p for p in (d / f"input{name}.csv", d / f"input_{name}.csv") if p.exists()), None
+        )
         out.append(Split(name, x, y, z, inputs))
     if not out:
         raise InputError("no x_<name>.csv files", d, hint="the paper's layout: x_/y_/z_<name>.csv")
@@ -69,7 +71,9 @@ def _row(line: str, path, no: int, n: int | None) -> np.ndarray:
     return v
 
 
-def iter_positions(split: Split, length_unit: str | None = None) -> Iterator[tuple[int, np.ndarray]]:
+def iter_positions(
+    split: Split, length_unit: str | None = None
+) -> Iterator[tuple[int, np.ndarray]]:
     """Yield (row, positions (P, 3) metres) per trial, reading x, y and z in lockstep."""
     scale = 1.0 if length_unit is None else length_factor(length_unit)
     files = [split.x, split.y, split.z]
@@ -139,17 +143,29 @@ def count_rows(path: Path) -> int:
     return n - (1 if _is_count_header(first) else 0)
 
 
-_HEAD = {"instance": "inst", "part": "inst", "label": "label", "node": "label", "id": "label",
-         "x": "x", "y": "y", "z": "z"}
+_HEAD = {
+    "instance": "inst",
+    "part": "inst",
+    "label": "label",
+    "node": "label",
+    "id": "label",
+    "x": "x",
+    "y": "y",
+    "z": "z",
+}
 
 
-def read_points(data: bytes | str, path: str | os.PathLike = "<text>",
-                length_unit: str | None = None, **_) -> NodalData:
+def read_points(
+    data: bytes | str, path: str | os.PathLike = "<text>", length_unit: str | None = None, **_
+) -> NodalData:
     """A rest-geometry table -> NodalData with `rest` (metres)."""
     scale = 1.0 if length_unit is None else length_factor(length_unit)
     text = decode_text(data, path)
-    rows = [(i, re.split(r"\s*[,;]\s*|\s+", ln.strip())) for i, ln in enumerate(text.splitlines(), 1)
-            if ln.strip() and not ln.lstrip().startswith(("#", "%"))]
+    rows = [
+        (i, re.split(r"\s*[,;]\s*|\s+", ln.strip()))
+        for i, ln in enumerate(text.splitlines(), 1)
+        if ln.strip() and not ln.lstrip().startswith(("#", "%"))
+    ]
     if not rows:
         raise ReadError("no rows", path)
     head = None
@@ -158,10 +174,18 @@ def read_points(data: bytes | str, path: str | os.PathLike = "<text>",
         rows = rows[1:]
     width = len(rows[0][1]) if rows else 0
     if width not in (3, 4, 5):
-        raise ReadError(f"expected 3 to 5 columns (x, y, z with optional instance, label), found {width}",
-                        path, rows[0][0] if rows else 1)
-    layout = head if head and "?" not in head else {3: ["x", "y", "z"], 4: ["label", "x", "y", "z"],
-                                                    5: ["inst", "label", "x", "y", "z"]}[width]
+        raise ReadError(
+            f"expected 3 to 5 columns (x, y, z with optional instance, label), found {width}",
+            path,
+            rows[0][0] if rows else 1,
+        )
+    layout = (
+        head
+        if head and "?" not in head
+        else {3: ["x", "y", "z"], 4: ["label", "x", "y", "z"], 5: ["inst", "label", "x", "y", "z"]}[
+            width
+        ]
+    )
     if len(layout) != width or not {"x", "y", "z"} <= set(layout):
         raise ReadError(f"cannot tell the columns apart in header {rows and layout}", path, 1)
     insts: dict[str, int] = {}

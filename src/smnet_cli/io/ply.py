@@ -25,8 +25,13 @@ def ply_bytes(points: np.ndarray, double: bool = False, comment: str | None = No
     return ("\n".join(lines) + "\n").encode("ascii") + np.ascontiguousarray(pts).tobytes()
 
 
-def write_ply(path: str | os.PathLike, points: np.ndarray, force: bool = False,
-              double: bool = False, comment: str | None = None) -> None:
+def write_ply(
+    path: str | os.PathLike,
+    points: np.ndarray,
+    force: bool = False,
+    double: bool = False,
+    comment: str | None = None,
+) -> None:
     """Write points (n, 3) to `path` atomically (never clobbering without `force`)."""
     data = ply_bytes(points, double, comment)
     with atomic_open(path, "wb", force=force) as f:

@@ -179,3 +179,26 @@ def pick_reader(
         path,
         hint="force a reader with --format NAME if you know the layout",
     )
+
+
+def read_rest(path: str | os.PathLike, length_unit: str | None = None) -> NodalData:
+    """`--rest FILE` -> NodalData with `rest`: an Abaqus .inp; an Abaqus report (COORD - U, or
+    COORD of its first frame when it has no U); a COMSOL export (its coordinates); or a point
+    table (x, y, z with optional instance and label columns)."""
+    from . import abaqus_inp, abaqus_rpt, paper_csv
+
+    p = Path(path)
+    text = decode_text(read_bytes(p), p)
+    if p.suffix.lower() == ".inp":
+        return abaqus_inp.read_buffer(text, p, length_unit=length_unit)
+    if p.suffix.lower() == ".rpt" or abaqus_rpt.sniff(text[:4096]):
+        nd = abaqus_rpt.read_buffer(text, p, length_unit=length_unit)
+        if nd.coord is None:
+            raise InputError("the rest report has no COORD columns", p)
+        if nd.u is None:  # COORD alone is the rest position only at frame 0
+            nd = abaqus_rpt.read_buffer(text, p, step="1", frame="first", length_unit=length_unit)
+        nd.rest = nd.coord - (nd.u if nd.u is not None else 0.0)
+        return nd
+    if text.lstrip().startswith("%"):
+        return pick_reader(p, text[:4096], "comsol").load()(text, p, length_unit=length_unit)
+    return paper_csv.read_points(text, p, length_unit=length_unit)

@@ -147,7 +147,7 @@ class ResnetBBlock(nn.Module):
     def forward(self, q, s, x, idx):
         # x (P, Cin) on support s; output (M, Cout) on queries q (M = P when not strided)
         main = self.unary2(self.conv(q, s, self.unary1(x), idx))  # (M, Cout)
-        short = pad_rows(x)[idx].amax(dim=1) if self.strided else x  # (M, Cin)
+        short = pad_rows(x)[idx].max(dim=1).values if self.strided else x  # (M, Cin)
         return main + self.shortcut(short)
 
 

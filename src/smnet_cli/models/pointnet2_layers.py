@@ -52,7 +52,9 @@ class SetAbstraction(nn.Module):
         new_xyz = xyz[center]  # (M, 3)
         rel = (xyz[group] - new_xyz.unsqueeze(1)) / self.radius  # (M, K, 3)
         g = rel if x is None else torch.cat([rel, x[group]], dim=-1)  # (M, K, 3 + C)
-        return new_xyz, self.mlp(g).amax(dim=1)  # (M, 3), (M, Cout)
+        # max(dim).values, not amax: its backward scatters to the argmax (2-3x faster than
+        # amax's equality mask; equal up to exact ties, and repeated slots hold the same point)
+        return new_xyz, self.mlp(g).max(dim=1).values  # (M, 3), (M, Cout)
 
 
 class GlobalSetAbstraction(nn.Module):
@@ -66,7 +68,7 @@ class GlobalSetAbstraction(nn.Module):
 
     def forward(self, xyz: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         y = self.mlp(torch.cat([xyz, x], dim=-1))  # (B*S, Cout)
-        return y.reshape(-1, self.n_points, self.out_channels).amax(dim=1)  # (B, Cout)
+        return y.reshape(-1, self.n_points, self.out_channels).max(dim=1).values  # (B, Cout)
 
 
 class FeaturePropagation(nn.Module):

@@ -49,7 +49,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
                   "pn_width": 1.0, "head": [512, 256]},
     # anchors/normals (A x 3, normalised frame) and offset_scale: filled by structure.prepare_config
     "anchored": {"k": 48, "width": 128, "depth": 2, "heads": 4, "ff_mult": 2,
-                 "anchors": None, "normals": None, "offset_scale": None},
+                 "normal_gain": 4.0, "anchors": None, "normals": None, "offset_scale": None},
     "pointnet": {"widths": [64, 64, 64, 128, 1024], "head": [512, 256], "dropout": 0.0},
     # fixed_node_order / n_points: from the training set (structure.prepare_config)
     "linear": {"fixed_node_order": False, "n_points": None},

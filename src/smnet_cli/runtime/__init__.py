@@ -21,8 +21,9 @@ import os
 from .predict import Predictor
 
 
-def load_model(model: str | os.PathLike | None = None, mech: str | None = None,
-               threads: int = 1) -> Predictor:
+def load_model(
+    model: str | os.PathLike | None = None, mech: str | None = None, threads: int = 1
+) -> Predictor:
     """A `Predictor` for an `.onnx` file, or for the shipped model of mechanism `mech`."""
     from ..errors import UsageError
 

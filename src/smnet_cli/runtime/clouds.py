@@ -45,8 +45,13 @@ class Reference:
         return out
 
 
-def reference(ckpt: dict[str, Any], data: str | os.PathLike | None, n_clouds: int = 4,
-              seed: int = 0, n_stats: int = 256) -> Reference:
+def reference(
+    ckpt: dict[str, Any],
+    data: str | os.PathLike | None,
+    n_clouds: int = 4,
+    seed: int = 0,
+    n_stats: int = 256,
+) -> Reference:
     """Held-out clouds (see the module docstring); `data` given but unreadable is an error."""
     if data is not None:
         return from_trainset(Path(data), ckpt, n_clouds, seed, n_stats)
@@ -64,22 +69,25 @@ def reference(ckpt: dict[str, Any], data: str | os.PathLike | None, n_clouds: in
     return ref
 
 
-def from_trainset(path: Path, ckpt: dict[str, Any], n_clouds: int, seed: int,
-                  n_stats: int) -> Reference:
+def from_trainset(
+    path: Path, ckpt: dict[str, Any], n_clouds: int, seed: int, n_stats: int
+) -> Reference:
     from ..io.trainset import TrainSet
 
     want = int(ckpt.get("n_actuators") or len(ckpt["device_spec"]["actuators"]))
     with TrainSet(path) as ts:
         if ts.meta.n_actuators != want:
             raise InputError(
-                f"training set has {ts.meta.n_actuators} actuators, the checkpoint {want}", path,
+                f"training set has {ts.meta.n_actuators} actuators, the checkpoint {want}",
+                path,
                 hint="pass the training set the model was trained on",
             )
         test = ts.indices("test")
-        kind = "test split" if len(test) else "training set (no test split)"
-        pool = test if len(test) else ts.indices("all")
+        # at least 3 clouds: the example batch needs 2 (no 0/1 specialisation), parity a third
+        kind = "test split" if len(test) >= 3 else "training set (test split < 3 clouds)"
+        pool = test if len(test) >= 3 else ts.indices("all")
         rng = np.random.default_rng(seed)
-        pick = np.sort(rng.choice(pool, min(n_clouds, len(pool)), replace=False))
+        pick = np.sort(rng.choice(pool, n_clouds, replace=len(pool) < n_clouds))
         clouds = [np.asarray(ts.points(int(i)), dtype=np.float32) for i in pick]
         every = ts.indices("all")
         stat = np.sort(rng.choice(every, min(n_stats, len(every)), replace=False))

@@ -15,8 +15,9 @@ from ..errors import InputError
 from .predict import Predictor
 
 
-def onnx_predictor(model: str | os.PathLike, data: str | os.PathLike | None = None,
-                   threads: int = 1) -> tuple[Predictor, Path, dict[str, Any]]:
+def onnx_predictor(
+    model: str | os.PathLike, data: str | os.PathLike | None = None, threads: int = 1
+) -> tuple[Predictor, Path, dict[str, Any]]:
     """(predictor, training set, source record) for an exported model; data defaults to the
     training set named in the model's metadata."""
     from ..io.trainset import TrainSet
@@ -27,15 +28,22 @@ def onnx_predictor(model: str | os.PathLike, data: str | os.PathLike | None = No
     if path is None or not path.is_file():
         raise InputError(
             "no training set given, and the one the model was trained on is not found"
-            + (f" ({named})" if named else ""), model, hint="pass it: smnet eval MODEL.onnx TRAIN.h5",
+            + (f" ({named})" if named else ""),
+            model,
+            hint="pass it: smnet eval MODEL.onnx TRAIN.h5",
         )
     with TrainSet(path) as ts:
         if ts.meta.n_actuators != pred.n_actuators or ts.meta.device != pred.meta.device_name:
             raise InputError(
                 f"the model is for {pred.meta.device_name} ({pred.n_actuators} actuators), the "
-                f"training set for {ts.meta.device} ({ts.meta.n_actuators})", path,
+                f"training set for {ts.meta.device} ({ts.meta.n_actuators})",
+                path,
                 hint="evaluate the model on a training set of its own device",
             )
-    source = {"onnx": str(model), "epoch": pred.meta.source.get("epoch"),
-              "seed": pred.meta.source.get("seed"), "checkpoint": pred.meta.source.get("checkpoint")}
+    source = {
+        "onnx": str(model),
+        "epoch": pred.meta.source.get("epoch"),
+        "seed": pred.meta.source.get("seed"),
+        "checkpoint": pred.meta.source.get("checkpoint"),
+    }
     return pred, path, source

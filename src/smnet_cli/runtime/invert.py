@@ -51,22 +51,28 @@ def reproduce_names(sources: Sequence[str]) -> list[str]:
 
 
 def reproduce_paths(folder: Path, sources: Sequence[str]) -> list[tuple[Path, Path]]:
-    return [(folder / f"{n}.scan.ply", folder / f"{n}.reproduced.ply")
-            for n in reproduce_names(sources)]
+    return [
+        (folder / f"{n}.scan.ply", folder / f"{n}.reproduced.ply") for n in reproduce_names(sources)
+    ]
 
 
 def check_model_usable(pred: Predictor) -> None:
     if pred.meta.preprocess.get("fixed_order") or pred.meta.config.get("fixed_node_order"):
         raise SmnetError(
             f"model {pred.meta.model_name!r} reads FEA nodes in a fixed order, which a scan "
-            "does not have", hint="invert with a point-cloud model (anchored, smnet, pointnet, ...)",
+            "does not have",
+            hint="invert with a point-cloud model (anchored, smnet, pointnet, ...)",
         )
 
 
-def invert_scans(pred: Predictor, sources: Sequence[str], writer: CommandWriter,
-                 opts: Options | None = None,
-                 advance: Callable[[int], None] = lambda n: None,
-                 warn: Callable[[str], None] = lambda msg: None) -> list[dict[str, Any]]:
+def invert_scans(
+    pred: Predictor,
+    sources: Sequence[str],
+    writer: CommandWriter,
+    opts: Options | None = None,
+    advance: Callable[[int], None] = lambda n: None,
+    warn: Callable[[str], None] = lambda msg: None,
+) -> list[dict[str, Any]]:
     """Invert every scan; returns one summary per scan (points, time, clipped, warnings, ...)."""
     from ..io.scans import read_scan
 
@@ -81,14 +87,20 @@ def invert_scans(pred: Predictor, sources: Sequence[str], writer: CommandWriter,
         metrics_rows: list[dict[str, Any]] = []
     results: list[dict[str, Any]] = []
     for start in range(0, len(sources), max(1, o.batch_size)):
-        chunk = list(enumerate(sources))[start:start + o.batch_size]
+        chunk = list(enumerate(sources))[start : start + o.batch_size]
         preps, items, times, names = [], [], [], []
         for i, src in chunk:
             t0 = time.perf_counter()
             try:
                 pts = read_scan(src, o.fmt, seed=o.seed)
-                prep = prepare(pts, pred.meta, align=o.align, remove_outliers=o.remove_outliers,
-                               seed=o.seed, name=src)
+                prep = prepare(
+                    pts,
+                    pred.meta,
+                    align=o.align,
+                    remove_outliers=o.remove_outliers,
+                    seed=o.seed,
+                    name=src,
+                )
                 item = pred.structure(prep.points)
             except InputError as exc:
                 if not o.skip_bad:
@@ -111,9 +123,14 @@ def invert_scans(pred: Predictor, sources: Sequence[str], writer: CommandWriter,
         commands, n_clipped = pred.clip(raw)
         writer.write(names, commands)
         for b, (i, prep) in enumerate(preps):
-            r = {"scan": prep.name, "points_read": prep.n_input, "points_used": len(prep.points),
-                 "time_s": round(times[b] + share, 4), "clipped": int(n_clipped[b]),
-                 "warnings": prep.warnings}
+            r = {
+                "scan": prep.name,
+                "points_read": prep.n_input,
+                "points_used": len(prep.points),
+                "time_s": round(times[b] + share, 4),
+                "clipped": int(n_clipped[b]),
+                "warnings": prep.warnings,
+            }
             if "icp" in prep.info:
                 r["icp_rmse"] = prep.info["icp"]["rmse"]
             if "outliers_removed" in prep.info:
@@ -128,8 +145,9 @@ def invert_scans(pred: Predictor, sources: Sequence[str], writer: CommandWriter,
     return results
 
 
-def _reproduce(forward, commands: np.ndarray, prep, pred: Predictor, paths: tuple[Path, Path],
-               o: Options) -> dict[str, Any]:
+def _reproduce(
+    forward, commands: np.ndarray, prep, pred: Predictor, paths: tuple[Path, Path], o: Options
+) -> dict[str, Any]:
     from ..io.scans import write_ply
     from .reproduce import compare, reproduced_cloud
 
@@ -150,8 +168,9 @@ def _write_metrics(path: Path, rows: list[dict[str, Any]], force: bool) -> None:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(cols)
         for r in rows:
-            w.writerow(["" if r.get(c) is None else (f"{r[c]:.6g}" if c != "scan" else r[c])
-                        for c in cols])
+            w.writerow(
+                ["" if r.get(c) is None else (f"{r[c]:.6g}" if c != "scan" else r[c]) for c in cols]
+            )
 
 
 def check_outputs(opts: Options, sources: Sequence[str]) -> None:

@@ -13,7 +13,7 @@ clip the outputs. Fields (schema `smnet-onnx`, version 1):
     scores                    training/test scores copied from the checkpoint
     versions                  smnet, torch, onnx, onnxscript, onnxruntime used at export
     parity                    the export's torch vs onnxruntime check (max abs diff, clouds used)
-    source                    checkpoint path, epoch and seed, training set named in the checkpoint
+    source                    checkpoint path, sha256, epoch and seed; training set it names
     geometry                  rest_points (R, 3) in the normalised frame (for --align), rest_extent,
                               extent_lo/extent_hi: per-axis extents seen in the data (scan checks)
 """
@@ -30,8 +30,16 @@ from ..errors import InputError
 METADATA_KEY = "smnet"
 SCHEMA = "smnet-onnx"
 SCHEMA_VERSION = 1
-_REQUIRED = ("model_name", "config", "device_spec", "command_range", "n_actuators", "preprocess",
-             "input_names", "output_name")
+_REQUIRED = (
+    "model_name",
+    "config",
+    "device_spec",
+    "command_range",
+    "n_actuators",
+    "preprocess",
+    "input_names",
+    "output_name",
+)
 
 
 @dataclass
@@ -76,18 +84,24 @@ class ModelMeta:
             raise InputError(f"metadata '{METADATA_KEY}' is not valid JSON ({exc})", path) from None
         if not isinstance(d, dict) or d.get("schema") != SCHEMA:
             raise InputError(
-                f"metadata '{METADATA_KEY}' is not an {SCHEMA} record", path,
+                f"metadata '{METADATA_KEY}' is not an {SCHEMA} record",
+                path,
                 hint="export the model with smnet export",
             )
         if int(d.get("schema_version", 0)) > SCHEMA_VERSION:
             raise InputError(
                 f"metadata schema_version {d['schema_version']} is newer than this smnet "
-                f"understands ({SCHEMA_VERSION})", path, hint="upgrade smnet-cli",
+                f"understands ({SCHEMA_VERSION})",
+                path,
+                hint="upgrade smnet-cli",
             )
         missing = [k for k in _REQUIRED if k not in d]
         if missing:
-            raise InputError(f"metadata '{METADATA_KEY}' lacks field(s) {', '.join(missing)}", path,
-                             hint="re-export the model with smnet export")
+            raise InputError(
+                f"metadata '{METADATA_KEY}' lacks field(s) {', '.join(missing)}",
+                path,
+                hint="re-export the model with smnet export",
+            )
         lo, hi = (float(x) for x in d["command_range"])
         if not lo < hi:
             raise InputError(f"metadata command_range [{lo}, {hi}] is empty", path)
@@ -111,7 +125,8 @@ def read_metadata(session, path: str | os.PathLike | None = None) -> ModelMeta:
     props = session.get_modelmeta().custom_metadata_map
     if METADATA_KEY not in props:
         raise InputError(
-            f"ONNX model has no '{METADATA_KEY}' metadata (not exported by smnet)", path,
+            f"ONNX model has no '{METADATA_KEY}' metadata (not exported by smnet)",
+            path,
             hint="export it with smnet export CHECKPOINT -o model.onnx",
         )
     meta = ModelMeta.from_json(props[METADATA_KEY], path)

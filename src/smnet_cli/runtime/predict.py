@@ -80,10 +80,13 @@ class Predictor:
             if name not in batch:
                 raise InputError(
                     f"the structure for {self.meta.model_name!r} gives no input {name!r}",
-                    self.path, hint="the model was exported by an incompatible smnet version",
+                    self.path,
+                    hint="the model was exported by an incompatible smnet version",
                 )
             arr = np.asarray(batch[name])
-            feed[name] = np.ascontiguousarray(arr if dtype is None else arr.astype(dtype, copy=False))
+            feed[name] = np.ascontiguousarray(
+                arr if dtype is None else arr.astype(dtype, copy=False)
+            )
         (out,) = self.session.run([self.meta.output_name], feed)
         return np.asarray(out, dtype=np.float32)  # (B, A)
 
@@ -100,18 +103,23 @@ class Predictor:
         if not np.isfinite(out).all():
             bad = int(np.flatnonzero(~np.isfinite(out).all(axis=1))[0])
             raise InputError(
-                f"the model returned NaN/inf commands for cloud {bad} of the batch", self.path,
+                f"the model returned NaN/inf commands for cloud {bad} of the batch",
+                self.path,
                 hint="check the scan (degenerate or duplicate points); run with --debug",
             )
         return out
 
-    def predict(self, clouds: Sequence[np.ndarray], batch_size: int = 32,
-                advance: Callable[[int], None] | None = None) -> np.ndarray:
+    def predict(
+        self,
+        clouds: Sequence[np.ndarray],
+        batch_size: int = 32,
+        advance: Callable[[int], None] | None = None,
+    ) -> np.ndarray:
         """Prepared clouds (each (N_i, 3)) -> (B, A) raw commands, `batch_size` clouds per call."""
         out = np.zeros((len(clouds), self.n_actuators), dtype=np.float32)
         for start in range(0, len(clouds), max(1, batch_size)):
-            chunk = clouds[start:start + batch_size]
-            out[start:start + len(chunk)] = self.run([self.structure(c) for c in chunk])
+            chunk = clouds[start : start + batch_size]
+            out[start : start + len(chunk)] = self.run([self.structure(c) for c in chunk])
             if advance is not None:
                 advance(len(chunk))
         return out

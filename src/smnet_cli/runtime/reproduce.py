@@ -27,7 +27,8 @@ def load_forward_for(meta: ModelMeta, forward: str | None = None):
     if fm.n_actuators != meta.n_actuators:
         raise InputError(
             f"forward model has {fm.n_actuators} actuators, the ONNX model {meta.n_actuators}",
-            forward, hint="use the forward model of the device the model was trained for",
+            forward,
+            hint="use the forward model of the device the model was trained for",
         )
     return fm
 

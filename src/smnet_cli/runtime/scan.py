@@ -13,7 +13,8 @@ Checks (an error stops the scan; a warning is reported with its answer):
 - extents: the prepared cloud's per-axis extents against the range seen in the training data
   (`geometry.extent_lo/hi` in the metadata): off by more than 35% of the rest size is an error
   (another device, a plate for a cube, a scan lying on its side), by more than 10% a warning;
-- `--align` with an ICP residual above 5% of the rest size is a warning (a poor fit).
+- `--align` with an ICP residual above 15% of the rest size is a warning (a poor fit; a
+  deformed target itself sits 5-10% off the rest shape).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from .metadata import ModelMeta
 
 EXTENT_WARN, EXTENT_ERROR = 0.10, 0.35  # fractions of the rest shape's largest extent
 COPLANAR = 0.02  # smallest / largest principal spread below which a cube scan is flat
-ICP_WARN = 0.05
+ICP_WARN = 0.15  # deformed targets sit ~5-10% off the rest shape: only a poor fit warns
 
 
 @dataclass
@@ -45,8 +46,15 @@ def rest_points(meta: ModelMeta) -> np.ndarray | None:
     return None if not rest else np.asarray(rest, dtype=np.float64).reshape(-1, 3)
 
 
-def prepare(points: np.ndarray, meta: ModelMeta, *, align: bool = False,
-            remove_outliers: bool = False, seed: int = 0, name: str = "<scan>") -> PreparedScan:
+def prepare(
+    points: np.ndarray,
+    meta: ModelMeta,
+    *,
+    align: bool = False,
+    remove_outliers: bool = False,
+    seed: int = 0,
+    name: str = "<scan>",
+) -> PreparedScan:
     """Apply the model's recorded preprocessing to one scan (M, 3) and check it."""
     from ..preprocess import prepare_scan
 
@@ -55,13 +63,18 @@ def prepare(points: np.ndarray, meta: ModelMeta, *, align: bool = False,
     if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
         raise InputError(f"expected a non-empty (M, 3) point array, got shape {p.shape}", name)
     if not np.isfinite(p).all():
-        raise InputError("the scan has NaN or infinite coordinates", name,
-                         hint="remove invalid points from the scan first")
+        raise InputError(
+            "the scan has NaN or infinite coordinates",
+            name,
+            hint="remove invalid points from the scan first",
+        )
     floor = max(16, n_model // 20)
     if len(p) < floor:
         raise InputError(
             f"{len(p)} points: far too few for a model that reads {n_model} points "
-            f"(at least {floor} needed)", name, hint="is this the full scan of the device?",
+            f"(at least {floor} needed)",
+            name,
+            hint="is this the full scan of the device?",
         )
     warnings: list[str] = []
     kind = str(meta.device_spec.get("kind", "cube"))
@@ -70,15 +83,24 @@ def prepare(points: np.ndarray, meta: ModelMeta, *, align: bool = False,
         if spread[2] < COPLANAR * spread[0]:
             raise InputError(
                 f"all points are (nearly) coplanar, but {meta.device_name} is a cube device",
-                name, hint="scan the whole device, or use a model for a plate device",
+                name,
+                hint="scan the whole device, or use a model for a plate device",
             )
     ref = rest_points(meta)
     if align and ref is None:
-        raise InputError("--align needs the rest shape, which this model's metadata lacks",
-                         hint="re-export the model with this smnet version")
+        raise InputError(
+            "--align needs the rest shape, which this model's metadata lacks",
+            hint="re-export the model with this smnet version",
+        )
     try:
-        q, info = prepare_scan(p, meta.preprocess, align=ref if align else None,
-                               remove_outliers=remove_outliers, seed=seed, return_info=True)
+        q, info = prepare_scan(
+            p,
+            meta.preprocess,
+            align=ref if align else None,
+            remove_outliers=remove_outliers,
+            seed=seed,
+            return_info=True,
+        )
     except InputError as exc:
         raise InputError(str(exc), name, hint=exc.hint) from None
     if info.get("repeated_points"):
@@ -90,8 +112,10 @@ def prepare(points: np.ndarray, meta: ModelMeta, *, align: bool = False,
     size = _rest_size(meta)
     icp = info.get("icp")
     if icp and size and icp["rmse"] > ICP_WARN * size:
-        warnings.append(f"alignment residual {icp['rmse']:.3g} is {icp['rmse'] / size:.0%} of the "
-                        "device size: the scan may not match the device")
+        warnings.append(
+            f"alignment residual {icp['rmse']:.3g} is {icp['rmse'] / size:.0%} of the "
+            "device size: the scan may not match the device"
+        )
     return PreparedScan(name, np.ascontiguousarray(q, dtype=np.float32), len(p), info, warnings)
 
 
@@ -111,11 +135,16 @@ def _extent_warnings(q: np.ndarray, meta: ModelMeta, name: str) -> list[str]:
     frac = float(off[worst]) / size
     if frac <= EXTENT_WARN:
         return []
-    what = (f"its {'xyz'[worst]} extent {ext[worst]:.3g} (normalised) is outside the "
-            f"{lo[worst]:.3g}..{hi[worst]:.3g} seen in {meta.device_name}'s training data")
+    what = (
+        f"its {'xyz'[worst]} extent {ext[worst]:.3g} (normalised) is outside the "
+        f"{lo[worst]:.3g}..{hi[worst]:.3g} seen in {meta.device_name}'s training data"
+    )
     if frac > EXTENT_ERROR:
+        hint = "check that the scan is of this device, upright (z up), or pass --align"
+        if meta.preprocess.get("scale") == "rest":  # a fixed scale: the scan's unit matters
+            unit = meta.device_spec.get("length_unit", "m")
+            hint += f"; this model needs scans in {unit}, the device's length unit"
         raise InputError(
-            f"the scan does not look like the {meta.device_name} device: {what}", name,
-            hint="check that the scan is of this device, upright (z up), or pass --align",
+            f"the scan does not look like the {meta.device_name} device: {what}", name, hint=hint
         )
     return [f"{what}: the scan may not match the device"]

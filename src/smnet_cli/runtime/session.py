@@ -22,7 +22,9 @@ def create_session(path: str | os.PathLike, threads: int = 1, providers: list[st
         raise err from exc
     p = Path(path)
     if not p.is_file():
-        raise InputError("no such model file", p, hint="pass the path of an .onnx file from smnet export")
+        raise InputError(
+            "no such model file", p, hint="pass the path of an .onnx file from smnet export"
+        )
     if threads < 1:
         raise UsageError(f"--threads {threads}: need at least 1")
     opts = ort.SessionOptions()
@@ -38,6 +40,7 @@ def create_session(path: str | os.PathLike, threads: int = 1, providers: list[st
     except Exception as exc:  # onnxruntime raises its own Fail/InvalidProtobuf/... types
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise InputError(
-            f"not a loadable ONNX model ({first})", p,
+            f"not a loadable ONNX model ({first})",
+            p,
             hint="export the model again with smnet export",
         ) from None

@@ -52,7 +52,9 @@ def load_manifest(models_dir: str | os.PathLike = MODELS_DIR) -> dict[str, dict[
 def shipped_names(models_dir: str | os.PathLike = MODELS_DIR) -> list[str]:
     """Names whose manifest entry has its file present."""
     d = Path(models_dir)
-    return sorted(n for n, e in load_manifest(d).items() if (d / e.get("file", f"{n}.onnx")).is_file())
+    return sorted(
+        n for n, e in load_manifest(d).items() if (d / e.get("file", f"{n}.onnx")).is_file()
+    )
 
 
 def resolve_shipped(name: str, models_dir: str | os.PathLike = MODELS_DIR) -> Path:
@@ -75,7 +77,8 @@ def resolve_shipped(name: str, models_dir: str | os.PathLike = MODELS_DIR) -> Pa
     if not path.is_file():
         raise InputError(
             f"shipped model for {name!r} is listed in the manifest but missing (shipped: {listing})",
-            path, hint="reinstall smnet-cli, or pass --model MODEL.onnx",
+            path,
+            hint="reinstall smnet-cli, or pass --model MODEL.onnx",
         )
     expected = entry.get("sha256")
     if not expected:
@@ -84,13 +87,19 @@ def resolve_shipped(name: str, models_dir: str | os.PathLike = MODELS_DIR) -> Pa
     if actual != expected:
         raise InputError(
             f"sha256 mismatch: {actual[:12]}... but the manifest says {expected[:12]}... "
-            "(corrupt or replaced file)", path, hint="reinstall smnet-cli, or pass --model MODEL.onnx",
+            "(corrupt or replaced file)",
+            path,
+            hint="reinstall smnet-cli, or pass --model MODEL.onnx",
         )
     return path
 
 
-def add_to_manifest(onnx_path: str | os.PathLike, name: str, info: dict[str, Any] | None = None,
-                    models_dir: str | os.PathLike = MODELS_DIR) -> dict[str, Any]:
+def add_to_manifest(
+    onnx_path: str | os.PathLike,
+    name: str,
+    info: dict[str, Any] | None = None,
+    models_dir: str | os.PathLike = MODELS_DIR,
+) -> dict[str, Any]:
     """Record `onnx_path` (already copied into `models_dir`) under `name`; returns the entry.
 
     The digest and the model's own metadata (device, model, scores) are filled in here so that

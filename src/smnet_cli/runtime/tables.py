@@ -50,8 +50,17 @@ class CommandWriter:
                 self.w.writerow([scan, *values])
                 continue
             for a, v in zip(self.acts, values, strict=True):
-                self.w.writerow([scan, a["index"], a["name"], _cell(a.get("face")),
-                                 _cell(a.get("row")), _cell(a.get("col")), v])
+                self.w.writerow(
+                    [
+                        scan,
+                        a["index"],
+                        a["name"],
+                        _cell(a.get("face")),
+                        _cell(a.get("row")),
+                        _cell(a.get("col")),
+                        v,
+                    ]
+                )
 
 
 def read_commands(path, n_actuators: int | None = None) -> dict[str, np.ndarray]:

@@ -64,7 +64,10 @@ def graded_coords(breaks, counts) -> np.ndarray:
     breaks = np.asarray(breaks, dtype=np.float64)
     if len(counts) != len(breaks) - 1 or np.any(np.diff(breaks) <= 0) or min(counts) < 1:
         raise ValueError("graded_coords: need increasing breaks and one count >= 1 per segment")
-    parts = [np.linspace(a, b, n + 1)[:-1] for a, b, n in zip(breaks[:-1], breaks[1:], counts)]
+    parts = [
+        np.linspace(a, b, n + 1)[:-1]
+        for a, b, n in zip(breaks[:-1], breaks[1:], counts, strict=True)
+    ]
     return np.concatenate([*parts, breaks[-1:]])
 
 

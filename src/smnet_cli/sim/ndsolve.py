@@ -55,8 +55,8 @@ def nested_dissection(points: np.ndarray, planes, leaf: int = 96) -> Dissection:
             for ax in np.argsort(-(hi - lo)):
                 cand = planes[ax][(planes[ax] > lo[ax] + tol) & (planes[ax] < hi[ax] - tol)]
                 if len(cand):
-                    s = cand[np.argmin(np.abs(cand - np.median(q[:, ax])))]
                     x = q[:, ax]
+                    s = _best_plane(x, cand, tol)
                     kids = [cut(idx[x < s - tol]), cut(idx[x > s + tol])]
                     blocks.append(idx[np.abs(x - s) <= tol])
                     parent.append(-1)
@@ -76,6 +76,19 @@ def nested_dissection(points: np.ndarray, planes, leaf: int = 96) -> Dissection:
     sizes = np.array([len(b) for b in blocks], dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(sizes)])
     return Dissection(np.concatenate(blocks), starts, np.array(parent, dtype=np.int64))
+
+
+def _best_plane(x: np.ndarray, cand: np.ndarray, tol: float) -> float:
+    """The candidate plane with the fewest nodes on it among those leaving both sides >= 30%."""
+    xs = np.sort(x)
+    below = np.searchsorted(xs, cand - tol)  # nodes strictly left of each plane
+    on = np.searchsorted(xs, cand + tol, side="right") - below
+    frac = np.minimum(below, len(x) - below - on) / len(x)
+    ok = frac >= 0.3
+    if not ok.any():
+        return float(cand[np.argmax(frac)])
+    # a small separator costs ~ its size cubed; balance keeps the tree shallow
+    return float(cand[ok][np.argmin(on[ok])])
 
 
 class NDCholesky:
@@ -113,6 +126,7 @@ class NDCholesky:
         self.Lss: list[np.ndarray] = []
         self.Lbs: list[np.ndarray] = []
         update: dict[int, np.ndarray] = {}
+        self.flops = 0.0  # multiply-adds of the factorisation
         indptr, indices, data = Kp.indptr, Kp.indices, Kp.data
         for s in range(nb):  # post-order: every child is finished before its parent
             a, b = int(self.starts[s]), int(self.starts[s + 1])
@@ -135,6 +149,7 @@ class NDCholesky:
                 U = update.pop(c)
                 li = np.searchsorted(idx, self.struct[c])
                 F[np.ix_(li, li)] += U
+            self.flops += ns**3 / 3 + ns * ns * (nf - ns) + ns * (nf - ns) ** 2
             if ns:
                 Lss = sla.cholesky(F[:ns, :ns], lower=True, check_finite=False)
                 Lbs = sla.solve_triangular(Lss, F[:ns, ns:], lower=True, check_finite=False).T
@@ -146,7 +161,6 @@ class NDCholesky:
             self.Lbs.append(Lbs)
             if self.parent[s] >= 0:
                 update[s] = U
-        del indptr, indices, data
 
     @property
     def factor_entries(self) -> int:

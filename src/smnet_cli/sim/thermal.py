@@ -91,7 +91,9 @@ def responses(
     return mesh, basis, solver.solve(F)
 
 
-def build_thermal(per_cell: int = 4, convergence: tuple[int, ...] = (2, 4)) -> tuple[ForwardModel, dict[str, Any]]:
+def build_thermal(
+    per_cell: int = 4, convergence: tuple[int, ...] = (2, 4)
+) -> tuple[ForwardModel, dict[str, Any]]:
     """The shipped thermal basis, and info for its manifest entry (incl. a mesh-convergence check)."""
     mesh, basis, U = responses(per_cell)
     _, xs = thermal_mesh(per_cell)
@@ -114,7 +116,9 @@ def build_thermal(per_cell: int = 4, convergence: tuple[int, ...] = (2, 4)) -> t
         picks = [surface_cells(N).index(c) for c in CHECK_CELLS]
         info["convergence"] = convergence_check(levels, {per_cell: (mesh, basis, U[:, picks])})
     meta = {"device": "thermal", "command_range": [-1.0, 1.0], "length_unit": "m", **info}
-    return ForwardModel(rest=rest.astype(np.float32), basis=disp.astype(np.float32), meta=meta), info
+    return ForwardModel(
+        rest=rest.astype(np.float32), basis=disp.astype(np.float32), meta=meta
+    ), info
 
 
 def bulge_stats(rest: np.ndarray, disp: np.ndarray, seed: int = 0) -> dict[str, float]:
@@ -124,8 +128,11 @@ def bulge_stats(rest: np.ndarray, disp: np.ndarray, seed: int = 0) -> dict[str, 
     d = (c @ disp.reshape(disp.shape[0], -1)).reshape(64, -1, 3)  # (64, n_s, 3)
     edge = float(np.ptp(rest[:, 0]))
     return {
-        "single_actuator_peak_m": {"min": float(peak.min()), "mean": float(peak.mean()),
-                                   "max": float(peak.max())},
+        "single_actuator_peak_m": {
+            "min": float(peak.min()),
+            "mean": float(peak.mean()),
+            "max": float(peak.max()),
+        },
         "random_uniform_mean_motion_m": float(np.linalg.norm(d, axis=2).mean()),
         "random_uniform_peak_motion_m": float(np.linalg.norm(d, axis=2).max(axis=1).mean()),
         "edge_m": edge,
@@ -136,7 +143,9 @@ def bulge_stats(rest: np.ndarray, disp: np.ndarray, seed: int = 0) -> dict[str, 
 CHECK_CELLS = ((0, 0, 0), (2, 0, 0), (0, 2, 3))
 
 
-def convergence_check(levels: tuple[int, ...] = (2, 4, 6), solved: dict | None = None) -> dict[str, Any]:
+def convergence_check(
+    levels: tuple[int, ...] = (2, 4, 6), solved: dict | None = None
+) -> dict[str, Any]:
     """Compare surface responses between meshes at the surface nodes they all share.
 
     Shared nodes sit at multiples of 1/g of a unit cube, g = gcd(levels); errors are relative L2
@@ -161,7 +170,9 @@ def convergence_check(levels: tuple[int, ...] = (2, 4, 6), solved: dict | None =
     rel = {
         str(p): round(
             max(
-                float(np.linalg.norm(fields[p][a] - fields[ref][a]) / np.linalg.norm(fields[ref][a]))
+                float(
+                    np.linalg.norm(fields[p][a] - fields[ref][a]) / np.linalg.norm(fields[ref][a])
+                )
                 for a in range(len(picks))
             ),
             5,

@@ -11,8 +11,10 @@ The 4x4x4 core is clamped as in the linear model; its elements carry no unknowns
 
 Elements are Hex1 on the uniform mesh, so the reference shape-function gradients are the same in
 every element: residual and tangent are batched numpy contractions, and the sparse tangent is
-filled through a precomputed scatter map (no Python loop over elements). Each sample costs one
-sparse LU per Newton iteration.
+filled through a precomputed scatter map (no Python loop over elements). A sparse LU is most of
+the cost: the first Newton step factorises the tangent, later steps reuse that factor to
+precondition CG on their own tangent (refactorising only when CG stalls), so a sample usually
+costs one LU and 5-6 tangent assemblies.
 
 The output is sampled (trilinear, exact for Hex1) at the surface nodes of the shipped linear
 basis (4 elements per unit cube, same order), so `thermal` and `thermal-nl` datasets share nodes.
@@ -42,8 +44,9 @@ def output_rest(out_per_cell: int = 4) -> np.ndarray:
 class ThermalNL:
     """The nonlinear thermal cube on `per_cell`^3 Hex1 elements per unit cube."""
 
-    def __init__(self, per_cell: int = 2, out_per_cell: int = 4, rtol: float = 1e-10,
-                 max_iter: int = 30):
+    def __init__(
+        self, per_cell: int = 2, out_per_cell: int = 4, rtol: float = 1e-10, max_iter: int = 30
+    ):
         self.per_cell, self.rtol, self.max_iter = per_cell, rtol, max_iter
         self.utol = 1e-6 * EDGE / N  # metres: Newton-step size that ends the iteration
         self.cg_maxiter = 25
@@ -134,7 +137,9 @@ class ThermalNL:
         th = theta[:, None, None, None]
         P = th**2 * (self.mu * (Fe - FiT) + self.lam * lnJ[..., None, None] * FiT)  # (E, q, 3, 3)
         E, q = P.shape[:2]
-        re = (P.transpose(0, 2, 1, 3).reshape(E, 3, q * 3) @ self._Gr).transpose(0, 2, 1)  # (E, 8, 3)
+        re = (P.transpose(0, 2, 1, 3).reshape(E, 3, q * 3) @ self._Gr).transpose(
+            0, 2, 1
+        )  # (E, 8, 3)
         R = np.bincount(self.edofs.ravel(), re.ravel(), minlength=self.ndof)[self.free]
         if not tangent:
             return R, None
@@ -170,7 +175,7 @@ class ThermalNL:
             if r <= self.rtol * R0:
                 return M.nodal_displacement(self.vbasis, u), it - 1
             du = np.zeros(self.ndof)
-            du[self.free], lu = self._newton_step(K, R, lu)
+            du[self.free], lu = self._newton_step(K, R, lu, min(1e-2, r / R0))
             slope = float(R @ du[self.free])
             if slope >= 0:  # not a descent direction (tangent not positive definite here)
                 du[self.free] = -R * (np.abs(du).max() / np.abs(R).max())
@@ -196,12 +201,15 @@ class ThermalNL:
             hint="check the commands are within [-1, 1]; a finer line search or mesh may help",
         )
 
-    def _newton_step(self, K: sp.csc_matrix, R: np.ndarray, lu):
+    def _newton_step(self, K: sp.csc_matrix, R: np.ndarray, lu, forcing: float):
         """Solve K du = -R. A sparse LU costs most of a sample, so once the iterates settle the
-        previous factor preconditions CG on the current tangent; refactorise when CG struggles."""
+        previous factor preconditions CG on the current tangent; refactorise when CG struggles.
+        CG stops at `forcing` * |R| (inexact Newton: a tolerance shrinking with the residual
+        keeps the convergence quadratic while early steps take few CG iterations)."""
         if lu is not None:
             prec = spla.LinearOperator(K.shape, matvec=lu.solve, dtype=np.float64)
-            du, info = spla.cg(K, -R, rtol=1e-6, maxiter=self.cg_maxiter, M=prec)
+            tol = max(forcing, 1e-12)
+            du, info = spla.cg(K, -R, rtol=tol, maxiter=self.cg_maxiter, M=prec)
             if info == 0:
                 return du, lu
         lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A")
@@ -237,7 +245,7 @@ def simulate_blocks(commands: np.ndarray, jobs: int = 1, per_cell: int = 2, bloc
     blocks = [commands[s : s + block] for s in starts]
     if jobs <= 1:
         _init_worker(per_cell)
-        for s, b in zip(starts, blocks):
+        for s, b in zip(starts, blocks, strict=True):
             d, it = _run_block(b)
             yield s, d, it
         return
@@ -245,7 +253,8 @@ def simulate_blocks(commands: np.ndarray, jobs: int = 1, per_cell: int = 2, bloc
     from concurrent.futures import ProcessPoolExecutor
 
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
-                             initargs=(per_cell,)) as pool:
-        for s, (d, it) in zip(starts, pool.map(_run_block, blocks)):
+    with ProcessPoolExecutor(
+        jobs, mp_context=ctx, initializer=_init_worker, initargs=(per_cell,)
+    ) as pool:
+        for s, (d, it) in zip(starts, pool.map(_run_block, blocks), strict=True):
             yield s, d, it

@@ -58,7 +58,8 @@ class fixed_order:  # noqa: N801
 
     Only training sets whose preprocessing kept a fixed node order (no voxel averaging, one
     subset of nodes for all samples: attrs `fixed_node_order`, dataset `/node_index`) qualify;
-    a scan has no node order, so these models are for the paper's tables, not for `invert`.
+    a scan has no node order (`preprocess.prepare_scan` stands in the aligned scan point nearest
+    each rest node), so these models are the paper's baselines rather than ones to ship.
     """
 
     @staticmethod
@@ -72,8 +73,8 @@ class fixed_order:  # noqa: N801
             raise SmnetError(
                 f"the {name} model needs a training set with a fixed node order "
                 "(attrs fixed_node_order, /node_index), and this one has none",
-                hint="preprocess the raw data without voxel averaging (same nodes in every "
-                "sample), or choose a point-cloud model such as anchored or pointnet",
+                hint="make one with smnet preprocess RAW.h5 --fixed-order (the same nodes in "
+                "every sample), or choose a point-cloud model such as anchored or pointnet",
             )
         return int(config["n_points"])
 

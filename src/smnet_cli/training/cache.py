@@ -78,7 +78,7 @@ def _small_int(a: np.ndarray) -> np.ndarray:
 class StructureCache:
     """Read side: `cache[i]` -> the structure dict of sample i (original dtypes and shapes)."""
 
-    def __init__(self, path: str | os.PathLike, preload_bytes: int = 256 << 20):
+    def __init__(self, path: str | os.PathLike, preload_bytes: int = 1 << 30):
         self.path = Path(path)
         self._pid = None
         self._f: h5py.File | None = None
@@ -149,9 +149,15 @@ def build(
                     for n in names:
                         dtypes[n] = item[n].dtype.str
                         shapes[n], offsets[n] = [], [0]
-                        f.create_dataset(f"{n}/data", shape=(0,), maxshape=(None,),
-                                         dtype=_small_int(item[n]).dtype if item[n].dtype.kind in "iu"
-                                         else item[n].dtype, chunks=(1 << 16,))
+                        f.create_dataset(
+                            f"{n}/data",
+                            shape=(0,),
+                            maxshape=(None,),
+                            dtype=_small_int(item[n]).dtype
+                            if item[n].dtype.kind in "iu"
+                            else item[n].dtype,
+                            chunks=(1 << 16,),
+                        )
                 if sorted(item) != names:
                     raise ValueError(f"structure keys changed between samples: {sorted(item)}")
                 for n in names:
@@ -170,7 +176,9 @@ def build(
         names = names or []
         for n in names:
             nd = max((len(s) for s in shapes[n]), default=0)
-            f.create_dataset(f"{n}/shape", data=np.array(shapes[n], dtype=np.int64).reshape(len(shapes[n]), nd))
+            f.create_dataset(
+                f"{n}/shape", data=np.array(shapes[n], dtype=np.int64).reshape(len(shapes[n]), nd)
+            )
             f.create_dataset(f"{n}/offset", data=np.array(offsets[n], dtype=np.int64))
         f.attrs["names"] = json.dumps(names)
         f.attrs["dtypes"] = json.dumps(dtypes)
@@ -183,8 +191,9 @@ def _widen(f: h5py.File, name: str, dtype) -> h5py.Dataset:
     old = f[f"{name}/data"]
     data = old[()].astype(dtype)
     del f[f"{name}/data"]
-    ds = f.create_dataset(f"{name}/data", shape=data.shape, maxshape=(None,), dtype=dtype,
-                          chunks=(1 << 16,))
+    ds = f.create_dataset(
+        f"{name}/data", shape=data.shape, maxshape=(None,), dtype=dtype, chunks=(1 << 16,)
+    )
     ds[:] = data
     return ds
 

@@ -86,8 +86,11 @@ def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> dict[
     with open(p, "rb") as f:
         magic = f.read(8)
     if magic.startswith(b"\x89HDF"):
-        raise InputError("is an HDF5 file, not a checkpoint", p,
-                         hint="the checkpoint comes first: smnet eval CHECKPOINT TRAIN.h5")
+        raise InputError(
+            "is an HDF5 file, not a checkpoint",
+            p,
+            hint="the checkpoint comes first: smnet eval CHECKPOINT TRAIN.h5",
+        )
     if not magic.startswith(b"PK"):  # torch.save writes a zip archive
         raise InputError("not a PyTorch checkpoint", p, hint="pass a best.pt or last.pt")
     try:

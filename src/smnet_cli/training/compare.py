@@ -20,8 +20,23 @@ import numpy as np
 from ..atomic import atomic_open
 from ..errors import InputError
 
-FIELDS = ["label", "model", "run", "repeats", "epochs", "n_train", "n_params", "minutes",
-          "mse_mean", "mse_std", "mae_mean", "mae_std", "r2_mean", "r2_std", "status"]
+FIELDS = [
+    "label",
+    "model",
+    "run",
+    "repeats",
+    "epochs",
+    "n_train",
+    "n_params",
+    "minutes",
+    "mse_mean",
+    "mse_std",
+    "mae_mean",
+    "mae_std",
+    "r2_mean",
+    "r2_std",
+    "status",
+]
 
 
 def find_runs(paths: list[str | os.PathLike]) -> list[Path]:
@@ -37,8 +52,11 @@ def find_runs(paths: list[str | os.PathLike]) -> list[Path]:
         out.extend(f for f in found if not (f.parent / "config.json").is_file())
     uniq = list(dict.fromkeys(q.resolve() for q in out))
     if not uniq:
-        raise InputError("no runs found (no config.json below)", paths[0] if paths else ".",
-                         hint="pass folders written by smnet train, e.g. runs/*/")
+        raise InputError(
+            "no runs found (no config.json below)",
+            paths[0] if paths else ".",
+            hint="pass folders written by smnet train, e.g. runs/*/",
+        )
     return uniq
 
 
@@ -57,8 +75,13 @@ def _from_metrics(run: Path, which: str) -> list[dict[str, Any]]:
         if not rows:
             continue
         r = rows[-1] if which == "final" else max(rows, key=lambda x: x["test_r2"])
-        reps.append({"epochs": int(rows[-1]["epoch"]), "train_s": sum(x["train_s"] for x in rows),
-                     which: {"mse": r["test_loss"], "mae": r["test_mae"], "r2": r["test_r2"]}})
+        reps.append(
+            {
+                "epochs": int(rows[-1]["epoch"]),
+                "train_s": sum(x["train_s"] for x in rows),
+                which: {"mse": r["test_loss"], "mae": r["test_mae"], "r2": r["test_r2"]},
+            }
+        )
     return reps
 
 
@@ -78,10 +101,17 @@ def load_run(run: Path, which: str = "final") -> dict[str, Any]:
         v = np.array([r[which][key] for r in reps], dtype=float)
         return float(v.mean()), (float(v.std(ddof=1)) if len(v) > 1 else None)
 
-    row = {"label": f"{cfg['model']}/{run.name}", "model": cfg["model"], "run": str(run),
-           "repeats": len(reps), "epochs": max(int(r["epochs"]) for r in reps),
-           "n_train": n_train, "n_params": reps[0].get("n_params"),
-           "minutes": float(np.mean([r["train_s"] for r in reps])) / 60.0, "status": status}
+    row = {
+        "label": f"{cfg['model']}/{run.name}",
+        "model": cfg["model"],
+        "run": str(run),
+        "repeats": len(reps),
+        "epochs": max(int(r["epochs"]) for r in reps),
+        "n_train": n_train,
+        "n_params": reps[0].get("n_params"),
+        "minutes": float(np.mean([r["train_s"] for r in reps])) / 60.0,
+        "status": status,
+    }
     for k in ("mse", "mae", "r2"):
         row[f"{k}_mean"], row[f"{k}_std"] = stat(k)
     return row
@@ -106,10 +136,18 @@ def _pm(mean: float, std: float | None, digits: int = 4) -> str:
 def table(rows: list[dict[str, Any]]) -> str:
     """The paper's layout: Model | MSE | MAE | R2 score (mean ± std over repeats), plus budget."""
     head = ["Model", "MSE (mean)", "MAE (mean)", "R2 score (mean)", "runs", "epochs", "train min"]
-    body = [[r["label"], _pm(r["mse_mean"], r["mse_std"]), _pm(r["mae_mean"], r["mae_std"]),
-             _pm(r["r2_mean"], r["r2_std"]), str(r["repeats"]),
-             str(r["epochs"]) + ("*" if r["status"] == "running" else ""), f"{r['minutes']:.1f}"]
-            for r in rows]
+    body = [
+        [
+            r["label"],
+            _pm(r["mse_mean"], r["mse_std"]),
+            _pm(r["mae_mean"], r["mae_std"]),
+            _pm(r["r2_mean"], r["r2_std"]),
+            str(r["repeats"]),
+            str(r["epochs"]) + ("*" if r["status"] == "running" else ""),
+            f"{r['minutes']:.1f}",
+        ]
+        for r in rows
+    ]
     widths = [max(len(x) for x in col) for col in zip(head, *body, strict=True)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))

@@ -92,8 +92,15 @@ class TrainData:
         }
 
     def identity(self) -> dict[str, Any]:
-        return _cache.fingerprint(self.path, {"n_samples": self.n_samples, "seed": self.seed,
-                                              "preprocess": self.preprocess, "source": self.source})
+        return _cache.fingerprint(
+            self.path,
+            {
+                "n_samples": self.n_samples,
+                "seed": self.seed,
+                "preprocess": self.preprocess,
+                "source": self.source,
+            },
+        )
 
     def __getstate__(self):
         d = dict(self.__dict__)

@@ -59,6 +59,10 @@ def setup(device_type: str) -> Dist:
     if not d.enabled:
         return d
     d.backend = "nccl" if device_type == "cuda" else "gloo"
+    if device_type == "cuda":
+        import torch
+
+        torch.cuda.set_device(d.local_rank)  # NCCL collectives (barrier) then use this GPU
     if not tdist.is_initialized():
         tdist.init_process_group(backend=d.backend, timeout=datetime.timedelta(hours=2))
     return d
@@ -79,28 +83,15 @@ def barrier(d: Dist) -> None:
 
 
 def all_reduce_sum(d: Dist, values: np.ndarray, device) -> np.ndarray:
-    """Sum a float vector over ranks (float64 on CPU/gloo; float32 would lose R2 sums on NCCL)."""
+    """Sum a float vector over ranks, in float64 (R2 needs sum(y^2) - sum(y)^2 / n exactly)."""
     if not d.enabled:
         return values
     import torch
     import torch.distributed as tdist
 
-    dtype = torch.float64
-    t = torch.as_tensor(values, dtype=dtype, device=device)
+    t = torch.as_tensor(values, dtype=torch.float64, device=device)
     tdist.all_reduce(t, op=tdist.ReduceOp.SUM)
     return t.cpu().numpy()
-
-
-def broadcast_flag(d: Dist, flag: bool, device) -> bool:
-    """Rank 0's boolean, on every rank (e.g. "stop now")."""
-    if not d.enabled:
-        return flag
-    import torch
-    import torch.distributed as tdist
-
-    t = torch.tensor([1 if flag else 0], device=device)
-    tdist.broadcast(t, src=0)
-    return bool(t.item())
 
 
 def wrap(d: Dist, model, device):

@@ -70,8 +70,9 @@ class Evaluation:
     split: str = "test"
 
 
-def predict(predictor: Predictor, samples: Samples, batch_size: int = 16,
-            advance=lambda n: None) -> Evaluation:
+def predict(
+    predictor: Predictor, samples: Samples, batch_size: int = 16, advance=lambda n: None
+) -> Evaluation:
     """Run the predictor over `samples` in order and score it."""
     idx, true, pred = [], [], []
     for i, batch, target in iter_batches(samples, predictor.model_name, batch_size):
@@ -86,9 +87,14 @@ def predict(predictor: Predictor, samples: Samples, batch_size: int = 16,
     return Evaluation(np.concatenate(idx), y, p, scores(y, p), per_actuator_mae(y, p))
 
 
-def evaluate(predictor: Predictor, trainset: str | os.PathLike | TrainData, split: str = "test",
-             batch_size: int = 16, cache_dir: str | os.PathLike | None = None,
-             jobs: int = 1) -> Evaluation:
+def evaluate(
+    predictor: Predictor,
+    trainset: str | os.PathLike | TrainData,
+    split: str = "test",
+    batch_size: int = 16,
+    cache_dir: str | os.PathLike | None = None,
+    jobs: int = 1,
+) -> Evaluation:
     """Score a predictor on one split ("train", "test" or "all") of a training set."""
     from ..cli.common import progress
     from ..errors import InputError
@@ -96,8 +102,11 @@ def evaluate(predictor: Predictor, trainset: str | os.PathLike | TrainData, spli
     data = trainset if isinstance(trainset, TrainData) else TrainData.open(trainset)
     idx = data.indices(split)
     if len(idx) == 0:
-        raise InputError(f"the {split} split is empty", data.path,
-                         hint="choose another --split, or re-run smnet preprocess with --test N")
+        raise InputError(
+            f"the {split} split is empty",
+            data.path,
+            hint="choose another --split, or re-run smnet preprocess with --test N",
+        )
     cache = ensure_cache(data, predictor.model_name, predictor.config, cache_dir, jobs)
     with progress(f"Evaluating ({split})", len(idx)) as advance:
         ev = predict(predictor, Samples(data, cache, idx), batch_size, advance)

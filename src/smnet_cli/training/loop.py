@@ -16,8 +16,6 @@ uninterrupted run would have (bitwise on CPU).
 
 from __future__ import annotations
 
-import contextlib
-import csv
 import json
 import math
 import os
@@ -29,17 +27,13 @@ from typing import Any
 import numpy as np
 
 from .. import structure
-from ..atomic import atomic_open
-from ..cli.common import info, progress_enabled, warn
+from ..cli.common import info, warn
 from ..errors import InputError, SmnetError, UsageError
-from . import distributed, optim, plots
+from . import distributed, optim, plots, runs
 from .checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .data import Collate, Samples, TrainData, ensure_cache
 from .evaluate import TorchPredictor, predict
 from .metrics import Accumulator, scores
-
-COLUMNS = ["epoch", "train_loss", "train_mae", "train_r2", "test_loss", "test_mae", "test_r2",
-           "lr", "train_s", "eval_s", "elapsed_s"]
 
 
 @dataclass
@@ -68,8 +62,15 @@ class TrainOptions:
     def resolved(self) -> TrainOptions:
         d = optim.defaults_for(self.model, self.optimizer)
         o = TrainOptions(**asdict(self))
-        for k in ("epochs", "batch_size", "lr", "optimizer", "scheduler", "weight_decay",
-                  "momentum"):
+        for k in (
+            "epochs",
+            "batch_size",
+            "lr",
+            "optimizer",
+            "scheduler",
+            "weight_decay",
+            "momentum",
+        ):
             if getattr(o, k) is None:
                 setattr(o, k, d[k])
         for k in ("epochs", "batch_size", "repeats"):
@@ -78,7 +79,9 @@ class TrainOptions:
         if o.lr <= 0:
             raise UsageError("--lr must be positive")
         if o.scheduler not in optim.SCHEDULERS:
-            raise UsageError(f"--scheduler {o.scheduler!r}", hint=f"choose one of {optim.SCHEDULERS}")
+            raise UsageError(
+                f"--scheduler {o.scheduler!r}", hint=f"choose one of {optim.SCHEDULERS}"
+            )
         return o
 
 
@@ -90,8 +93,9 @@ def resolve_device(spec: str, dist: distributed.Dist):
         spec = "cuda" if torch.cuda.is_available() else "cpu"
     if spec.startswith("cuda"):
         if not torch.cuda.is_available():
-            raise UsageError("--device cuda: no CUDA device is available",
-                             hint="use --device cpu (or auto)")
+            raise UsageError(
+                "--device cuda: no CUDA device is available", hint="use --device cpu (or auto)"
+            )
         if dist.enabled or spec == "cuda":
             return torch.device("cuda", dist.local_rank if dist.enabled else 0)
         return torch.device(spec)
@@ -100,55 +104,19 @@ def resolve_device(spec: str, dist: distributed.Dist):
     return torch.device("cpu")
 
 
-def new_run_dir(project: str | os.PathLike, model: str, name: str) -> Path:
-    """`<project>/<model>/<name>`, or name2, name3, ... when it exists (never reuse a folder)."""
-    base = Path(project) / model
-    cand, k = base / name, 2
-    while cand.exists():
-        cand, k = base / f"{name}{k}", k + 1
-    return cand
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    with atomic_open(path, "w", force=True) as f:
-        json.dump(obj, f, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
-        f.write("\n")
-
-
-def _write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
-    with atomic_open(path, "w", force=True, newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k]) for k in COLUMNS})
-
-
-@contextlib.contextmanager
-def _epoch_bar(text: str, total: int, enabled: bool):
-    """A rich bar with the live loss on stderr; a no-op off a terminal, with --quiet, off rank 0."""
-    if not (enabled and progress_enabled()):
-        yield lambda loss: None
-        return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.progress import TimeRemainingColumn
-
-    from ..cli.common import console
-
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("loss {task.fields[loss]}"), TimeElapsedColumn(),
-                  TimeRemainingColumn(), console=console(), transient=True) as bar:
-        task = bar.add_task(text, total=total, loss="-")
-        yield lambda loss: bar.update(task, advance=1, loss=f"{loss:.4g}")
-
-
 # ---------------------------------------------------------------------------------------------
 def train(opts: TrainOptions, run_dir: str | os.PathLike | None = None) -> dict[str, Any]:
     """Train `opts.repeats` models; returns the run summary (also written as summary.json)."""
     return _run(opts.resolved(), None if run_dir is None else Path(run_dir), resuming=False)
 
 
-def resume(path: str | os.PathLike, epochs: int | None = None, device: str | None = None,
-           threads: int | None = None, workers: int | None = None) -> dict[str, Any]:
+def resume(
+    path: str | os.PathLike,
+    epochs: int | None = None,
+    device: str | None = None,
+    threads: int | None = None,
+    workers: int | None = None,
+) -> dict[str, Any]:
     """Continue a run from its last.pt files (a run folder, a repeat folder or a last.pt)."""
     p = Path(path)
     folder = p.parent if p.is_file() else p
@@ -157,18 +125,28 @@ def resume(path: str | os.PathLike, epochs: int | None = None, device: str | Non
             folder = cand
             break
     else:
-        raise InputError("not a run folder (no config.json)", p,
-                         hint="pass runs/<model>/<name> as written by smnet train")
+        raise InputError(
+            "not a run folder (no config.json)",
+            p,
+            hint="pass runs/<model>/<name> as written by smnet train",
+        )
     saved = json.loads((folder / "config.json").read_text())
     opts = TrainOptions(**saved["options"])
-    for k, v in (("epochs", epochs), ("device", device), ("threads", threads),
-                 ("workers", workers)):
+    for k, v in (
+        ("epochs", epochs),
+        ("device", device),
+        ("threads", threads),
+        ("workers", workers),
+    ):
         if v is not None:
             setattr(opts, k, v)
-    return _run(opts.resolved(), folder, resuming=True)
+    # The saved model config, not a re-derived one: the weights were made for exactly it.
+    return _run(opts.resolved(), folder, resuming=True, model_config=saved["model_config"])
 
 
-def _run(o: TrainOptions, run_dir: Path | None, resuming: bool) -> dict[str, Any]:
+def _run(
+    o: TrainOptions, run_dir: Path | None, resuming: bool, model_config: dict | None = None
+) -> dict[str, Any]:
     import torch
 
     from ..models.registry import resolve_config
@@ -183,28 +161,48 @@ def _run(o: TrainOptions, run_dir: Path | None, resuming: bool) -> dict[str, Any
             local = int(os.environ.get("LOCAL_WORLD_SIZE", dist.world))
             torch.set_num_threads(max(1, (os.cpu_count() or 1) // local))
         data = TrainData.open(o.data)
-        cfg = structure.prepare_config(o.model, resolve_config(o.model, o.config), data.info())
+        cfg = model_config or structure.prepare_config(
+            o.model, resolve_config(o.model, o.config), data.info()
+        )
         train_idx, test_idx = data.indices("train"), data.indices("test")
         if len(train_idx) == 0 or len(test_idx) == 0:
             raise InputError(
                 f"needs train and test samples, found {len(train_idx)} and {len(test_idx)}",
-                data.path, hint="re-run smnet preprocess with --test N",
+                data.path,
+                hint="re-run smnet preprocess with --test N",
             )
         if run_dir is None:
-            run_dir = new_run_dir(o.project, o.model, o.name)
+            run_dir = runs.new_run_dir(o.project, o.model, o.name)
         if dist.is_main:
             run_dir.mkdir(parents=True, exist_ok=True)
-            _write_json(run_dir / "config.json", {
-                "model": o.model, "model_config": cfg, "options": asdict(o),
-                "data": {"path": str(data.path), "identity": data.identity(),
-                         "n_train": len(train_idx), "n_test": len(test_idx),
-                         "device": data.device},
-                "device": str(device), "world_size": dist.world,
-                "effective_batch_size": o.batch_size * dist.world,
-            })
+            runs.write_json(
+                run_dir / "config.json",
+                {
+                    "model": o.model,
+                    "model_config": cfg,
+                    "options": asdict(o),
+                    "data": {
+                        "path": str(data.path),
+                        "identity": data.identity(),
+                        "n_train": len(train_idx),
+                        "n_test": len(test_idx),
+                        "device": data.device,
+                    },
+                    "device": str(device),
+                    "world_size": dist.world,
+                    "effective_batch_size": o.batch_size * dist.world,
+                },
+            )
             info(f"Run folder {run_dir}")
-        cache = ensure_cache(data, o.model, cfg, o.cache_dir, o.jobs, build=dist.is_main,
-                             wait_for=None if dist.is_main else 7200.0)
+        cache = ensure_cache(
+            data,
+            o.model,
+            cfg,
+            o.cache_dir,
+            o.jobs,
+            build=dist.is_main,
+            wait_for=None if dist.is_main else 7200.0,
+        )
         distributed.barrier(dist)
         results = []
         for r in range(o.repeats):
@@ -214,17 +212,19 @@ def _run(o: TrainOptions, run_dir: Path | None, resuming: bool) -> dict[str, Any
             if resuming and (out / "last.pt").is_file():
                 ckpt = load_checkpoint(out / "last.pt")
                 if ckpt.get("data_identity") != data.identity() and dist.is_main:
-                    warn(f"{data.path} changed since {out} was trained: the continuation is "
-                         "not identical")
+                    warn(
+                        f"{data.path} changed since {out} was trained: the continuation is "
+                        "not identical"
+                    )
             if dist.is_main:
                 out.mkdir(parents=True, exist_ok=True)
             idx = _limit(train_idx, o.limit_train, seed)
             if o.repeats > 1 and dist.is_main:
                 info(f"Repeat {r + 1}/{o.repeats} (seed {seed}) -> {out}")
             results.append(_fit(o, cfg, data, cache, idx, test_idx, out, seed, dist, device, ckpt))
-        summary = _summary(o, cfg, run_dir, results, len(train_idx), len(test_idx))
+        summary = runs.summarize(o, cfg, run_dir, results, len(train_idx), len(test_idx))
         if dist.is_main:
-            _write_json(run_dir / "summary.json", summary)
+            runs.write_json(run_dir / "summary.json", summary)
         return summary
     finally:
         distributed.cleanup(dist)
@@ -253,8 +253,13 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
     net = distributed.wrap(dist, model, device)
     opt = optim.make_optimizer(o.optimizer, model.parameters(), o.lr, o.momentum, o.weight_decay)
     sampler = distributed.sampler(dist, len(train_idx), seed)
-    loader = DataLoader(Samples(data, cache, train_idx), batch_size=o.batch_size, sampler=sampler,
-                        collate_fn=Collate(o.model), num_workers=o.workers)
+    loader = DataLoader(
+        Samples(data, cache, train_idx),
+        batch_size=o.batch_size,
+        sampler=sampler,
+        collate_fn=Collate(o.model),
+        num_workers=o.workers,
+    )
     sched = optim.make_scheduler(o.scheduler, opt, len(loader) * o.epochs)
     test = Samples(data, cache, test_idx)
     start, history, best = 0, [], -math.inf
@@ -266,18 +271,26 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
         start, history, best = int(ckpt["epoch"]), list(ckpt["history"]), float(ckpt["best_r2"])
         if dist.is_main:
             info(f"Resuming {out} after epoch {start}")
-    base = {"model_name": o.model, "config": cfg, "n_actuators": data.n_actuators,
-            "input_names": names, "device_spec": data.device_spec, "preprocess": data.preprocess,
-            "seed": seed, "train": asdict(o), "data": str(data.path.resolve()),
-            "data_identity": data.identity(),
-            "n_params": n_params}
+    base = {
+        "model_name": o.model,
+        "config": cfg,
+        "n_actuators": data.n_actuators,
+        "input_names": names,
+        "device_spec": data.device_spec,
+        "preprocess": data.preprocess,
+        "seed": seed,
+        "train": asdict(o),
+        "data": str(data.path.resolve()),
+        "data_identity": data.identity(),
+        "n_params": n_params,
+    }
     predictor = TorchPredictor(model, device, o.model, cfg)
     last_plot = time.monotonic()
     for epoch in range(start, o.epochs):
         sampler.set_epoch(epoch)
         net.train()
         acc, t0 = Accumulator(data.n_actuators), time.perf_counter()
-        with _epoch_bar(f"epoch {epoch + 1}/{o.epochs}", len(loader), dist.is_main) as tick:
+        with runs.epoch_bar(f"epoch {epoch + 1}/{o.epochs}", len(loader), dist.is_main) as tick:
             for step, (_, batch, target) in enumerate(loader):
                 x = {n: torch.as_tensor(batch[n]).to(device, non_blocking=True) for n in names}
                 y = torch.as_tensor(target).to(device)
@@ -302,61 +315,68 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
             ev = predict(predictor, test, max(o.batch_size, 16))
             te, t_eval = scores(ev.y_true, ev.y_pred), time.perf_counter() - t1
             elapsed = (history[-1]["elapsed_s"] if history else 0.0) + t_train + t_eval
-            row = {"epoch": epoch + 1, "train_loss": tr["mse"], "train_mae": tr["mae"],
-                   "train_r2": tr["r2"], "test_loss": te["mse"], "test_mae": te["mae"],
-                   "test_r2": te["r2"], "lr": float(opt.param_groups[0]["lr"]),
-                   "train_s": t_train, "eval_s": t_eval, "elapsed_s": elapsed}
+            row = {
+                "epoch": epoch + 1,
+                "train_loss": tr["mse"],
+                "train_mae": tr["mae"],
+                "train_r2": tr["r2"],
+                "test_loss": te["mse"],
+                "test_mae": te["mae"],
+                "test_r2": te["r2"],
+                "lr": float(opt.param_groups[0]["lr"]),
+                "train_s": t_train,
+                "eval_s": t_eval,
+                "elapsed_s": elapsed,
+            }
             history.append(row)
-            info(f"epoch {epoch + 1}/{o.epochs}  train {tr['mse']:.4g}  test {te['mse']:.4g}  "
-                 f"MAE {te['mae']:.4g}  R2 {te['r2']:.4f}  ({t_train:.1f}+{t_eval:.1f} s)")
-            sc = {"mse": te["mse"], "mae": te["mae"], "r2": te["r2"], "train_loss": tr["mse"],
-                  "epoch": epoch + 1}
+            info(
+                f"epoch {epoch + 1}/{o.epochs}  train {tr['mse']:.4g}  test {te['mse']:.4g}  "
+                f"MAE {te['mae']:.4g}  R2 {te['r2']:.4f}  ({t_train:.1f}+{t_eval:.1f} s)"
+            )
+            sc = {
+                "mse": te["mse"],
+                "mae": te["mae"],
+                "r2": te["r2"],
+                "train_loss": tr["mse"],
+                "epoch": epoch + 1,
+            }
             improved = te["r2"] > best
             best = max(best, te["r2"])
-            payload = {**base, "state_dict": model.state_dict(), "scores": sc, "epoch": epoch + 1,
-                       "history": history, "best_r2": best}
+            payload = {
+                **base,
+                "state_dict": model.state_dict(),
+                "scores": sc,
+                "epoch": epoch + 1,
+                "history": history,
+                "best_r2": best,
+            }
             if improved:
-                save_checkpoint(out / "best.pt", {**payload, "optimizer": None, "scheduler": None,
-                                                  "rng": None})
-            save_checkpoint(out / "last.pt", {**payload, "optimizer": opt.state_dict(),
-                                              "scheduler": sched.state_dict(), "rng": rng_state()})
-            _write_metrics(out / "metrics.csv", history)
+                save_checkpoint(
+                    out / "best.pt", {**payload, "optimizer": None, "scheduler": None, "rng": None}
+                )
+            save_checkpoint(
+                out / "last.pt",
+                {
+                    **payload,
+                    "optimizer": opt.state_dict(),
+                    "scheduler": sched.state_dict(),
+                    "rng": rng_state(),
+                },
+            )
+            runs.write_metrics(out / "metrics.csv", history)
             # The plot costs ~0.1 s: redraw it at most once a minute, and after the last epoch.
             if epoch + 1 == o.epochs or time.monotonic() - last_plot > 60:
-                plots.learning_curve(history, out / "learning_curve.png",
-                                     title=f"{o.model} ({out.name}, seed {seed})")
+                plots.learning_curve(
+                    history,
+                    out / "learning_curve.png",
+                    title=f"{o.model} ({out.name}, seed {seed})",
+                )
                 last_plot = time.monotonic()
         distributed.barrier(dist)
-    return {"seed": seed, "dir": str(out), "n_params": n_params, "n_train": len(train_idx),
-            "history": history}
-
-
-def _summary(o, cfg, run_dir, results, n_train, n_test) -> dict[str, Any]:
-    reps = []
-    for r in results:
-        h = r["history"]
-        if not h:
-            continue
-        last = h[-1]
-        b = max(h, key=lambda row: row["test_r2"])
-        reps.append({
-            "seed": r["seed"], "dir": r["dir"], "n_params": r["n_params"], "n_train": r["n_train"],
-            "epochs": last["epoch"], "train_s": float(sum(x["train_s"] for x in h)),
-            "elapsed_s": last["elapsed_s"],
-            "final": {"mse": last["test_loss"], "mae": last["test_mae"], "r2": last["test_r2"]},
-            "best": {"mse": b["test_loss"], "mae": b["test_mae"], "r2": b["test_r2"],
-                     "epoch": b["epoch"]},
-        })
-
-    def agg(which: str) -> dict[str, dict[str, float | None]]:
-        out = {}
-        for k in ("mse", "mae", "r2"):
-            v = np.array([x[which][k] for x in reps], dtype=float)
-            out[k] = {"mean": float(v.mean()) if len(v) else None,
-                      "std": float(v.std(ddof=1)) if len(v) > 1 else None}
-        return out
-
-    return {"model": o.model, "run": str(run_dir), "name": Path(run_dir).name,
-            "n_train": n_train if o.limit_train is None else min(n_train, o.limit_train),
-            "n_test": n_test, "options": asdict(o), "model_config": cfg, "repeats": reps,
-            "final": agg("final"), "best": agg("best")}
+    return {
+        "seed": seed,
+        "dir": str(out),
+        "n_params": n_params,
+        "n_train": len(train_idx),
+        "history": history,
+    }

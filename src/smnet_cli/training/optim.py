@@ -6,6 +6,7 @@ are the defaults of every model of the paper. `anchored` (this project's) defaul
 Any model takes either optimiser (`--optimizer sgd|adamw`); the schedule follows the optimiser
 unless `--scheduler` says otherwise. A model module may also put its own training defaults in
 `TRAIN_DEFAULTS` below (a table, not model config keys, so model configs stay pure architecture).
+The effective options of a run are written to its config.json.
 """
 
 from __future__ import annotations
@@ -15,13 +16,33 @@ from typing import Any
 
 from ..errors import UsageError
 
-PAPER = {"optimizer": "sgd", "lr": 0.1, "momentum": 0.9, "weight_decay": 0.0, "batch_size": 8,
-         "scheduler": "none", "epochs": 100}
-ADAMW = {"optimizer": "adamw", "lr": 1e-3, "momentum": 0.9, "weight_decay": 0.01,
-         "batch_size": 16, "scheduler": "cosine", "epochs": 20}
+PAPER = {
+    "optimizer": "sgd",
+    "lr": 0.1,
+    "momentum": 0.9,
+    "weight_decay": 0.0,
+    "batch_size": 8,
+    "scheduler": "none",
+    "epochs": 100,
+}
+ADAMW = {
+    "optimizer": "adamw",
+    "lr": 1e-3,
+    "momentum": 0.9,
+    "weight_decay": 0.01,
+    "batch_size": 16,
+    "scheduler": "cosine",
+    "epochs": 20,
+}
 
-# model name -> its training defaults (models absent here take the paper's)
-TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {"anchored": ADAMW}
+# model name -> its training defaults (models absent here take the paper's). `linear` and `mlp`
+# read thousands of raw coordinates: SGD at lr 0.1 diverged on thermal data here (test MSE 2e4
+# after 10 epochs), so they keep the paper's optimiser with a tenth of its rate.
+TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
+    "anchored": ADAMW,
+    "linear": {**PAPER, "lr": 0.01},
+    "mlp": {**PAPER, "lr": 0.01},
+}
 OPTIMIZERS = ("sgd", "adamw")
 SCHEDULERS = ("none", "cosine")
 

@@ -67,7 +67,9 @@ def learning_curve(rows: list[dict[str, Any]], path, title: str = "", force: boo
 
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax2 = ax.twinx()
-    ax2.plot(ep, [float(r["test_r2"]) for r in rows], "^-", ms=3, color="tab:green", label="test R2")
+    ax2.plot(
+        ep, [float(r["test_r2"]) for r in rows], "^-", ms=3, color="tab:green", label="test R2"
+    )
     ax2.set_ylabel("test R2")
     ax2.set_ylim(min(0.0, min(float(r["test_r2"]) for r in rows)), 1.0)
     lines = ax.get_legend_handles_labels()
@@ -154,8 +156,15 @@ def actuator_error_map(
         fig, ax = plt.subplots(figsize=(4.6, 4))
         im = ax.imshow(grid, origin="lower", cmap="viridis", vmin=0, vmax=vmax)
         for i in range(len(errors)):
-            ax.text(h[i], v[i], f"{errors[i]:.3f}", ha="center", va="center", fontsize=6,
-                    color="w" if errors[i] < 0.6 * vmax else "k")
+            ax.text(
+                h[i],
+                v[i],
+                f"{errors[i]:.3f}",
+                ha="center",
+                va="center",
+                fontsize=6,
+                color="w" if errors[i] < 0.6 * vmax else "k",
+            )
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_title(title, fontsize=9)
@@ -256,8 +265,9 @@ def point_error_map(
     used, im = [], None
     for face in FACES:
         ax = axes[NET[face]]
-        im = ax.imshow(face_cells(rest, errors, face, cells), origin="lower", cmap="viridis",
-                       vmin=0, vmax=vmax)
+        im = ax.imshow(
+            face_cells(rest, errors, face, cells), origin="lower", cmap="viridis", vmin=0, vmax=vmax
+        )
         ax.set_title(face, fontsize=8)
         used.append(ax)
     _finish(fig, used, im, label)
@@ -274,8 +284,14 @@ def compare_bars(rows: list[dict[str, Any]], path, force: bool = False) -> Path:
     fig, ax = plt.subplots(figsize=(max(4, 0.9 * len(rows) + 1.5), 3.6))
     bars = ax.bar(np.arange(len(rows)), mean, yerr=std, capsize=3, color="tab:blue")
     for b, m in zip(bars, mean, strict=True):
-        ax.text(b.get_x() + b.get_width() / 2, max(m, 0), f"{m:.4f}", ha="center", va="bottom",
-                fontsize=7)
+        ax.text(
+            b.get_x() + b.get_width() / 2,
+            max(m, 0),
+            f"{m:.4f}",
+            ha="center",
+            va="bottom",
+            fontsize=7,
+        )
     ax.set_xticks(np.arange(len(rows)), labels, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("test R2")
     ax.set_ylim(min(0.0, float(np.min(mean - std)) if len(mean) else 0.0), 1.05)

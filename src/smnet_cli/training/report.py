@@ -25,9 +25,13 @@ from . import plots
 from .data import TrainData
 from .evaluate import Predictor, evaluate
 
-FILES = {"scores": "scores.json", "predictions": "predictions.csv",
-         "actuator_map": "actuator_error.png", "reproduction": "reproduction.csv",
-         "point_map": "point_error.png"}
+FILES = {
+    "scores": "scores.json",
+    "predictions": "predictions.csv",
+    "actuator_map": "actuator_error.png",
+    "reproduction": "reproduction.csv",
+    "point_map": "point_error.png",
+}
 
 
 def check_outputs(out_dir: str | os.PathLike, force: bool) -> Path:
@@ -63,10 +67,18 @@ def forward_for(device_spec: dict[str, Any] | None, override: str | None = None)
         return None
 
 
-def eval_report(predictor: Predictor, trainset: str | os.PathLike | TrainData, out_dir,
-                split: str = "test", force: bool = False, reproduce: bool = True,
-                batch_size: int = 16, cache_dir=None, source: dict[str, Any] | None = None,
-                forward: str | None = None) -> dict[str, Any]:
+def eval_report(
+    predictor: Predictor,
+    trainset: str | os.PathLike | TrainData,
+    out_dir,
+    split: str = "test",
+    force: bool = False,
+    reproduce: bool = True,
+    batch_size: int = 16,
+    cache_dir=None,
+    source: dict[str, Any] | None = None,
+    forward: str | None = None,
+) -> dict[str, Any]:
     """Evaluate and write every output; returns the JSON summary (also scores.json)."""
     out = check_outputs(out_dir, force)
     data = trainset if isinstance(trainset, TrainData) else TrainData.open(trainset)
@@ -82,19 +94,29 @@ def eval_report(predictor: Predictor, trainset: str | os.PathLike | TrainData, o
     path = out / FILES["predictions"]
     with atomic_open(path, "w", force=force, newline="") as f:
         w = csv.writer(f)
-        w.writerow(["sample", "trial_id"] + [f"true_{n}" for n in names]
-                   + [f"pred_{n}" for n in names])
+        w.writerow(
+            ["sample", "trial_id"] + [f"true_{n}" for n in names] + [f"pred_{n}" for n in names]
+        )
         for i, yt, yp in zip(ev.indices, ev.y_true, ev.y_pred, strict=True):
-            w.writerow([int(i), data.trial_id[i]] + [f"{v:.6g}" for v in yt]
-                       + [f"{v:.6g}" for v in yp])
+            w.writerow(
+                [int(i), data.trial_id[i]] + [f"{v:.6g}" for v in yt] + [f"{v:.6g}" for v in yp]
+            )
     files["predictions"] = str(path)
-    title = f"{predictor.model_name}: mean |error| per actuator ({split}, {len(ev.indices)} samples)"
-    files["actuator_map"] = str(plots.actuator_error_map(
-        ev.per_actuator, spec, out / FILES["actuator_map"], title=title, force=force))
+    title = (
+        f"{predictor.model_name}: mean |error| per actuator ({split}, {len(ev.indices)} samples)"
+    )
+    files["actuator_map"] = str(
+        plots.actuator_error_map(
+            ev.per_actuator, spec, out / FILES["actuator_map"], title=title, force=force
+        )
+    )
 
     summary: dict[str, Any] = {
-        "model": predictor.model_name, "data": str(data.path), "split": split,
-        "n_samples": int(len(ev.indices)), "scores": ev.scores,
+        "model": predictor.model_name,
+        "data": str(data.path),
+        "split": split,
+        "n_samples": int(len(ev.indices)),
+        "scores": ev.scores,
         "per_actuator_mae": {n: float(v) for n, v in zip(names, ev.per_actuator, strict=True)},
         **(source or {}),
     }
@@ -116,28 +138,55 @@ def _reproduction(ev, data: TrainData, forward, out: Path, force: bool, files: d
 
     spec = data.device_spec or {}
     if forward.n_actuators != data.n_actuators:
-        warn(f"forward model has {forward.n_actuators} actuators, the data {data.n_actuators}: "
-             "no reproduction error")
+        warn(
+            f"forward model has {forward.n_actuators} actuators, the data {data.n_actuators}: "
+            "no reproduction error"
+        )
         return None
     unit = spec.get("length_unit", "m")
     with progress("Reproducing shapes", len(ev.indices)) as advance:
-        rep = reproduce(ev.y_true, ev.y_pred, data.trial_index[ev.indices], forward,
-                        data.source.get("path"), tuple(spec.get("command_range", (-1, 1))),
-                        unit, advance)
+        rep = reproduce(
+            ev.y_true,
+            ev.y_pred,
+            data.trial_index[ev.indices],
+            forward,
+            data.source.get("path"),
+            tuple(spec.get("command_range", (-1, 1))),
+            unit,
+            advance,
+        )
     path = out / FILES["reproduction"]
     with atomic_open(path, "w", force=force, newline="") as f:
         w = csv.writer(f)
-        w.writerow(["sample", "trial_id", f"chamfer_{unit}2", f"hausdorff_{unit}",
-                    f"point_error_{unit}"])
+        w.writerow(
+            ["sample", "trial_id", f"chamfer_{unit}2", f"hausdorff_{unit}", f"point_error_{unit}"]
+        )
         for i, p in zip(ev.indices, rep.per_sample, strict=True):
-            w.writerow([int(i), data.trial_id[i], f"{p['chamfer']:.6g}", f"{p['hausdorff']:.6g}",
-                        f"{p['point_error']:.6g}"])
+            w.writerow(
+                [
+                    int(i),
+                    data.trial_id[i],
+                    f"{p['chamfer']:.6g}",
+                    f"{p['hausdorff']:.6g}",
+                    f"{p['point_error']:.6g}",
+                ]
+            )
     files["reproduction"] = str(path)
-    files["point_map"] = str(plots.point_error_map(
-        rep.rest, rep.point_error, spec, out / FILES["point_map"], unit=unit, force=force,
-        title=f"reproduction error, {len(ev.indices)} samples (30x30 cells per face)"))
+    files["point_map"] = str(
+        plots.point_error_map(
+            rep.rest,
+            rep.point_error,
+            spec,
+            out / FILES["point_map"],
+            unit=unit,
+            force=force,
+            title=f"reproduction error, {len(ev.indices)} samples (30x30 cells per face)",
+        )
+    )
     size = float(spec.get("size") or np.ptp(rep.rest, axis=0).max())
-    info(f"reproduction ({rep.summary['truth']}): Chamfer {rep.summary['chamfer']:.3g} {unit}^2, "
-         f"Hausdorff {rep.summary['hausdorff']:.3g} {unit} "
-         f"({100 * rep.summary['hausdorff'] / size:.2f}% of the device size)")
+    info(
+        f"reproduction ({rep.summary['truth']}): Chamfer {rep.summary['chamfer']:.3g} {unit}^2, "
+        f"Hausdorff {rep.summary['hausdorff']:.3g} {unit} "
+        f"({100 * rep.summary['hausdorff'] / size:.2f}% of the device size)"
+    )
     return {**rep.summary, "device_size": size}

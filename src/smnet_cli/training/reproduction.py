@@ -50,10 +50,16 @@ def _raw_truth(source: str | None, forward: ForwardModel):
     return raw
 
 
-def reproduce(y_true: np.ndarray, y_pred: np.ndarray, trial_index: np.ndarray,
-              forward: ForwardModel, raw_source: str | None = None,
-              command_range: tuple[float, float] = (-1.0, 1.0), unit: str = "m",
-              advance=lambda n: None) -> Reproduction:
+def reproduce(
+    y_true: np.ndarray,
+    y_pred: np.ndarray,
+    trial_index: np.ndarray,
+    forward: ForwardModel,
+    raw_source: str | None = None,
+    command_range: tuple[float, float] = (-1.0, 1.0),
+    unit: str = "m",
+    advance=lambda n: None,
+) -> Reproduction:
     """y_true, y_pred (S, A) commands; trial_index (S,) rows of the raw dataset."""
     raw = _raw_truth(raw_source, forward)
     lo, hi = command_range
@@ -72,8 +78,13 @@ def reproduce(y_true: np.ndarray, y_pred: np.ndarray, trial_index: np.ndarray,
             err_sum += d.sum(0)
             for b in range(e - s):
                 m = compare_clouds(shape_pred[b], shape_true[b])
-                per.append({"chamfer": m["chamfer"], "hausdorff": m["hausdorff"],
-                            "point_error": float(d[b].mean())})
+                per.append(
+                    {
+                        "chamfer": m["chamfer"],
+                        "hausdorff": m["hausdorff"],
+                        "point_error": float(d[b].mean()),
+                    }
+                )
             advance(e - s)
     finally:
         if raw is not None:

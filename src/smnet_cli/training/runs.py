@@ -1,0 +1,144 @@
+"""Run folders: their names, the files the train loop writes into them, the epoch progress bar.
+
+    runs/<model>/<name>/      config.json, metrics.csv, best.pt, last.pt, learning_curve.png,
+                              summary.json (and seed<S>/ per repeat when --repeats > 1)
+
+Every file is written atomically (a killed job leaves the previous version, never half a file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..atomic import atomic_open
+from ..cli.common import progress_enabled
+
+COLUMNS = [
+    "epoch",
+    "train_loss",
+    "train_mae",
+    "train_r2",
+    "test_loss",
+    "test_mae",
+    "test_r2",
+    "lr",
+    "train_s",
+    "eval_s",
+    "elapsed_s",
+]
+
+
+def new_run_dir(project: str | os.PathLike, model: str, name: str) -> Path:
+    """`<project>/<model>/<name>`, or name2, name3, ... when it exists (never reuse a folder)."""
+    base = Path(project) / model
+    cand, k = base / name, 2
+    while cand.exists():
+        cand, k = base / f"{name}{k}", k + 1
+    return cand
+
+
+def write_json(path: Path, obj: Any) -> None:
+    with atomic_open(path, "w", force=True) as f:
+        json.dump(
+            obj, f, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)
+        )
+        f.write("\n")
+
+
+def write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
+    with atomic_open(path, "w", force=True, newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k]) for k in COLUMNS})
+
+
+@contextlib.contextmanager
+def epoch_bar(text: str, total: int, enabled: bool):
+    """A rich bar with the live loss on stderr; a no-op off a terminal, with --quiet, off rank 0."""
+    if not (enabled and progress_enabled()):
+        yield lambda loss: None
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from ..cli.common import console
+
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("loss {task.fields[loss]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console(),
+        transient=True,
+    ) as bar:
+        task = bar.add_task(text, total=total, loss="-")
+        yield lambda loss: bar.update(task, advance=1, loss=f"{loss:.4g}")
+
+
+def summarize(o, cfg, run_dir, results, n_train, n_test) -> dict[str, Any]:
+    """The run's summary.json: per repeat the final and best test scores, and their mean/std."""
+    reps = []
+    for r in results:
+        h = r["history"]
+        if not h:
+            continue
+        last = h[-1]
+        b = max(h, key=lambda row: row["test_r2"])
+        reps.append(
+            {
+                "seed": r["seed"],
+                "dir": r["dir"],
+                "n_params": r["n_params"],
+                "n_train": r["n_train"],
+                "epochs": last["epoch"],
+                "train_s": float(sum(x["train_s"] for x in h)),
+                "elapsed_s": last["elapsed_s"],
+                "final": {"mse": last["test_loss"], "mae": last["test_mae"], "r2": last["test_r2"]},
+                "best": {
+                    "mse": b["test_loss"],
+                    "mae": b["test_mae"],
+                    "r2": b["test_r2"],
+                    "epoch": b["epoch"],
+                },
+            }
+        )
+
+    def agg(which: str) -> dict[str, dict[str, float | None]]:
+        out = {}
+        for k in ("mse", "mae", "r2"):
+            v = np.array([x[which][k] for x in reps], dtype=float)
+            out[k] = {
+                "mean": float(v.mean()) if len(v) else None,
+                "std": float(v.std(ddof=1)) if len(v) > 1 else None,
+            }
+        return out
+
+    return {
+        "model": o.model,
+        "run": str(run_dir),
+        "name": Path(run_dir).name,
+        "n_train": n_train if o.limit_train is None else min(n_train, o.limit_train),
+        "n_test": n_test,
+        "options": asdict(o),
+        "model_config": cfg,
+        "repeats": reps,
+        "final": agg("final"),
+        "best": agg("best"),
+    }
