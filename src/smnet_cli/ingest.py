@@ -333,6 +333,8 @@ def _run_files(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str
 
     files = sorted(dict.fromkeys(Path(f) for f in opts.files), key=natural_key)
     for f in files:
+        if f.is_dir():
+            raise InputError("is a folder", f, hint=f"pass the files in it, e.g. {f}/*.rpt")
         if not f.is_file():
             raise InputError("no such file", f, hint="check the trial file paths")
     if opts.controls is None:

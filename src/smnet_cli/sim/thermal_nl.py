@@ -41,6 +41,17 @@ def output_rest(out_per_cell: int = 4) -> np.ndarray:
     return mesh.p[:, TH.surface_order(mesh, xs)].T.astype(np.float32).astype(np.float64)
 
 
+def _det(F: np.ndarray) -> np.ndarray:
+    """det of (..., 3, 3) by the triple product (np.linalg.det is ~5x slower on 3x3 batches)."""
+    return np.einsum("...i,...i->...", F[..., 0, :], np.cross(F[..., 1, :], F[..., 2, :]))
+
+
+def _cofactor(F: np.ndarray) -> np.ndarray:
+    """Cofactor matrix of (..., 3, 3): det(F) F^-T, rows are cross products of F's rows."""
+    r0, r1, r2 = F[..., 0, :], F[..., 1, :], F[..., 2, :]
+    return np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], axis=-2)
+
+
 class ThermalNL:
     """The nonlinear thermal cube on `per_cell`^3 Hex1 elements per unit cube."""
 
@@ -116,8 +127,7 @@ class ThermalNL:
         grad = (ue.transpose(0, 2, 1) @ self._Gk).reshape(E, 3, q, 3)  # (E, i, q, J)
         F = np.eye(3) + grad.transpose(0, 2, 1, 3)  # (E, q, 3, 3)
         Fe = F / theta[:, None, None, None]
-        J = np.linalg.det(Fe)  # (E, q)
-        return Fe, J
+        return Fe, _det(Fe)  # (E, q, 3, 3), (E, q)
 
     def energy(self, u: np.ndarray, theta: np.ndarray) -> float:
         Fe, J = self._kinematics(u, theta)
@@ -131,9 +141,9 @@ class ThermalNL:
     def residual_tangent(self, u: np.ndarray, theta: np.ndarray, tangent: bool = True):
         """Free-DOF residual (n_free,) and, if asked, the free-free tangent (CSC)."""
         Fe, J = self._kinematics(u, theta)
-        Fi = np.linalg.inv(Fe)  # (E, q, 3, 3)
+        FiT = _cofactor(Fe) / J[..., None, None]  # (E, q, 3, 3) Fe^-T
+        Fi = np.swapaxes(FiT, -1, -2)
         lnJ = np.log(J)
-        FiT = np.swapaxes(Fi, -1, -2)
         th = theta[:, None, None, None]
         P = th**2 * (self.mu * (Fe - FiT) + self.lam * lnJ[..., None, None] * FiT)  # (E, q, 3, 3)
         E, q = P.shape[:2]
