@@ -186,3 +186,13 @@ def test_nan_loss_stops_with_a_hint(toy, tmp_path):
     with pytest.raises(SmnetError, match="loss became") as exc:
         train(_opts(toy, tmp_path, lr=1e6, epochs=3))
     assert "--lr" in exc.value.hint
+
+
+def test_a_last_batch_of_one_sample_is_dropped_not_fed_to_batchnorm(tiny, tmp_path):
+    """17 training samples at batch 8 leave one sample over; BatchNorm cannot train on it."""
+    from smnet_cli.training.loop import train
+
+    toy17 = tiny.make_trainset(tmp_path / "toy17.h5", n_train=17, n_test=4)
+    opts = _opts(toy17, tmp_path, model="pointnet", epochs=1, lr=0.01)
+    s = train(opts)
+    assert s["repeats"][0]["epochs"] == 1

@@ -8,7 +8,7 @@ one vectorised einsum per chunk of elements (scikit-fem's generic form assembly 
 first, then edge midpoints, scikit-fem's order), the layout `ndsolve.NDCholesky` expects.
 
     basis = hexs2_basis(mesh)                          # scalar ElementHexS2 basis, 3x3x3 Gauss
-    K = stiffness(basis, lam, mu)                      # lam, mu: (n_elems,) Lame parameters
+    K = stiffness(basis, lam, mu, hexs2_basis(mesh, INTORDER_VOL))  # lam, mu: (n_elems,)
     F = eigenstrain_loads(basis, lam, mu, eps, groups) # eigenstrain per element, one column per group
     F = pressure_loads(mesh, facets, groups)           # unit pressure on facet groups
     U, stats = mirror_solve(K, F, basis, planes, fixed_nodes, axes)  # per parity class
@@ -25,9 +25,10 @@ import skfem
 
 from .ndsolve import NDCholesky, nested_dissection
 
-# 3x3x3 Gauss points (exact for the stiffness of box-shaped HexS2 elements); 2x2x2 would
-# under-integrate and admit hourglass modes.
+# 3x3x3 Gauss points (exact for the stiffness of box-shaped HexS2 elements); 2x2x2 for the
+# volumetric term only (see stiffness); 2x2x2 for everything would admit hourglass modes.
 INTORDER = 4
+INTORDER_VOL = 3
 
 
 def lame(E: float, nu: float) -> tuple[float, float]:
@@ -35,9 +36,9 @@ def lame(E: float, nu: float) -> tuple[float, float]:
     return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
 
 
-def hexs2_basis(mesh: skfem.MeshHex, intorder: int | None = None) -> skfem.CellBasis:
+def hexs2_basis(mesh: skfem.MeshHex, intorder: int = INTORDER) -> skfem.CellBasis:
     """The scalar HexS2 basis; its DOFs are the mesh vertices then the edge midpoints."""
-    return skfem.Basis(mesh, skfem.ElementHexS2(), intorder=intorder or INTORDER)
+    return skfem.Basis(mesh, skfem.ElementHexS2(), intorder=intorder)
 
 
 def _grads(basis: skfem.CellBasis, sel: slice) -> np.ndarray:
@@ -53,9 +54,24 @@ def _vector_dofs(basis: skfem.CellBasis, sel: slice) -> np.ndarray:
 
 
 def stiffness(
-    basis: skfem.CellBasis, lam: np.ndarray, mu: np.ndarray, chunk: int = 1500
+    basis: skfem.CellBasis,
+    lam: np.ndarray,
+    mu: np.ndarray,
+    vol_basis: skfem.CellBasis | None = None,
+    chunk: int = 1500,
 ) -> sp.csr_matrix:
-    """(3N, 3N) stiffness matrix; lam, mu (n_elems,) per element."""
+    """(3N, 3N) stiffness matrix; lam, mu (n_elems,) per element.
+
+    Selective reduced integration: the shear (mu) part on `basis` (3x3x3 Gauss), the volumetric
+    (lam) part on `vol_basis` (2x2x2 Gauss, default: `basis`). Full integration of the lam term
+    locks nearly incompressible solids (Sylgard, nu = 0.48: the walls came out ~20% too stiff at
+    2 elements per chamber); reducing only that term leaves no hourglass modes.
+    """
+    K = _stiffness_part(basis, 0.0, mu, chunk)
+    return (K + _stiffness_part(vol_basis or basis, lam, 0.0, chunk)).tocsr()
+
+
+def _stiffness_part(basis: skfem.CellBasis, lam, mu, chunk: int) -> sp.csr_matrix:
     nel = basis.mesh.t.shape[1]
     lam = np.broadcast_to(np.asarray(lam, dtype=np.float64), (nel,))
     mu = np.broadcast_to(np.asarray(mu, dtype=np.float64), (nel,))

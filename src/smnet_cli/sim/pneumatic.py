@@ -101,12 +101,14 @@ def responses(level: int = LEVEL, wall: float = WALL) -> dict[str, Any]:
     mesh, xs = octant_mesh(level, wall)
     basis = elastic.hexs2_basis(mesh)
     lam, mu = elastic.lame(E, NU)
-    K = elastic.stiffness(basis, lam, mu)
+    K = elastic.stiffness(basis, lam, mu, elastic.hexs2_basis(mesh, elastic.INTORDER_VOL))
     facets, act = chamber_facets(mesh, wall)
     cells = octant_cells()
     F = elastic.pressure_loads(mesh, facets, act, len(cells))  # (3N, 19)
     t_asm = time.perf_counter() - t0
-    corner = M.nodes_in_box(mesh, [-EDGE / 2] * 3, [-EDGE / 2] * 3)
+    # "vertices fixed" as a clamped wall-sized corner block: a point support carries no load in 3D
+    # elasticity (its compliance grows without bound as the mesh is refined)
+    corner = M.nodes_in_box(mesh, [-EDGE / 2] * 3, [-EDGE / 2 + wall] * 3)
     U, stats = elastic.mirror_solve(K, F, basis, [xs, xs, xs], corner, AXES)
     t1 = time.perf_counter()
     full = np.array(surface_cells(N))  # (152, 3)

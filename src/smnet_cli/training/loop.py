@@ -259,6 +259,9 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
         sampler=sampler,
         collate_fn=Collate(o.model),
         num_workers=o.workers,
+        # a last batch of one sample crashes BatchNorm in training mode; dropping it loses nothing,
+        # since the shuffle puts those samples into full batches in other epochs
+        drop_last=len(sampler) % o.batch_size == 1 and len(sampler) > o.batch_size,
     )
     sched = optim.make_scheduler(o.scheduler, opt, len(loader) * o.epochs)
     test = Samples(data, cache, test_idx)
