@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,14 +34,19 @@ def trainset(tmp_path_factory):
 
 
 @pytest.mark.parametrize("model", PARAMS)
-def test_export_parity_every_point_cloud_model(model, trainset, tmp_path):
-    ckpt = hand_checkpoint(tmp_path / "m.pt", trainset, model)
-    report = export_model(ckpt, tmp_path / "m.onnx")
-    assert report["max_abs_diff"] <= 1e-4
-    assert report["parity_clouds"]["kind"] == "test split"
+def test_export_parity_every_point_cloud_model(model, trainset, tmp_path, tmp_path_factory):
     from smnet_cli.runtime import load_model
 
-    pred = load_model(tmp_path / "m.onnx")
+    if model == "anchored":  # the kit is exactly this export (tiny anchored, held-out clouds)
+        k = kit(tmp_path_factory)
+        report, path = k["report"], k["onnx"]
+    else:
+        ckpt = hand_checkpoint(tmp_path / "m.pt", trainset, model)
+        path = tmp_path / "m.onnx"
+        report = export_model(ckpt, path)
+    assert report["max_abs_diff"] <= 1e-4
+    assert report["parity_clouds"]["kind"] == "test split"
+    pred = load_model(path)
     assert pred.meta.model_name == model and pred.meta.parity["max_abs_diff"] <= 1e-4
 
 
@@ -79,7 +85,16 @@ def test_failed_parity_leaves_no_file(tmp_path_factory, tmp_path, monkeypatch):
     from smnet_cli import export
     from smnet_cli.errors import SmnetError
 
+    class Program:  # the exporter itself is tested above; here only what happens on failure
+        class model:  # noqa: N801
+            metadata_props: dict = {}
+
+        @staticmethod
+        def save(path, external_data=False):
+            Path(path).write_bytes(b"graph")
+
     k = kit(tmp_path_factory)
+    monkeypatch.setattr(export, "to_onnx_program", lambda model, example: Program)
     monkeypatch.setattr(export, "parity", lambda *a, **kw: 0.5)
     with pytest.raises(SmnetError, match="parity check failed: max abs difference 0.5"):
         export_model(k["checkpoint"], tmp_path / "bad.onnx")

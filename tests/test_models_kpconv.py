@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from importlib import resources
+
 import numpy as np
 import pytest
 
@@ -45,9 +47,7 @@ def tensors(batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
 
 
 def test_kernel_file_and_points():
-    unit = kl.read_ply_points(
-        (__import__("importlib").resources.files("smnet_cli.assets") / kl.KERNEL_FILE).read_bytes()
-    )
+    unit = kl.read_ply_points((resources.files("smnet_cli.assets") / kl.KERNEL_FILE).read_bytes())
     assert unit.shape == (15, 3)
     assert np.allclose(unit[0], 0) and np.allclose(np.linalg.norm(unit[1:], axis=1), 1, atol=0.02)
     a, b = kl.kernel_points(0.3, (0, 1)), kl.kernel_points(0.3, (0, 1))

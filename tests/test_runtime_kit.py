@@ -44,7 +44,7 @@ def device(name: str):
 def rest_surface(dev, per_edge: int = 13) -> np.ndarray:
     """Surface nodes of the device's rest geometry (metres): a grid on each cube face, or a plate."""
     h = dev.size / 2
-    u = np.linspace(-h, h, per_edge)
+    u = np.linspace(-h, h, per_edge if dev.kind == "cube" else 2 * per_edge)  # plate: one face
     uu, vv = (g.ravel() for g in np.meshgrid(u, u, indexing="ij"))
     if dev.kind == "plate":
         return np.stack([uu, vv, np.zeros_like(uu)], axis=1)
@@ -187,11 +187,11 @@ def _built(root: str, name: str, model: str) -> dict[str, Path]:
     ts = make_trainset(folder, name)
     ckpt = hand_checkpoint(folder / f"{model}.pt", ts, model)
     onnx = folder / f"{name}.onnx"
-    export_model(ckpt, onnx)
-    return {"trainset": ts, "checkpoint": ckpt, "onnx": onnx, "folder": folder}
+    report = export_model(ckpt, onnx)
+    return {"trainset": ts, "checkpoint": ckpt, "onnx": onnx, "folder": folder, "report": report}
 
 
-def kit(tmp_path_factory, name: str = "thermal", model: str = "anchored") -> dict[str, Path]:
+def kit(tmp_path_factory, name: str = "thermal", model: str = "anchored") -> dict:
     """Training set, checkpoint and ONNX model for (device, model), built once per process."""
     pytest.importorskip("torch")
     root = tmp_path_factory.getbasetemp() / "runtime-kit"

@@ -86,7 +86,14 @@ def _quiet_exporter():
     """The exporter logs to stdout and the root logger: keep stdout for data, stderr clean."""
     loggers = [
         logging.getLogger(n)
-        for n in ("torch.onnx", "torch.export", "torch._dynamo", "torch.fx", "onnxscript", "onnx_ir")
+        for n in (
+            "torch.onnx",
+            "torch.export",
+            "torch._dynamo",
+            "torch.fx",
+            "onnxscript",
+            "onnx_ir",
+        )
     ]
     levels = [lg.level for lg in loggers]
     for lg in loggers:

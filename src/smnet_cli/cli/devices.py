@@ -172,7 +172,15 @@ def build(
         typer.Option(
             "--output",
             "-o",
-            help="Folder for <name>.npz and manifest.json (default: the package assets).",
+            help="Folder for NAME.npz and manifest.json (default: the package assets).",
+        ),
+    ] = None,
+    check: Annotated[
+        str | None,
+        typer.Option(
+            "--check",
+            help="Mesh-convergence levels (elements per cell edge), e.g. 2,4,6 as shipped for "
+            "thermal (the 6 costs minutes and GBs); default: the builder's own.",
         ),
     ] = None,
     force: Force = False,
@@ -182,7 +190,7 @@ def build(
 ) -> None:
     """Rebuild a built-in device's response basis with FEA (needs the sim extra: scikit-fem).
 
-    Solves the linear problem once per actuator and writes <name>.npz (surface nodes, float32,
+    Solves the linear problem once per actuator and writes NAME.npz (surface nodes, float32,
     compressed) with its manifest entry (sha256, mesh, element, solver, versions, date, the
     mesh-convergence check). Replacing an existing basis needs --force.
 
@@ -202,9 +210,20 @@ def build(
     target = folder / f"{name}.npz"
     if target.exists() and not force:
         raise OutputExistsError(target)
+    options = {}
+    if check is not None:
+        try:
+            options["convergence"] = tuple(int(x) for x in check.split(","))
+        except ValueError:
+            raise UsageError(f"--check {check!r}: expected integers like 2,4,6") from None
     require("skfem", "sim", f"building the {name} forward model")
     info(f"Building the {name} basis (FEA, one solve per actuator) ...")
-    model, meta = run_build(name)
+    try:
+        model, meta = run_build(name, **options)
+    except TypeError as exc:
+        if options and "convergence" in str(exc):
+            raise UsageError(f"the {name} builder does not take --check") from None
+        raise
     path = save_basis(name, model, meta, folder)
     summary = {
         "device": name,

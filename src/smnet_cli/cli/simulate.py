@@ -80,7 +80,7 @@ def simulate(
             "--fea-mesh",
             min=1,
             max=4,
-            help="thermal-nl only: Hex1 elements per unit-cube edge (1 is ~5x faster but coarse).",
+            help="thermal-nl only: Hex1 elements per unit-cube edge (1 is ~8x faster but coarse).",
         ),
     ] = 2,
     compression: Annotated[

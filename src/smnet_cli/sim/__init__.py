@@ -24,6 +24,7 @@ BASES_DIR = Path(__file__).resolve().parents[1] / "assets" / "bases"
 # device name -> builder; each module registers its own line here.
 BUILDERS: dict[str, str] = {
     "thermal": "smnet_cli.sim.thermal:build_thermal",
+    "pneumatic": "smnet_cli.sim.pneumatic:build",
 }
 
 

@@ -41,7 +41,16 @@ def hexs2_basis(mesh: skfem.MeshHex, intorder: int = INTORDER) -> skfem.CellBasi
     return skfem.Basis(mesh, skfem.ElementHexS2(), intorder=intorder)
 
 
-def _grads(basis: skfem.CellBasis, sel: slice) -> np.ndarray:
+def dofs_in_box(basis: skfem.CellBasis, lo, hi) -> np.ndarray:
+    """Scalar DOFs (vertices and edge midpoints) inside the closed box [lo, hi]: a clamp."""
+    p = basis.doflocs  # (3, N)
+    tol = 1e-9 * float(np.ptp(p, axis=1).max())
+    lo = np.asarray(lo, dtype=float)[:, None] - tol
+    hi = np.asarray(hi, dtype=float)[:, None] + tol
+    return np.flatnonzero(((p >= lo) & (p <= hi)).all(axis=0))
+
+
+def _grads(basis: skfem.CellBasis, sel) -> np.ndarray:
     """(n_sel, n_qp, 20, 3) gradients of the 20 shape functions at the quadrature points."""
     g = np.stack([basis.basis[a][0].grad[:, sel] for a in range(len(basis.basis))])  # (20,3,e,q)
     return np.transpose(g, (2, 3, 0, 1))
@@ -119,8 +128,7 @@ def eigenstrain_loads(
     local = np.zeros((nel, 60))
     for s in range(0, len(used), 1500):
         el = used[s : s + 1500]
-        G = np.stack([basis.basis[a][0].grad[:, el] for a in range(20)])  # (20, 3, e, q)
-        G = np.transpose(G, (2, 3, 0, 1))  # (e, q, 20, 3)
+        G = _grads(basis, el)  # (e, q, 20, 3)
         local[el] = np.einsum("eq,eqak,eik->eai", basis.dx[el], G, sig[el]).reshape(len(el), 60)
     dofs = _vector_dofs(basis, slice(None))  # (E, 60)
     F = np.zeros((3 * basis.N, len(groups)))
@@ -178,7 +186,7 @@ def mirror_solve(
     out, stats = {}, {"unknowns": [], "factor_entries": 0, "factor_gflop": 0.0}
     for p in parities(axes):
         fixed = [base]
-        for d, sign in zip(axes, p):
+        for d, sign in zip(axes, p, strict=True):
             on = np.flatnonzero(np.abs(pts[d]) <= tol)
             comps = [d] if sign > 0 else [c for c in range(3) if c != d]
             fixed.append((3 * on[:, None] + np.array(comps)).ravel())
@@ -230,12 +238,6 @@ def mirror_expand(
     return out
 
 
-def vertex_displacement(U: np.ndarray, nodes: np.ndarray) -> np.ndarray:
-    """U (3N, m) -> (m, len(nodes), 3) displacements of the given vertex nodes."""
-    d = U.reshape(-1, 3, U.shape[1])[np.asarray(nodes, dtype=np.int64)]  # (n, 3, m)
-    return np.transpose(d, (2, 0, 1))
-
-
 def motion_stats(rest: np.ndarray, disp: np.ndarray, size: float, seed: int = 0) -> dict:
     """How far the surface moves (metres and fraction of `size`), disp (A, n, 3) per unit command.
 
@@ -250,7 +252,11 @@ def motion_stats(rest: np.ndarray, disp: np.ndarray, size: float, seed: int = 0)
     mean, peak = float(d.mean()), float(d.max(axis=1).mean())
     r = lambda x: float(f"{x:.5g}")  # noqa: E731
     return {
-        "single_actuator_peak_m": {"min": r(peak1.min()), "mean": r(peak1.mean()), "max": r(peak1.max())},
+        "single_actuator_peak_m": {
+            "min": r(peak1.min()),
+            "mean": r(peak1.mean()),
+            "max": r(peak1.max()),
+        },
         "random_uniform_rms_motion_m": r(rms),
         "random_uniform_mean_motion_m": r(mean),
         "random_uniform_peak_motion_m": r(peak),
@@ -271,7 +277,7 @@ def relative_change(
     key = lambda p: [tuple(x) for x in np.round(p / 1e-7).astype(np.int64)]  # noqa: E731
     where_b = {k: i for i, k in enumerate(key(rest_b))}
     pairs = [(i, where_b[k]) for i, k in enumerate(key(rest_a)) if k in where_b]
-    ia, ib = (np.array(x, dtype=np.int64) for x in zip(*pairs))
+    ia, ib = (np.array(x, dtype=np.int64) for x in zip(*pairs, strict=True))
     da, db = disp_a[:, ia].astype(np.float64), disp_b[:, ib].astype(np.float64)  # (A, n, 3)
     per = np.linalg.norm((da - db).reshape(len(da), -1), axis=1) / np.maximum(
         np.linalg.norm(db.reshape(len(db), -1), axis=1), 1e-30

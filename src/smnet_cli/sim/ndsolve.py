@@ -98,12 +98,16 @@ class NDCholesky:
     Memory is the factor (a few hundred MB for ~150k unknowns); it is kept for the solves.
     """
 
-    def __init__(self, K: sp.spmatrix, dissection: Dissection, fixed_dofs=(), dofs_per_node: int = 3):
+    def __init__(
+        self, K: sp.spmatrix, dissection: Dissection, fixed_dofs=(), dofs_per_node: int = 3
+    ):
         d = dofs_per_node
         n = K.shape[0]
         fixed = np.zeros(n, dtype=bool)
         fixed[np.asarray(fixed_dofs, dtype=np.int64)] = True
-        node_dofs = (d * dissection.order[:, None] + np.arange(d)).ravel()  # (ndof,) elimination order
+        node_dofs = (
+            d * dissection.order[:, None] + np.arange(d)
+        ).ravel()  # (ndof,) elimination order
         keep = ~fixed[node_dofs]
         self.perm = node_dofs[keep]  # (n_free,) global DOF of each eliminated unknown
         # block boundaries in the reduced (free-DOF) numbering
@@ -127,7 +131,7 @@ class NDCholesky:
         self.Lbs: list[np.ndarray] = []
         update: dict[int, np.ndarray] = {}
         self.flops = 0.0  # multiply-adds of the factorisation
-        indptr, indices, data = Kp.indptr, Kp.indices, Kp.data
+        indptr, indices = Kp.indptr, Kp.indices
         for s in range(nb):  # post-order: every child is finished before its parent
             a, b = int(self.starts[s]), int(self.starts[s + 1])
             ns = b - a
@@ -165,7 +169,7 @@ class NDCholesky:
     @property
     def factor_entries(self) -> int:
         """Stored entries of the Cholesky factor (its memory / 8 bytes)."""
-        return int(sum(L.size // 2 + B.size for L, B in zip(self.Lss, self.Lbs)))
+        return int(sum(L.size // 2 + B.size for L, B in zip(self.Lss, self.Lbs, strict=True)))
 
     def solve(self, F: np.ndarray) -> np.ndarray:
         """F (ndof,) or (ndof, m) -> U of the same shape; zero on the fixed DOFs."""

@@ -10,19 +10,27 @@ central block [wall, 1 cm - wall]^3 is its chamber (elements removed); what is l
 `wall` against the outside and against the hollow core, and of 2 `wall` between neighbouring
 chambers. The 4x4x4 core cells are empty (the paper's hollow core). Corner and edge cells have
 one chamber with three or two outer skins. A unit command is a pressure of PRESSURE on all six
-walls of that chamber (traction -p n on the solid).
+walls of that chamber (traction -p n on the solid). "8 vertices fixed" is a clamped
+wall x wall x wall block at each vertex: a point support carries no load in 3D elasticity (its
+compliance grows without bound as the mesh is refined).
 
-Physics: small-strain linear elasticity, 20-node serendipity hexahedra (HexS2: Hex1 locks in the
-thin, bending walls and at nu = 0.48), 3x3x3 Gauss points, one element through each wall. A
-linear surrogate of a nonlinear device: a real silicone chamber inflates with large strain,
+Physics: small-strain linear elasticity, 20-node serendipity hexahedra (HexS2; Hex1 locks in
+these bending walls), one element through each wall, selective reduced integration (3x3x3 Gauss
+for shear, 2x2x2 for the volumetric term: full integration locks at nu = 0.48). The cube is
+mirror-symmetric about x = 0, y = 0 and z = 0, so the solve runs on one octant, once per parity
+class (elastic.mirror_solve). The shipped basis is solved with `level` = 4 elements across each
+chamber and sampled at the outer-surface vertices of the `sample_level` = 2 grid (a subset of the
+level-4 nodes: 3458 nodes instead of 7778, to keep the file small); the convergence check is the
+level-2 solution against it at those nodes.
+
+A linear surrogate of a nonlinear device: a real silicone chamber inflates with large strain,
 stiffens and buckles, and cannot be sucked below vacuum; here the response is linear in the
-pressures and -1 is the exact mirror of +1. PRESSURE is chosen so that random commands in
-[-1, 1] move the surface by ~5% of the edge on average (what the paper's scans show), not as a
-physical operating pressure.
+pressures and -1 is the exact mirror of +1. PRESSURE (400 kPa) is chosen so that random commands
+in [-1, 1] bulge the faces by ~7% of the edge at their peak (one chamber at +1: ~4 mm, 6.7%),
+the range of the paper's scans; it is a scale, not a physical operating pressure.
 
-The basis keeps the outer-surface vertex nodes (not the HexS2 edge-midpoint nodes), ordered
-lexicographically by (x, y, z); rows follow the catalogue's actuator order (surface cells,
-lexicographic in (i, j, k)).
+Rows follow the catalogue's actuator order (surface cells, lexicographic in (i, j, k)); surface
+nodes are ordered lexicographically by (x, y, z).
 """
 
 from __future__ import annotations
@@ -33,15 +41,16 @@ from typing import Any
 import numpy as np
 import skfem
 
-from ..devices.catalog import EDGE, N, PITCH, surface_cells
+from ..devices.catalog import EDGE, PITCH, N, surface_cells
 from ..devices.forward import ForwardModel
 from . import elastic
 from . import mesh as M
 
 E, NU = 2.0e6, 0.48  # Sylgard 184, Pa
 WALL = 1.5e-3  # wall thickness at each face of a cell (m)
-PRESSURE = 3.6e4  # Pa per unit command (see module docstring)
-LEVEL = 2  # elements across a chamber, per axis
+PRESSURE = 4.0e5  # Pa per unit command (see module docstring)
+LEVEL = 4  # elements across a chamber, per axis, of the shipped solve
+SAMPLE_LEVEL = 2  # the shipped surface nodes are this grid's (a subset of LEVEL's)
 AXES = (0, 1, 2)  # mirror planes x = 0, y = 0, z = 0
 
 
@@ -95,8 +104,16 @@ def surface_points(level: int = LEVEL, wall: float = WALL) -> np.ndarray:
     return g[np.any(np.isclose(np.abs(g), EDGE / 2, rtol=0, atol=1e-12), axis=1)]
 
 
-def responses(level: int = LEVEL, wall: float = WALL) -> dict[str, Any]:
-    """Surface displacements of the 152 unit-pressure (1 Pa) problems, and statistics."""
+def responses(
+    level: int = LEVEL, wall: float = WALL, sample_level: int | None = None
+) -> dict[str, Any]:
+    """Surface displacements of the 152 unit-pressure (1 Pa) problems, and statistics.
+
+    The surface is sampled at the outer vertices of the `sample_level` grid (default: `level`),
+    whose lines must be among the solved mesh's (level a multiple of sample_level).
+    """
+    if level % (sample_level or level):
+        raise ValueError(f"sample_level {sample_level} does not divide level {level}")
     t0 = time.perf_counter()
     mesh, xs = octant_mesh(level, wall)
     basis = elastic.hexs2_basis(mesh)
@@ -108,14 +125,14 @@ def responses(level: int = LEVEL, wall: float = WALL) -> dict[str, Any]:
     t_asm = time.perf_counter() - t0
     # "vertices fixed" as a clamped wall-sized corner block: a point support carries no load in 3D
     # elasticity (its compliance grows without bound as the mesh is refined)
-    corner = M.nodes_in_box(mesh, [-EDGE / 2] * 3, [-EDGE / 2 + wall] * 3)
+    corner = elastic.dofs_in_box(basis, [-EDGE / 2] * 3, [-EDGE / 2 + wall] * 3)
     U, stats = elastic.mirror_solve(K, F, basis, [xs, xs, xs], corner, AXES)
     t1 = time.perf_counter()
     full = np.array(surface_cells(N))  # (152, 3)
     reflect = full > N // 2 - 1  # (152, 3) mirror x, y, z to reach the octant
     mirrored = np.where(reflect, N - 1 - full, full)
     source = np.array([cells.index(tuple(c)) for c in mirrored])
-    rest = surface_points(level, wall)
+    rest = surface_points(sample_level or level, wall)
     disp = elastic.mirror_expand(U, basis.doflocs.T, rest, source, reflect, AXES)
     return {
         "rest": rest,
@@ -129,14 +146,18 @@ def responses(level: int = LEVEL, wall: float = WALL) -> dict[str, Any]:
 
 
 def build(
-    level: int = LEVEL, check_level: int | None = 1, wall: float = WALL, pressure: float = PRESSURE
+    level: int = LEVEL,
+    check_level: int | None = SAMPLE_LEVEL,
+    sample_level: int = SAMPLE_LEVEL,
+    wall: float = WALL,
+    pressure: float = PRESSURE,
 ) -> tuple[ForwardModel, dict[str, Any]]:
     """The shipped pneumatic basis and its info (mesh, solver, scale, convergence check).
 
-    check_level: a coarser chamber subdivision solved too, for the mesh-convergence check
-    (its grid lines are a subset of the shipped mesh's when level is a multiple of it); None skips.
+    check_level: a coarser chamber subdivision also solved, compared with the shipped solution at
+    the shipped nodes (needs sample_level to be a multiple of it); None skips the check.
     """
-    fine = responses(level, wall)
+    fine = responses(level, wall, sample_level)
     disp = fine["disp"] * pressure  # (152, n_s, 3) per unit command
     rest = fine["rest"]
     info: dict[str, Any] = {
@@ -144,28 +165,45 @@ def build(
         "mesh": f"structured hex, 6x6x6 cells of {PITCH:g} m, per cell and axis [wall {wall:g} m | "
         f"{level} elements | wall]; chambers and 4x4x4 hollow core removed; solved on the "
         f"x, y, z <= 0 octant ({fine['elements_octant']} elements, {fine['hexs2_nodes_octant']} "
-        "HexS2 nodes) by mirror symmetry",
-        "element": "ElementHexS2 (20-node serendipity), 3x3x3 Gauss points",
+        f"HexS2 nodes) by mirror symmetry; surface sampled on the level-{sample_level} grid",
+        "element": "ElementHexS2 (20-node serendipity); selective reduced integration "
+        "(3x3x3 Gauss shear, 2x2x2 volumetric)",
         "solver": "linear elasticity; 8 parity classes of the 3 mirror planes, each a "
-        "nested-dissection multifrontal Cholesky factorised once with all loads solved together",
-        "solver_stats": {k: fine[k] for k in ("unknowns", "factor_entries", "factor_gflop",
-                                              "solve_seconds", "assembly_seconds")},
+        "nested-dissection multifrontal Cholesky factorised once, all loads solved together",
+        "solver_stats": {
+            k: fine[k]
+            for k in (
+                "unknowns",
+                "factor_entries",
+                "factor_gflop",
+                "solve_seconds",
+                "assembly_seconds",
+            )
+        },
         "material": {"name": "Sylgard 184", "E": E, "nu": NU},
-        "geometry": {"edge_m": EDGE, "wall_m": wall, "chamber_m": PITCH - 2 * wall,
-                     "core": "4x4x4 cells hollow"},
-        "boundary": "the 8 cube vertices fixed (all components)",
-        "command_scale": {"pressure_pa_per_unit_command": pressure,
-                          "chosen_for": "random uniform commands move the surface ~5% of the edge"},
+        "geometry": {
+            "edge_m": EDGE,
+            "wall_m": wall,
+            "chamber_m": round(PITCH - 2 * wall, 9),
+            "core": "4x4x4 cells hollow",
+        },
+        "boundary": f"8 vertices fixed: a clamped {wall:g} m corner block at each",
+        "command_scale": {
+            "pressure_pa_per_unit_command": pressure,
+            "chosen_for": "random uniform commands bulge the faces ~7% of the edge at their peak",
+        },
         "surface_nodes": int(len(rest)),
         "surrogate": "linear small-strain model of a nonlinear (large-strain) device",
     }
     info.update(elastic.motion_stats(rest, disp, EDGE))
     if check_level:
-        coarse = responses(check_level, wall)
+        coarse = responses(
+            check_level, wall, sample_level if sample_level % check_level == 0 else check_level
+        )
         info["convergence"] = {
             "levels_elements_per_chamber": [check_level, level],
             **elastic.relative_change(coarse["rest"], coarse["disp"], rest, fine["disp"]),
-            "compared_at": "outer-surface vertex nodes present in both meshes, all 152 actuators",
+            "compared_at": "the shipped surface nodes present in both meshes, all 152 actuators",
             "coarse_seconds": round(coarse["assembly_seconds"] + coarse["solve_seconds"], 2),
         }
     meta = {"device": "pneumatic", "command_range": [-1.0, 1.0], "length_unit": "m", **info}
