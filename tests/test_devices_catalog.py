@@ -114,8 +114,11 @@ def _tiny_builder():
 
     rest = np.zeros((4, 3))
     basis = np.ones((152, 4, 3)) * 1e-3
-    return ForwardModel(rest, basis, {"device": "thermal"}), {"mesh": "tiny", "element": "none",
-                                                               "solver": "none"}
+    return ForwardModel(rest, basis, {"device": "thermal"}), {
+        "mesh": "tiny",
+        "element": "none",
+        "solver": "none",
+    }
 
 
 def test_cli_build_writes_basis_and_manifest(cli, tmp_path, monkeypatch):

@@ -109,8 +109,16 @@ def test_thermal_nl_jobs_agree():
 
 def test_reproduce_thermal_nl(cli, tmp_path):
     (tmp_path / "c.csv").write_text(",".join(["0.5"] * 152) + "\n" + ",".join(["0"] * 152) + "\n")
-    code, _, err = cli("reproduce", tmp_path / "c.csv", "--device", "thermal-nl", "--fea-mesh",
-                       "1", "-o", tmp_path / "s.npy")
+    code, _, err = cli(
+        "reproduce",
+        tmp_path / "c.csv",
+        "--device",
+        "thermal-nl",
+        "--fea-mesh",
+        "1",
+        "-o",
+        tmp_path / "s.npy",
+    )
     assert code == 0, err
     s = np.load(tmp_path / "s.npy")
     from smnet_cli.sim.thermal_nl import output_rest

@@ -83,11 +83,18 @@ def refine(
     start: np.ndarray | None = None,
     bounds: tuple[float, float] = (-1.0, 1.0),
     frame: FrameFn = sphere_frame,
+    grad_frame: FrameFn | None = None,
     max_iter: int = 20,
     tol: float = 1e-4,
     damping: float = 1e-3,
 ) -> RefineResult:
-    """Refine commands so that the normalised forward shape matches `target` (M, 3)."""
+    """Refine commands so that the normalised forward shape matches `target` (M, 3).
+
+    `frame` maps a forward shape to its (centre, scale), the rule the target was normalised with;
+    `grad_frame` (default: `frame`) is used for the frame's derivative only, so a costly exact rule
+    (voxel averaging) can be paired with a cheap smooth one.
+    """
+    grad_frame = grad_frame or frame
     t0 = time.perf_counter()
     target = np.asarray(target, dtype=np.float64)
     a_count, n = model.n_actuators, model.n_nodes
@@ -104,7 +111,7 @@ def refine(
         """d mu / dc (A, 3) and d s / dc (A,) by finite differences along each response."""
         d_mu, d_s = np.empty((a_count, 3)), np.empty(a_count)
         for a in range(a_count):
-            mu_a, s_a = frame(y + h * jac[a])
+            mu_a, s_a = grad_frame(y + h * jac[a])
             d_mu[a], d_s[a] = (mu_a - mu) / h, (s_a - s) / h
         return d_mu, d_s
 
@@ -119,7 +126,7 @@ def refine(
         _, j_of_i = cKDTree(y).query(target)  # target point i -> model node j(i)
         _, i_of_j = tree_t.query(y)  # model node j -> target point i(j)
         jac = _jacobian(model, c)  # (A, n, 3), metres per unit command
-        d_mu, d_s = frame_jacobian(y_raw, jac, mu, s)
+        d_mu, d_s = frame_jacobian(y_raw, jac, *grad_frame(y_raw))
         # y_norm = (Y - mu) / s  =>  d y_norm = (dY - dmu) / s - y_norm ds / s
         jn = (jac - d_mu[:, None, :]) / s - y[None] * (d_s[:, None, None] / s)  # (A, n, 3)
         # residual r(c') = y + J (c' - c) - t ; rows weighted so the sum of squares is the Chamfer

@@ -118,10 +118,18 @@ def invert(
         str | None,
         typer.Option(
             "--forward",
-            help="Forward model for --reproduce: a .npz from "
+            help="Forward model for --reproduce, --refine and --method optimize: a .npz from "
             "smnet fit-forward or a device name (default: the model's device).",
         ),
     ] = None,
+    refine: Annotated[
+        bool, typer.Option("--refine", help="Closed loop: refine the network's commands through "
+                           "the forward model until the Chamfer distance to the scan stops falling.")
+    ] = False,
+    method: Annotated[
+        str, typer.Option("--method", help="network (the model's answer) or optimize (the closed "
+                          "loop from zero commands, no network: the baseline for the network).")
+    ] = "network",
     batch_size: Annotated[
         int, typer.Option("--batch-size", "-b", min=1, help="Scans per model call.")
     ] = 32,
@@ -151,6 +159,11 @@ def invert(
     per actuator name. Progress and warnings go to stderr; with --json a summary per scan (points
     used, time, clipped commands) goes to stdout, so the CSV then needs -o.
 
+    With --refine, each answer is checked and improved through the device's forward model (or a
+    surrogate from smnet fit-forward, --forward): nearest-neighbour matches with the scan alternate
+    with bounded least-squares steps until the Chamfer distance stops falling; --json reports it
+    before and after. --method optimize runs the same loop from zero commands without the network.
+
     Example:
 
         smnet invert scans/*.ply --mech thermal -o commands.csv --align --json
@@ -167,8 +180,10 @@ def invert(
         sources = [s for s in sources if s == "-" or Path(s).resolve() != output.resolve()]
     if not sources:
         raise UsageError("no scans given", hint="smnet invert SCAN... --mech NAME (or --list FILE)")
-    if forward is not None and reproduce is None:
-        raise UsageError("--forward only applies with --reproduce DIR")
+    if method not in ("network", "optimize"):
+        raise UsageError(f"--method {method!r}: use network or optimize")
+    if forward is not None and reproduce is None and not refine and method == "network":
+        raise UsageError("--forward only applies with --reproduce DIR, --refine or --method optimize")
     if output is not None:
         check_output(output, force)
     opts = Options(
@@ -181,6 +196,8 @@ def invert(
         reproduce=reproduce,
         forward=forward,
         force=force,
+        method=method,
+        refine=refine,
     )
     check_outputs(opts, sources)
     t0 = time.perf_counter()

@@ -37,8 +37,14 @@ class Options:
     batch_size: int = 32
     skip_bad: bool = False
     reproduce: Path | None = None  # folder for the PLY files and reproduce.csv
-    forward: str | None = None  # forward model (.npz or device name) for reproduce
+    forward: str | None = None  # forward model (.npz or device name) for reproduce/refine
     force: bool = False
+    method: str = "network"  # network | optimize (closed loop from zero commands, no network)
+    refine: bool = False  # closed-loop refinement of the network's answer
+
+    @property
+    def closed_loop(self) -> bool:
+        return self.refine or self.method == "optimize"
 
 
 def reproduce_names(sources: Sequence[str]) -> list[str]:
@@ -78,11 +84,18 @@ def invert_scans(
 
     o = opts or Options()
     check_model_usable(pred)
-    forward = None
-    if o.reproduce is not None:
+    if o.method not in ("network", "optimize"):
+        raise SmnetError(f"--method {o.method!r}: use network or optimize")
+    forward = loop = None
+    if o.reproduce is not None or o.closed_loop:
         from .reproduce import load_forward_for
 
         forward = load_forward_for(pred.meta, o.forward)
+    if o.closed_loop:
+        from .closed_loop import ClosedLoop
+
+        loop = ClosedLoop(forward, pred.meta)
+    if o.reproduce is not None:
         plys = reproduce_paths(o.reproduce, sources)
         metrics_rows: list[dict[str, Any]] = []
     results: list[dict[str, Any]] = []
@@ -101,7 +114,8 @@ def invert_scans(
                     seed=o.seed,
                     name=src,
                 )
-                item = pred.structure(prep.points)
+                # the optimiser alone needs no network input
+                item = None if o.method == "optimize" else pred.structure(prep.points)
             except InputError as exc:
                 if not o.skip_bad:
                     raise
@@ -118,9 +132,19 @@ def invert_scans(
         if not items:
             continue
         t0 = time.perf_counter()
-        raw = pred.run(items)  # (B, A)
+        if o.method == "optimize":
+            raw = np.zeros((len(items), pred.meta.n_actuators), dtype=np.float32)
+        else:
+            raw = pred.run(items)  # (B, A)
         share = (time.perf_counter() - t0) / len(items)
         commands, n_clipped = pred.clip(raw)
+        loops = []
+        if loop is not None:  # closed loop: through the forward model, against the scan
+            for b, (_, prep) in enumerate(preps):
+                res = loop.run(prep.points, None if o.method == "optimize" else commands[b])
+                commands[b] = res.commands
+                times[b] += res.seconds
+                loops.append(res.to_dict())
         writer.write(names, commands)
         for b, (i, prep) in enumerate(preps):
             r = {
@@ -135,12 +159,14 @@ def invert_scans(
                 r["icp_rmse"] = prep.info["icp"]["rmse"]
             if "outliers_removed" in prep.info:
                 r["outliers_removed"] = prep.info["outliers_removed"]
-            if forward is not None:
+            if loops:
+                r["refine" if o.method == "network" else "optimize"] = loops[b]
+            if o.reproduce is not None:
                 r["reproduce"] = _reproduce(forward, commands[b], prep, pred, plys[i], o)
                 metrics_rows.append({"scan": prep.name, **r["reproduce"]})
             results.append(r)
         advance(len(chunk))
-    if forward is not None:
+    if o.reproduce is not None:
         _write_metrics(o.reproduce / "reproduce.csv", metrics_rows, o.force)
     return results
 

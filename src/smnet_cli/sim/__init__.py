@@ -25,6 +25,8 @@ BASES_DIR = Path(__file__).resolve().parents[1] / "assets" / "bases"
 BUILDERS: dict[str, str] = {
     "thermal": "smnet_cli.sim.thermal:build_thermal",
     "pneumatic": "smnet_cli.sim.pneumatic:build",
+    "ionic3d": "smnet_cli.sim.ionic:build_ionic3d",
+    "ionic2d": "smnet_cli.sim.ionic:build_ionic2d",
 }
 
 

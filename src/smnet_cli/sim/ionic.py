@@ -24,7 +24,8 @@ element (in-plane : thickness aspect up to ~110 : 1; quadratic elements represen
 exactly, the convergence check measures the rest). Solved on the x, y (, z) <= 0 part by mirror
 symmetry (elastic.mirror_solve). Linear surrogate of a nonlinear device (real trilayers bend
 with large rotations, their electro-chemo-mechanics is neither linear nor instantaneous).
-SCALE is chosen so that random commands bend the surface by ~7% of the edge at their peak.
+SCALE is chosen so that random commands bend the surface by ~7% of the edge at their peak (the
+paper's scans; one pixel at +1 alone: ~1.3 mm in either device), a scale rather than a voltage.
 """
 
 from __future__ import annotations
@@ -46,7 +47,9 @@ ALPHA = 0.05  # PPy expansion per unit "temperature" (the paper's surrogate)
 GAP = PITCH / 11  # side : gap = 10 : 1
 LEVEL = 4  # elements across a pixel's active part, shipped solve
 SAMPLE_LEVEL = 2  # ionic3d surface nodes: the active lines of this grid (a subset of LEVEL's)
-SCALE = {"ionic3d": 0.02, "ionic2d": 0.02}  # surrogate temperature per unit command
+# surrogate temperature per unit command: PPy strain ALPHA * SCALE = 0.9% (cube) / 0.3% (plate);
+# the free plate hinged at its centre swings far more per unit strain than the corner-held cube
+SCALE = {"ionic3d": 0.18, "ionic2d": 0.06}
 
 
 def pixel_breaks(level: int) -> tuple[list[float], list[int]]:

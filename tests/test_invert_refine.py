@@ -1,0 +1,73 @@
+"""`smnet invert --refine` and `--method optimize`: the closed loop through a forward model."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from test_runtime_kit import kit, make_forward
+
+from smnet_cli.devices import ForwardModel
+from smnet_cli.io.scans import write_ply
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    k = kit(tmp_path_factory)
+    d = tmp_path_factory.mktemp("refine")
+    fwd = make_forward(d / "fwd.npz")
+    fm = ForwardModel.load(fwd)
+    rng = np.random.default_rng(11)
+    truth = rng.uniform(-0.8, 0.8, (2, fm.n_actuators))
+    for i, c in enumerate(truth):  # scans of shapes the device can take, in its own frame
+        write_ply(d / f"t{i}.ply", fm.shape(c))
+    return k, d, fwd, truth
+
+
+def _commands(path) -> np.ndarray:
+    rows = list(csv.reader(path.read_text().splitlines()))
+    return np.array([[float(x) for x in r[1:]] for r in rows[1:]])
+
+
+def test_refine_lowers_the_chamfer_distance_and_approaches_the_truth(cli, setup, tmp_path):
+    k, d, fwd, truth = setup
+    base, ref = tmp_path / "net.csv", tmp_path / "ref.csv"
+    scans = [d / "t0.ply", d / "t1.ply"]
+    code, _, err = cli("invert", *scans, "--model", k["onnx"], "-o", base, "--wide")
+    assert code == 0, err
+    code, out, err = cli(
+        "invert", *scans, "--model", k["onnx"], "-o", ref, "--wide", "--refine",
+        "--forward", fwd, "--json",
+    )
+    assert code == 0, err
+    for s in json.loads(out)["scans"]:
+        r = s["refine"]
+        assert r["chamfer_after"] < 0.5 * r["chamfer_before"]
+    net_err = np.abs(_commands(base) - truth).mean()
+    ref_err = np.abs(_commands(ref) - truth).mean()
+    assert ref_err < 0.5 * net_err  # a one-epoch network is poor; the loop fixes it
+    assert np.all(np.abs(_commands(ref)) <= 1.0)
+
+
+def test_optimize_needs_no_network_and_stays_in_range(cli, setup, tmp_path):
+    k, d, fwd, truth = setup
+    out_csv = tmp_path / "opt.csv"
+    code, out, err = cli(
+        "invert", d / "t0.ply", "--model", k["onnx"], "-o", out_csv, "--wide",
+        "--method", "optimize", "--forward", fwd, "--json",
+    )
+    assert code == 0, err
+    r = json.loads(out)["scans"][0]["optimize"]
+    assert r["chamfer_after"] < r["chamfer_before"]
+    c = _commands(out_csv)[0]
+    assert np.all(np.abs(c) <= 1.0) and np.abs(c - truth[0]).mean() < 0.2
+
+
+def test_bad_method_and_stray_forward_are_usage_errors(cli, setup, tmp_path):
+    k, d, fwd, _ = setup
+    code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--method", "magic")
+    assert code == 2 and "--method" in err
+    code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--forward", fwd)
+    assert code == 2 and "--forward only applies" in err
