@@ -29,6 +29,12 @@ def check_output(path: str | os.PathLike, force: bool = False) -> Path:
     return p
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; rename it onto `path` if the block succeeds.
@@ -39,6 +45,7 @@ def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     target = check_output(path, force)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs should be shareable as usual
     tmp_path = Path(tmp)
     try:
         yield tmp_path

@@ -132,6 +132,10 @@ def command(fn: Callable) -> Callable:
             if STATE.debug:
                 console().print_exception()
             fail(err)
+        except BrokenPipeError:  # `smnet ... | head`: the reader has all it wanted
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush is quiet
+            raise typer.Exit(0) from None
         except KeyboardInterrupt:
             console().print("Interrupted.", style="red")
             raise typer.Exit(130) from None

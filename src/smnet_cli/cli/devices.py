@@ -12,7 +12,6 @@ from .common import Debug, Force, Json, Quiet, command, emit_json, info
 
 app = typer.Typer(
     name="devices",
-    help="Built-in devices and device files: list them, show the actuator order, rebuild a basis.",
     invoke_without_command=True,
     no_args_is_help=False,
 )
@@ -57,9 +56,10 @@ def devices(
     quiet: Quiet = False,
     debug: Debug = False,
 ) -> None:
-    """List the built-in devices (and the thermal-nl variant) with their actuator counts.
+    """Built-in devices and device files: list them, show the actuator order, rebuild a basis.
 
-    A device file (.toml/.json, see docs/devices.md) works wherever a device name does.
+    Without a subcommand, lists the built-in devices (and the thermal-nl variant) with their
+    actuator counts. A device file (.toml/.json, see docs/devices.md) works wherever a device name does.
 
     Example: smnet devices --json
     """

@@ -336,6 +336,32 @@ class RawDataset:
         }
 
 
+def _check_shards(dss: Sequence[RawDataset]) -> None:
+    """Shards (extra["shard"] = "K/N") must all be there, once each, from one N."""
+    tags = [ds.meta.extra.get("shard") for ds in dss]
+    if not any(tags):
+        return  # whole datasets of separate runs: any set may be concatenated
+    for ds, tag in zip(dss, tags, strict=True):
+        if not tag:
+            raise InputError("not a shard, but the other inputs are", ds.path,
+                             hint="merge either the shards of one job or whole datasets")
+    parts = {int(t.split("/")[1]) for t in tags}
+    if len(parts) > 1:
+        raise InputError(f"inputs are shards of different splits ({', '.join(sorted(set(tags)))})")
+    n = parts.pop()
+    have = [int(t.split("/")[0]) for t in tags]
+    dup = sorted({k for k in have if have.count(k) > 1})
+    if dup:
+        raise InputError(f"shard {dup[0]}/{n} is given twice")
+    missing = sorted(set(range(1, n + 1)) - set(have))
+    if missing:
+        raise InputError(
+            f"shard{'s' if len(missing) > 1 else ''} {', '.join(f'{k}/{n}' for k in missing)} "
+            "missing: the merged dataset would silently lack trials",
+            hint="wait for every array task to finish, or re-run the missing shards",
+        )
+
+
 def merge_raw(inputs: Sequence[str | os.PathLike], output: str | os.PathLike, force: bool = False,
               chunk: int = 256) -> dict[str, Any]:
     """Concatenate raw datasets that share rest geometry, node ids and device (shards of one job)."""
@@ -360,6 +386,7 @@ def merge_raw(inputs: Sequence[str | os.PathLike], output: str | os.PathLike, fo
                     "only shards of one job can be merged",
                     ds.path,
                 )
+        _check_shards(dss)
         total = sum(ds.n_trials for ds in dss)
         extra = dict(first.meta.extra)
         extra.pop("shard", None)

@@ -45,8 +45,9 @@ THICK = 2 * T_PPY + T_PVDF  # 150 um
 E_PPY, E_PVDF, NU = 2.0e9, 2.45e9, 0.25
 ALPHA = 0.05  # PPy expansion per unit "temperature" (the paper's surrogate)
 GAP = PITCH / 11  # side : gap = 10 : 1
-LEVEL = 4  # elements across a pixel's active part, shipped solve
+LEVEL = 4  # ionic3d: elements across a pixel's active part, shipped solve
 SAMPLE_LEVEL = 2  # ionic3d surface nodes: the active lines of this grid (a subset of LEVEL's)
+LEVEL_2D, SAMPLE_LEVEL_2D = 8, 4  # ionic2d: the same (a plate is cheap to refine)
 # surrogate temperature per unit command: PPy strain ALPHA * SCALE = 0.9% (cube) / 0.3% (plate);
 # the free plate hinged at its centre swings far more per unit strain than the corner-held cube
 SCALE = {"ionic3d": 0.18, "ionic2d": 0.06}
@@ -209,14 +210,20 @@ def responses_3d(level: int = LEVEL, sample_level: int | None = SAMPLE_LEVEL) ->
     return {"rest": rest, "disp": disp, **stats}
 
 
-def responses_2d(level: int = LEVEL) -> dict[str, Any]:
-    """ionic2d mid-plane displacements per unit eigenstrain (36 pixels) and statistics."""
+def responses_2d(level: int = LEVEL_2D, sample_level: int | None = None) -> dict[str, Any]:
+    """ionic2d mid-plane displacements per unit eigenstrain (36 pixels) and statistics.
+
+    Sampled at the in-plane vertices of the `sample_level` grid (default: `level`).
+    """
+    sample_level = sample_level or level
+    if level % sample_level:
+        raise ValueError(f"sample_level {sample_level} does not divide level {level}")
     basis, U, stats = _solve(_problem_2d(level), (0, 1))
     rc = np.array([(r, c) for r in range(N) for c in range(N)])  # (36, 2) row, col
     reflect = rc[:, ::-1] > N // 2 - 1  # (36, 2): x (col), y (row)
     m = np.where(rc > N // 2 - 1, N - 1 - rc, rc)
     source = m[:, 0] * (N // 2) + m[:, 1]
-    rest = surface_points_2d(level)
+    rest = surface_points_2d(sample_level)
     disp = elastic.mirror_expand(U, basis.doflocs.T, rest, source, reflect, (0, 1))
     return {"rest": rest, "disp": disp, **stats}
 
@@ -246,7 +253,7 @@ def _info(name: str, level: int, check: dict | None, fine: dict, rest, disp, sca
             "size_m": EDGE,
             "pixel_pitch_m": PITCH,
             "gap_m": round(GAP, 9),
-            "thickness_m": THICK,
+            "thickness_m": round(THICK, 9),
         },
         "boundary": "8 vertices fixed: the 150 um corner block clamped at each"
         if cube
@@ -296,18 +303,23 @@ def build_ionic3d(
 
 
 def build_ionic2d(
-    level: int = LEVEL, check_level: int | None = SAMPLE_LEVEL, scale: float = SCALE["ionic2d"]
+    level: int = LEVEL_2D,
+    check_level: int | None = SAMPLE_LEVEL_2D,
+    sample_level: int = SAMPLE_LEVEL_2D,
+    scale: float = SCALE["ionic2d"],
 ) -> tuple[ForwardModel, dict[str, Any]]:
     """The shipped ionic2d basis (36 x mid-plane nodes) and its info, with a convergence check."""
-    fine = responses_2d(level)
+    fine = responses_2d(level, sample_level)
     disp = fine["disp"] * ALPHA * scale
     check = None
     if check_level:
-        coarse = responses_2d(check_level)
+        coarse = responses_2d(
+            check_level, sample_level if sample_level % check_level == 0 else check_level
+        )
         check = {
             "levels_elements_per_pixel": [check_level, level],
             **elastic.relative_change(coarse["rest"], coarse["disp"], fine["rest"], fine["disp"]),
-            "compared_at": "mid-plane nodes present in both meshes, all 36 pixels",
+            "compared_at": "the shipped mid-plane nodes present in both meshes, all 36 pixels",
             "coarse_seconds": coarse["solve_seconds"],
         }
     info = _info("ionic2d", level, check, fine, fine["rest"], disp, scale)

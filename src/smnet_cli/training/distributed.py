@@ -105,6 +105,17 @@ def wrap(d: Dist, model, device):
     return DDP(model)
 
 
+def broadcast_str(d: Dist, value: str | None) -> str:
+    """Rank 0's string on every rank (e.g. the run folder it claimed)."""
+    if not d.enabled:
+        return value or ""
+    import torch.distributed as tdist
+
+    box = [value if d.is_main else None]
+    tdist.broadcast_object_list(box, src=0)
+    return box[0]
+
+
 def unwrap(model):
     return getattr(model, "module", model)
 

@@ -39,10 +39,14 @@ COLUMNS = [
 def new_run_dir(project: str | os.PathLike, model: str, name: str) -> Path:
     """`<project>/<model>/<name>`, or name2, name3, ... when it exists (never reuse a folder)."""
     base = Path(project) / model
+    base.mkdir(parents=True, exist_ok=True)
     cand, k = base / name, 2
-    while cand.exists():
-        cand, k = base / f"{name}{k}", k + 1
-    return cand
+    while True:
+        try:
+            cand.mkdir()  # atomic: of two concurrent jobs only one gets each name
+            return cand
+        except FileExistsError:
+            cand, k = base / f"{name}{k}", k + 1
 
 
 def write_json(path: Path, obj: Any) -> None:
