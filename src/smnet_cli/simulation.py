@@ -84,11 +84,16 @@ class Simulator:
             from .sim.thermal_nl import simulate_blocks
 
             iters: list[int] = []
-            for s, d, it in simulate_blocks(
+            rescaled: dict[int, float] = {}
+            for s, d, it, applied, m in simulate_blocks(
                 commands, self.jobs, self.fea_mesh, block=min(block, 16)
             ):
                 iters += it
+                commands[s : s + len(d)] = applied  # the commands actually solved (see below)
+                rescaled.update({s + j: 0.9**k for j, k in enumerate(m) if k})
                 yield s, d
+            if rescaled:  # unreachable draws, scaled by 0.9 until the FEA converged
+                self.stats["rescaled_trials"] = {str(i): round(f, 4) for i, f in rescaled.items()}
             if iters:
                 self.stats["newton_iterations"] = {
                     "mean": round(float(np.mean(iters)), 2),

@@ -19,6 +19,7 @@ from .common import (
     info,
     parse_shard,
     progress,
+    warn,
 )
 
 
@@ -175,6 +176,8 @@ def simulate(
             exports.write(s, sim.rest, d, labels, dev)
             advance(len(d))
         exports.finish(dev, commands)
+        if "rescaled_trials" in sim.stats:  # trial index within this run -> factor applied
+            w.update_extra({"rescaled_trials": sim.stats["rescaled_trials"]})
     secs = sim.stats.get("seconds", 0.0)
     summary = {
         "output": str(output),
@@ -190,6 +193,12 @@ def simulate(
         **{k_: v for k_, v in sim.stats.items() if k_ not in ("seconds",)},
         **exports.summary(),
     }
+    if "rescaled_trials" in sim.stats:
+        warn(
+            f"{len(sim.stats['rescaled_trials'])} trial(s) could not be solved at the drawn "
+            "commands and were scaled by 0.9 until the FEA converged (listed in the dataset's "
+            "extra.rescaled_trials and the --json summary)"
+        )
     if json_:
         emit_json(summary)
     else:

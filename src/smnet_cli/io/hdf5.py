@@ -208,6 +208,12 @@ class RawDatasetWriter:
         """One trial's `compress_trial` bytes (see `write_chunks`, faster for many trials)."""
         self.write_chunks(index, [chunk], np.asarray(commands).reshape(1, -1), [trial_id])
 
+    def update_extra(self, values: dict[str, Any]) -> None:
+        """Add facts known only after the trials were written (e.g. solver statistics)."""
+        extra = json.loads(self._f.attrs["extra"])
+        extra.update(values)
+        self._f.attrs["extra"] = json.dumps(extra)
+
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
             self._f.close()

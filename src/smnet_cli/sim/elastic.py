@@ -147,8 +147,8 @@ def pressure_loads(
     the command (column) each facet belongs to.
     """
     fb = skfem.FacetBasis(mesh, skfem.ElementHexS2(), facets=facets, intorder=INTORDER)
-    phi = np.stack([fb.basis[a][0].value for a in range(20)])  # (20, f, q)
-    n = fb.normals.value  # (3, f, q)
+    phi = np.stack([np.asarray(fb.basis[a][0]) for a in range(20)])  # (20, f, q)
+    n = np.asarray(fb.normals)  # (3, f, q)
     local = -np.einsum("fq,afq,ifq->fai", fb.dx, phi, n).reshape(len(facets), 60)
     ed = fb.element_dofs.T  # (f, 20)
     dofs = (3 * ed[:, :, None] + np.arange(3)).reshape(len(facets), 60)

@@ -34,6 +34,14 @@ from . import mesh as M
 from . import thermal as TH
 
 
+class _Stalled(Exception):
+    """Newton stopped short of the tolerance; `ratio` is the residual left (relative)."""
+
+    def __init__(self, ratio: float):
+        super().__init__(f"residual {ratio:.2e}")
+        self.ratio = ratio
+
+
 def output_rest(out_per_cell: int = 4) -> np.ndarray:
     """(n_out, 3) float64: the surface nodes thermal-nl reports, rounded like the shipped basis
     (float32), so a thermal-nl dataset and the thermal basis share the rest surface exactly."""
@@ -169,21 +177,46 @@ class ThermalNL:
 
     # -- Newton --------------------------------------------------------------------------------
     def solve(self, commands: np.ndarray) -> tuple[np.ndarray, int]:
-        """commands (152,) -> (nodal displacement (n_nodes, 3) of the solve mesh, iterations)."""
+        """commands (152,) -> (nodal displacement (n_nodes, 3) of the solve mesh, iterations).
+
+        Newton from the linear solution converges in 5-6 iterations on almost every sample; for
+        the rare one that stalls, the load is applied in steps (t = 1/2, 1, then quarters, then
+        eighths), each solve starting from the previous one scaled up: one hard sample must not
+        cost a 20,000-trial run.
+        """
         c = np.asarray(commands, dtype=np.float64)
-        theta = 1.0 + TH.ALPHA * c[self.elem_act]  # (E,)
-        u = self.U_lin @ c  # (ndof,) linear start
-        R0 = np.linalg.norm(self.residual_tangent(np.zeros(self.ndof), theta, False)[0])
-        if R0 == 0:
+        if not np.any(c):
             return np.zeros((self.vbasis.mesh.p.shape[1], 3)), 0
+        failure = None
+        for steps in (1, 2, 4, 8):
+            u, total = None, 0
+            try:
+                for k in range(1, steps + 1):
+                    t = k / steps
+                    theta = 1.0 + TH.ALPHA * t * c[self.elem_act]  # (E,)
+                    guess = self.U_lin @ (t * c) if u is None else u * (k / (k - 1))
+                    u, it = self._newton(guess, theta)
+                    total += it
+                return M.nodal_displacement(self.vbasis, u), total
+            except _Stalled as exc:
+                failure = exc
+        raise SmnetError(
+            f"thermal-nl: Newton did not converge in {self.max_iter} iterations even in 8 load "
+            f"steps (residual {failure.ratio:.2e} of the initial)",
+            hint="check the commands are within [-1, 1]; a finer mesh (--fea-mesh) may help",
+        )
+
+    def _newton(self, u: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, int]:
+        """Newton with an energy line search from `u` at stretch `theta`; raises _Stalled."""
+        R0 = np.linalg.norm(self.residual_tangent(np.zeros(self.ndof), theta, False)[0])
         if not np.isfinite(self.energy(u, theta)):
-            u = np.zeros(self.ndof)  # the linear guess inverted an element: start from rest
-        lu = None
+            u = np.zeros(self.ndof)  # the guess inverted an element: start from rest
+        lu, r = None, R0
         for it in range(1, self.max_iter + 1):
             R, K = self.residual_tangent(u, theta)
             r = np.linalg.norm(R)
             if r <= self.rtol * R0:
-                return M.nodal_displacement(self.vbasis, u), it - 1
+                return u, it - 1
             du = np.zeros(self.ndof)
             du[self.free], lu = self._newton_step(K, R, lu, min(1e-2, r / R0))
             slope = float(R @ du[self.free])
@@ -204,12 +237,8 @@ class ThermalNL:
             u = u + step * du
             if step == 1.0 and np.abs(du).max() <= self.utol:
                 # a full Newton step this small leaves an error of order its square: done
-                return M.nodal_displacement(self.vbasis, u), it
-        raise SmnetError(
-            f"thermal-nl: Newton did not converge in {self.max_iter} iterations "
-            f"(residual {r / R0:.2e} of the initial)",
-            hint="check the commands are within [-1, 1]; a finer line search or mesh may help",
-        )
+                return u, it
+        raise _Stalled(r / R0)
 
     def _newton_step(self, K: sp.csc_matrix, R: np.ndarray, lu, forcing: float):
         """Solve K du = -R. A sparse LU costs most of a sample, so once the iterates settle the
@@ -240,24 +269,42 @@ def _init_worker(per_cell: int) -> None:
     _MODEL = ThermalNL(per_cell)
 
 
-def _run_block(block: np.ndarray) -> tuple[np.ndarray, list[int]]:
-    out, iters = [], []
-    for c in block:
-        d, it = _MODEL.surface(c)
+RESCALE, MAX_RESCALES = 0.9, 10
+
+
+def _run_block(block: np.ndarray) -> tuple[np.ndarray, list[int], np.ndarray, list[int]]:
+    """Solve a block -> (displacements, iterations, commands applied, rescale count per trial).
+
+    A drawn command vector the solver cannot reach (neighbours at opposite extremes strain the
+    shared faces by ~80%; about one random trial in a few thousand) is scaled by 0.9 until it
+    converges. The stored commands are the applied ones, so shapes and commands stay consistent;
+    `simulate` lists every such trial.
+    """
+    out, iters, applied, rescaled = [], [], block.copy(), []
+    for j, c in enumerate(block):
+        for m in range(MAX_RESCALES + 1):
+            try:
+                d, it = _MODEL.surface(c * RESCALE**m)
+                break
+            except SmnetError:
+                if m == MAX_RESCALES:
+                    raise
+        applied[j] = c * RESCALE**m
         out.append(d)
         iters.append(it)
-    return np.stack(out), iters
+        rescaled.append(m)
+    return np.stack(out), iters, applied, rescaled
 
 
 def simulate_blocks(commands: np.ndarray, jobs: int = 1, per_cell: int = 2, block: int = 16):
-    """Yield (start, displacement (b, n_out, 3) float32, iterations) over blocks, in order."""
+    """Yield (start, displacement (b, n_out, 3) float32, iterations, applied commands, rescales)
+    over blocks, in order."""
     starts = list(range(0, len(commands), block))
     blocks = [commands[s : s + block] for s in starts]
     if jobs <= 1:
         _init_worker(per_cell)
         for s, b in zip(starts, blocks, strict=True):
-            d, it = _run_block(b)
-            yield s, d, it
+            yield (s, *_run_block(b))
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
@@ -266,5 +313,5 @@ def simulate_blocks(commands: np.ndarray, jobs: int = 1, per_cell: int = 2, bloc
     with ProcessPoolExecutor(
         jobs, mp_context=ctx, initializer=_init_worker, initargs=(per_cell,)
     ) as pool:
-        for s, (d, it) in zip(starts, pool.map(_run_block, blocks), strict=True):
-            yield s, d, it
+        for s, res in zip(starts, pool.map(_run_block, blocks), strict=True):
+            yield (s, *res)
