@@ -31,7 +31,7 @@ import numpy as np
 
 def make_batch(folder: Path, trials: int, nodes: int, actuators: int = 8, seed: int = 0) -> int:
     """Write trial_0001.rpt ... and inputs.csv; return the bytes of report text written."""
-    from smnet_cli.io.abaqus_rpt import format_block
+    from smnet_cli.io.abaqus_rpt_writer import format_block
 
     rng = np.random.default_rng(seed)
     side = int(np.ceil(nodes ** (1 / 3)))

@@ -4,15 +4,15 @@
 #
 #   examples/train_shipped_models.sh [DEVICE...]        # default: thermal pneumatic ionic3d ionic2d
 #
-# Sizes and budgets (override with the environment): TRIALS=4200 (200 of them test), POINTS=2048,
-# EPOCHS=12, WORK=shipwork. The thermal model learns the geometrically nonlinear variant
+# Sizes and budgets (override with the environment): TRIALS=4200 (200 of them test), EPOCHS=12,
+# WORK=shipwork; points per cloud 2048 (ionic3d 1536, ionic2d 1024: their FEA surfaces have only
+# 2168 and 1369 nodes), or POINTS for all. The thermal model learns the geometrically nonlinear variant
 # (thermal-nl, the FEA solved per sample, ~0.3 CPU s each); the others their linear bases.
 # Needs the train and sim extras: pip install -e '.[train,sim]'.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
 TRIALS=${TRIALS:-4200}
-POINTS=${POINTS:-2048}
 EPOCHS=${EPOCHS:-12}
 WORK=${WORK:-shipwork}
 mkdir -p "$WORK"
@@ -20,9 +20,12 @@ mkdir -p "$WORK"
 ship() {
     local dev=$1 sim=$1
     [ "$dev" = thermal ] && sim=thermal-nl
+    local points=${POINTS:-2048}
+    [ -z "${POINTS:-}" ] && [ "$dev" = ionic3d ] && points=1536
+    [ -z "${POINTS:-}" ] && [ "$dev" = ionic2d ] && points=1024
     local raw="$WORK/${dev}_raw.h5" train="$WORK/${dev}_train.h5" run="$WORK/runs/anchored/$dev"
     [ -f "$raw" ] || smnet simulate "$sim" -n "$TRIALS" --seed 1 --jobs 2 -o "$raw"
-    [ -f "$train" ] || smnet preprocess "$raw" -o "$train" --points "$POINTS" --test 200 --seed 0
+    [ -f "$train" ] || smnet preprocess "$raw" -o "$train" --points "$points" --test 200 --seed 0
     if [ -f "$run/last.pt" ]; then   # resumable: continue an interrupted run
         smnet train --resume "$run" --threads 1
     else
@@ -32,7 +35,7 @@ ship() {
     smnet eval "$run/best.pt" "$train" -o "$run/eval" --force --json > "$run/eval.json"
     smnet export "$run/best.pt" -o "$WORK/$dev.onnx" --force
     python examples/ship_model.py "$dev" "$WORK/$dev.onnx" "$run" "$run/eval" \
-        --data "smnet simulate $sim -n $TRIALS --seed 1; preprocess --points $POINTS --test 200"
+        --data "smnet simulate $sim -n $TRIALS --seed 1; preprocess --points $points --test 200"
 }
 
 for dev in "${@:-thermal pneumatic ionic3d ionic2d}"; do

@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from smnet_cli.io.abaqus_rpt import format_block
+from smnet_cli.io.abaqus_rpt_writer import format_block
 from smnet_cli.io.hdf5 import RawDataset
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")

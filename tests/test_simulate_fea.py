@@ -102,8 +102,8 @@ def test_thermal_nl_jobs_agree():
     from smnet_cli.sim.thermal_nl import simulate_blocks
 
     c = np.random.default_rng(2).uniform(-1, 1, (3, 152))
-    one = np.concatenate([d for _, d, _ in simulate_blocks(c, jobs=1, per_cell=1, block=2)])
-    two = np.concatenate([d for _, d, _ in simulate_blocks(c, jobs=2, per_cell=1, block=2)])
+    one = np.concatenate([d for _, d, *_ in simulate_blocks(c, jobs=1, per_cell=1, block=2)])
+    two = np.concatenate([d for _, d, *_ in simulate_blocks(c, jobs=2, per_cell=1, block=2)])
     assert one.shape == (3, 3458, 3) and np.allclose(one, two, atol=1e-9)
 
 

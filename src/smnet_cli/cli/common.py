@@ -25,12 +25,15 @@ from ..errors import SmnetError
 
 # ---------------------------------------------------------------------------------------------
 # Shared options: add them to a command's signature; `@command` reads quiet/debug from them.
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No logs, warnings or progress on stderr.")]
+Quiet = Annotated[
+    bool, typer.Option("--quiet", "-q", help="No logs, warnings or progress on stderr.")
+]
 Debug = Annotated[bool, typer.Option("--debug", help="Print the full traceback on errors.")]
 Json = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
 Force = Annotated[bool, typer.Option("--force", "-f", help="Overwrite an existing output file.")]
 Seed = Annotated[int, typer.Option("--seed", help="Random seed (recorded in the output).")]
 Jobs = Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")]
+RawInput = Annotated[Path, typer.Argument(help="Raw dataset (from smnet ingest or simulate).")]
 
 
 class _State:
@@ -68,9 +71,12 @@ def progress_enabled() -> bool:
 
 @contextlib.contextmanager
 def progress(description: str, total: int | None) -> Iterator[Callable[[int], None]]:
-    """`with progress("Ingesting", total=n) as advance: advance(1)`; a no-op off a terminal."""
+    """`with progress("Ingesting", total=n) as advance: advance(1)`; a no-op off a terminal.
+
+    `advance(1, description="...")` also replaces the text shown before the bar.
+    """
     if not progress_enabled():
-        yield lambda n=1: None
+        yield lambda n=1, description=None: None
         return
     from rich.progress import (
         BarColumn,
@@ -91,7 +97,8 @@ def progress(description: str, total: int | None) -> Iterator[Callable[[int], No
         transient=True,
     ) as bar:
         task = bar.add_task(description, total=total)
-        yield lambda n=1: bar.advance(task, n)
+        # a new `description` replaces the text (e.g. a live loss); None keeps it
+        yield lambda n=1, description=None: bar.update(task, advance=n, description=description)
 
 
 def _jsonable(obj: Any) -> Any:

@@ -7,15 +7,16 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Json, Quiet, Seed, command, emit_json, info
+from .common import Debug, Force, Json, Quiet, RawInput, Seed, command, emit_json, info
 
 
 @command
 def fit_forward(
-    raw: Annotated[Path, typer.Argument(help="Raw dataset (from smnet ingest or simulate).")],
+    raw: RawInput,
     output: Annotated[Path, typer.Option("--output", "-o", help="Forward model to write (.npz).")],
     method: Annotated[
-        str, typer.Option("--method", help="linear (X = X0 + B c) or quadratic (adds c_a c_b terms).")
+        str,
+        typer.Option("--method", help="linear (X = X0 + B c) or quadratic (adds c_a c_b terms)."),
     ] = "linear",
     test: Annotated[
         float, typer.Option("--test", help="Held-out trials: a fraction (<1) or a count.")
@@ -42,7 +43,9 @@ def fit_forward(
     from ..forward_fit import fit_forward as fit
 
     check_output(output, force)
-    model, report = fit(raw, method=method, test=test, seed=seed, neighbours=neighbours, ridge=ridge)
+    model, report = fit(
+        raw, method=method, test=test, seed=seed, neighbours=neighbours, ridge=ridge
+    )
     with atomic_path(output, force) as tmp:
         model.save(tmp)
     summary = {"output": str(output), **report.to_dict()}

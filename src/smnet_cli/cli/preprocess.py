@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json, info
+from .common import Debug, Force, Jobs, Json, Quiet, RawInput, Seed, command, emit_json, info
 
 
 def _voxel(text: str) -> float | str | None:
@@ -26,7 +26,7 @@ def _voxel(text: str) -> float | str | None:
 
 @command
 def preprocess(
-    raw: Annotated[Path, typer.Argument(help="Raw dataset (from smnet ingest or simulate).")],
+    raw: RawInput,
     output: Annotated[Path, typer.Option("--output", "-o", help="Training set to write (.h5).")],
     points: Annotated[
         int | None,

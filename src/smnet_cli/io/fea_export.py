@@ -3,10 +3,9 @@
 The layouts follow ../shared/FORMATS.md (and the samples beside it), so that `smnet simulate
 --write-abaqus/--write-comsol` feeds `smnet ingest` end to end at any scale:
 
-- Abaqus: one block (`Field Output Report`, `Source 1`, ODB/Step/Frame), one section
-  `Field Output reported at nodes for part: <INSTANCE>`, columns `Node Label`, `U.Magnitude`,
-  `U.U1..3`, `COORD.COOR1..3` in 16-character right-aligned fields, numbers in Abaqus's style
-  (6 significant digits, engineering exponents: `903.152E-03`, `5.`, `0.`), CRLF line ends.
+- Abaqus (written by `io.abaqus_rpt_writer.format_block`): one block (`Field Output Report`,
+  `Source 1`, ODB/Step/Frame), one section `Field Output reported at nodes for part: <INSTANCE>`,
+  columns `Node Label`, `U.Magnitude`, `U.U1..3`, `COORD.COOR1..3`, no footer, CRLF line ends.
   COORD holds the deformed coordinates (as Abaqus does), so rest = COORD - U.
 - COMSOL: `%` header (values at column 22), coordinates X Y Z (material frame) then u v w, units
   in the column names, values left-aligned in 25-character fields.
@@ -17,7 +16,6 @@ The layouts follow ../shared/FORMATS.md (and the samples beside it), so that `sm
 from __future__ import annotations
 
 import datetime as _dt
-import math
 import os
 from collections.abc import Sequence
 
@@ -25,76 +23,7 @@ import numpy as np
 
 from .. import __version__
 from ..atomic import atomic_open
-
-_W = 16  # Abaqus report column width
-
-
-def abaqus_number(x: float) -> str:
-    """Abaqus's report style: 6 significant digits, exponents in multiples of 3."""
-    if x == 0 or not math.isfinite(x):
-        return "0." if x == 0 else "NoValue"
-    e3 = 3 * math.floor(math.log10(abs(x)) / 3)
-    m = x / 10.0**e3
-    decimals = 5 - int(math.floor(math.log10(abs(m))))
-    s = f"{m:.{max(decimals, 0)}f}"
-    if abs(float(s)) >= 1000:  # rounding carried into the next power of 1000
-        e3 += 3
-        s = f"{x / 10.0**e3:.5f}"
-    s = s.rstrip("0") if "." in s else s + "."
-    return s if e3 == 0 else f"{s}E{'+' if e3 > 0 else '-'}{abs(e3):02d}"
-
-
-def abaqus_rpt_text(
-    labels: np.ndarray,
-    rest: np.ndarray,
-    displacement: np.ndarray,
-    instance: str,
-    odb: str,
-    step: str = "Actuate",
-    when: _dt.datetime | None = None,
-) -> str:
-    """One report: labels (n,), rest (n, 3), displacement (n, 3) in metres."""
-    when = when or _dt.datetime.now()
-    d = np.asarray(displacement, dtype=np.float64)  # (n, 3)
-    coord = np.asarray(rest, dtype=np.float64) + d  # deformed, as Abaqus reports COORD
-    mag = np.linalg.norm(d, axis=1)
-    names = [
-        "Node Label",
-        "U.Magnitude",
-        "U.U1",
-        "U.U2",
-        "U.U3",
-        "COORD.COOR1",
-        "COORD.COOR2",
-        "COORD.COOR3",
-    ]
-    head = [
-        "*" * 80,
-        f"Field Output Report, written {when.strftime('%a %b %d %H:%M:%S %Y')}",
-        "",
-        "Source 1",
-        "---------",
-        "",
-        f"   ODB: {odb}",
-        f"   Step: {step}",
-        "   Frame: Increment      1: Step Time =    1.000",
-        "",
-        "Loc 1 : Nodal values from source 1",
-        "",
-        'Output sorted by column "Node Label".',
-        "",
-        f"Field Output reported at nodes for part: {instance}",
-        "",
-        "".join(n.rjust(_W) for n in names),
-        " " * _W + "".join("@Loc 1".rjust(_W) for _ in names[1:]),
-        "-" * (_W * len(names)),
-    ]
-    vals = np.column_stack([mag, d, coord])  # (n, 7)
-    rows = [
-        f"{int(lab):{_W}d}" + "".join(abaqus_number(v).rjust(_W) for v in row)
-        for lab, row in zip(labels, vals.tolist(), strict=True)
-    ]
-    return "\r\n".join([*head, *rows, "", ""]) + "\r\n"
+from .abaqus_rpt_writer import format_block
 
 
 def comsol_txt_text(
@@ -187,8 +116,14 @@ class TrialExporter:
         for j, d in enumerate(displacement):
             tid = self.ids[start + j]
             if "abaqus" in self.dirs:
-                text = abaqus_rpt_text(
-                    labels, rest, d, device.name, f"{device.name}/{tid}.odb", when=self.when
+                u = np.asarray(d, dtype=np.float64)  # (n, 3)
+                text = format_block(
+                    [(device.name, labels, u, np.asarray(rest, dtype=np.float64) + u)],
+                    step="Actuate",
+                    footer=False,
+                    newline="\r\n",
+                    odb=f"{device.name}/{tid}.odb",
+                    when=self.when,
                 )
                 write_text(self.dirs["abaqus"] / f"{tid}.rpt", text, self.force)
             if "comsol" in self.dirs:

@@ -20,25 +20,31 @@ Displacements are read lazily (`RawDataset.displacement(i)` or `.iter_chunks()`)
 
 from __future__ import annotations
 
-import datetime as _dt
+import dataclasses
 import json
 import os
-import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
-from .. import __version__
-from ..atomic import atomic_path
 from ..errors import InputError
+from .h5common import STR as _STR
+from .h5common import (
+    AtomicH5Writer,
+    H5Reader,
+    array_property,
+    common_attrs,
+    common_meta,
+    str_array,
+    strings_property,
+)
+from .h5common import current_command_line as current_command_line  # re-exported
 
 SCHEMA = "smnet-raw"
 SCHEMA_VERSION = 1
-_STR = h5py.string_dtype("utf-8")
 
 
 @dataclass
@@ -67,12 +73,6 @@ def sha256_file(path: str | os.PathLike, bufsize: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def current_command_line() -> str:
-    import shlex
-
-    return " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name, *sys.argv[1:]])
-
-
 def compress_trial(displacement: np.ndarray) -> bytes:
     """One trial's (n_nodes, 3) displacement as a gzip chunk for `RawDatasetWriter.write_chunks`.
 
@@ -84,7 +84,7 @@ def compress_trial(displacement: np.ndarray) -> bytes:
     return z.compress(np.ascontiguousarray(displacement, dtype="<f4").tobytes()) + z.flush()
 
 
-class RawDatasetWriter:
+class RawDatasetWriter(AtomicH5Writer):
     """Create a raw dataset atomically; trials are written in blocks as they are produced.
 
     with RawDatasetWriter(path, rest, node_instance, node_label, n_trials, meta) as w:
@@ -92,6 +92,8 @@ class RawDatasetWriter:
 
     The file appears at `path` only when the block exits cleanly (and every trial was written).
     """
+
+    _rows = "trials"
 
     def __init__(
         self,
@@ -113,38 +115,16 @@ class RawDatasetWriter:
         self.node_label = np.asarray(node_label, dtype=np.int64)
         self.compression = compression
         self._written = np.zeros(self.n_trials, dtype=bool)
-        self._ctx = None
-
-    def __enter__(self) -> RawDatasetWriter:
-        self._ctx = atomic_path(self.path, self.force)
-        tmp = self._ctx.__enter__()
-        try:
-            self._f = h5py.File(tmp, "w")
-            self._layout()
-        except BaseException:
-            self._ctx.__exit__(*sys.exc_info())
-            raise
-        return self
 
     def _layout(self) -> None:
         f, m, n = self._f, self.meta, self.rest.shape[0]
         f.attrs.update(
-            schema=SCHEMA,
-            schema_version=SCHEMA_VERSION,
-            device=m.device,
-            device_spec=json.dumps(m.device_spec or {}),
-            n_actuators=int(m.n_actuators),
-            command_range=np.asarray(m.command_range, dtype=np.float64),
+            **common_attrs(SCHEMA, SCHEMA_VERSION, m),
             length_unit=m.length_unit,
             surface_only=bool(m.surface_only),
-            fixed_node_order=bool(m.fixed_node_order),
-            software_version=__version__,
-            command_line=m.command_line or current_command_line(),
-            created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            extra=json.dumps(m.extra),
         )
         f.create_dataset("rest", data=self.rest)
-        f.create_dataset("node_instance", data=np.array(self.node_instance, dtype=object), dtype=_STR)
+        f.create_dataset("node_instance", data=str_array(self.node_instance), dtype=_STR)
         f.create_dataset("node_label", data=self.node_label)
         t = max(self.n_trials, 0)
         comp = {"compression": self.compression} if self.compression else {}
@@ -158,10 +138,8 @@ class RawDatasetWriter:
         f.create_dataset("commands", shape=(t, int(m.n_actuators)), dtype=np.float64)
         f.create_dataset("trial_id", shape=(t,), dtype=_STR)
         g = f.create_group("provenance")
-        paths = [s[0] for s in m.sources]
-        shas = [s[1] for s in m.sources]
-        g.create_dataset("source_path", data=np.array(paths, dtype=object), dtype=_STR)
-        g.create_dataset("source_sha256", data=np.array(shas, dtype=object), dtype=_STR)
+        g.create_dataset("source_path", data=str_array([s[0] for s in m.sources]), dtype=_STR)
+        g.create_dataset("source_sha256", data=str_array([s[1] for s in m.sources]), dtype=_STR)
 
     def write(
         self,
@@ -180,7 +158,7 @@ class RawDatasetWriter:
             raise ValueError("one trial id per trial")
         self._f["displacement"][start : start + b] = d
         self._f["commands"][start : start + b] = c
-        self._f["trial_id"][start : start + b] = np.array([str(t) for t in trial_ids], dtype=object)
+        self._f["trial_id"][start : start + b] = str_array(trial_ids)
         self._written[start : start + b] = True
 
     def write_chunks(
@@ -201,7 +179,7 @@ class RawDatasetWriter:
             ds.id.write_direct_chunk((start + k, 0, 0), chunk)
         b = len(chunks)
         self._f["commands"][start : start + b] = c
-        self._f["trial_id"][start : start + b] = np.array([str(t) for t in trial_ids], dtype=object)
+        self._f["trial_id"][start : start + b] = str_array(trial_ids)
         self._written[start : start + b] = True
 
     def write_chunk(self, index: int, chunk: bytes, commands: np.ndarray, trial_id: str) -> None:
@@ -214,55 +192,23 @@ class RawDatasetWriter:
         extra.update(values)
         self._f.attrs["extra"] = json.dumps(extra)
 
-    def __exit__(self, exc_type, exc, tb) -> None:
-        try:
-            self._f.close()
-        finally:
-            if exc_type is None and not self._written.all():
-                missing = int((~self._written).sum())
-                err = RuntimeError(f"{missing} of {self.n_trials} trials were never written")
-                self._ctx.__exit__(RuntimeError, err, None)
-                raise err
-            self._ctx.__exit__(exc_type, exc, tb)
 
-
-class RawDataset:
+class RawDataset(H5Reader):
     """Lazy read access to a raw dataset. Use as a context manager or call `close()`."""
 
+    _schema, _version, _what = SCHEMA, SCHEMA_VERSION, "a raw smnet dataset"
+    _hint_not_hdf5 = "give a dataset written by smnet ingest/simulate"
+
+    def _hint_other(self, found: str) -> str:
+        return "raw datasets come from smnet ingest or smnet simulate"
+
     def __init__(self, path: str | os.PathLike):
-        self.path = Path(path)
-        if not self.path.exists():
-            raise InputError("no such file", self.path, hint="check the path")
-        try:
-            self._f = h5py.File(self.path, "r")
-        except OSError:
-            raise InputError(
-                "not an HDF5 file", self.path, hint="give a dataset written by smnet ingest/simulate"
-            ) from None
+        super().__init__(path)
         a = self._f.attrs
-        if a.get("schema") != SCHEMA:
-            self._f.close()
-            found = a.get("schema", "no schema attribute")
-            raise InputError(
-                f"not a raw smnet dataset (schema: {found})",
-                self.path,
-                hint="raw datasets come from smnet ingest or smnet simulate",
-            )
-        if int(a["schema_version"]) > SCHEMA_VERSION:
-            self._f.close()
-            raise InputError(
-                f"schema version {int(a['schema_version'])} is newer than this smnet reads",
-                self.path,
-                hint="upgrade smnet-cli",
-            )
         self.meta = RawMeta(
-            device=str(a["device"]),
-            n_actuators=int(a["n_actuators"]),
-            command_range=tuple(float(x) for x in a["command_range"]),
-            device_spec=json.loads(a["device_spec"]) or None,
+            **common_meta(a),
             length_unit=str(a["length_unit"]),
             surface_only=bool(a["surface_only"]),
-            fixed_node_order=bool(a["fixed_node_order"]),
             sources=list(
                 zip(
                     self._f["provenance/source_path"].asstr()[:],
@@ -270,11 +216,7 @@ class RawDataset:
                     strict=True,
                 )
             ),
-            command_line=str(a["command_line"]),
-            extra=json.loads(a["extra"]),
         )
-        self.created = str(a["created"])
-        self.software_version = str(a["software_version"])
 
     # -- small arrays, loaded on demand --------------------------------------------------------
     @property
@@ -285,25 +227,15 @@ class RawDataset:
     def n_nodes(self) -> int:
         return int(self._f["rest"].shape[0])
 
-    @property
-    def rest(self) -> np.ndarray:
-        return self._f["rest"][:]
+    rest = array_property("rest")
 
-    @property
-    def commands(self) -> np.ndarray:
-        return self._f["commands"][:]
+    commands = array_property("commands")
 
-    @property
-    def trial_ids(self) -> list[str]:
-        return list(self._f["trial_id"].asstr()[:])
+    trial_ids = strings_property("trial_id")
 
-    @property
-    def node_instance(self) -> list[str]:
-        return list(self._f["node_instance"].asstr()[:])
+    node_instance = strings_property("node_instance")
 
-    @property
-    def node_label(self) -> np.ndarray:
-        return self._f["node_label"][:]
+    node_label = array_property("node_label")
 
     # -- per-trial arrays, read lazily ---------------------------------------------------------
     def displacement(self, index: int | slice) -> np.ndarray:
@@ -317,18 +249,7 @@ class RawDataset:
     def iter_chunks(self, size: int = 256, start: int = 0, stop: int | None = None) -> Iterator:
         """Yield (start, displacement (b, n, 3), commands (b, n_act)) blocks."""
         stop = self.n_trials if stop is None else min(stop, self.n_trials)
-        for s in range(start, stop, size):
-            e = min(s + size, stop)
-            yield s, self._f["displacement"][s:e], self._f["commands"][s:e]
-
-    def close(self) -> None:
-        self._f.close()
-
-    def __enter__(self) -> RawDataset:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        return self._blocks("displacement", size, start, stop)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -349,8 +270,11 @@ def _check_shards(dss: Sequence[RawDataset]) -> None:
         return  # whole datasets of separate runs: any set may be concatenated
     for ds, tag in zip(dss, tags, strict=True):
         if not tag:
-            raise InputError("not a shard, but the other inputs are", ds.path,
-                             hint="merge either the shards of one job or whole datasets")
+            raise InputError(
+                "not a shard, but the other inputs are",
+                ds.path,
+                hint="merge either the shards of one job or whole datasets",
+            )
     parts = {int(t.split("/")[1]) for t in tags}
     if len(parts) > 1:
         raise InputError(f"inputs are shards of different splits ({', '.join(sorted(set(tags)))})")
@@ -368,8 +292,12 @@ def _check_shards(dss: Sequence[RawDataset]) -> None:
         )
 
 
-def merge_raw(inputs: Sequence[str | os.PathLike], output: str | os.PathLike, force: bool = False,
-              chunk: int = 256) -> dict[str, Any]:
+def merge_raw(
+    inputs: Sequence[str | os.PathLike],
+    output: str | os.PathLike,
+    force: bool = False,
+    chunk: int = 256,
+) -> dict[str, Any]:
     """Concatenate raw datasets that share rest geometry, node ids and device (shards of one job)."""
     if not inputs:
         raise InputError("nothing to merge")
@@ -397,15 +325,11 @@ def merge_raw(inputs: Sequence[str | os.PathLike], output: str | os.PathLike, fo
         extra = dict(first.meta.extra)
         extra.pop("shard", None)
         extra["merged_from"] = [str(ds.path) for ds in dss]
-        meta = RawMeta(
-            device=first.meta.device,
-            n_actuators=first.meta.n_actuators,
-            command_range=first.meta.command_range,
-            device_spec=first.meta.device_spec,
-            length_unit=first.meta.length_unit,
-            surface_only=first.meta.surface_only,
-            fixed_node_order=first.meta.fixed_node_order,
+        # the first input's description; this command line, the sources of all
+        meta = dataclasses.replace(
+            first.meta,
             sources=[s for ds in dss for s in ds.meta.sources],
+            command_line="",
             extra=extra,
         )
         ids_seen: set[str] = set()

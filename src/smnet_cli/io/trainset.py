@@ -20,27 +20,30 @@ Layout (docs/dataset-format.md, "Training set"):
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import os
-import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
-from .. import __version__
-from ..atomic import atomic_path
-from ..errors import InputError
-from .hdf5 import current_command_line
+from .h5common import STR as _STR
+from .h5common import (
+    AtomicH5Writer,
+    H5Reader,
+    array_property,
+    common_attrs,
+    common_meta,
+    is_schema,
+    str_array,
+    strings_property,
+)
 
 SCHEMA = "smnet-train"
 SCHEMA_VERSION = 1
 SPLIT_TRAIN, SPLIT_TEST = 0, 1
-_STR = h5py.string_dtype("utf-8")
 
 
 @dataclass
@@ -60,12 +63,14 @@ class TrainMeta:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-class TrainSetWriter:
+class TrainSetWriter(AtomicH5Writer):
     """Create a training set atomically; samples are written in blocks.
 
     with TrainSetWriter(path, n_samples, n_points, meta, rest_points) as w:
         w.write(start, points, commands, split, trial_index, trial_ids, centre, scale)
     """
+
+    _rows = "samples"
 
     def __init__(
         self,
@@ -87,35 +92,14 @@ class TrainSetWriter:
         self.compression = compression
         self._written = np.zeros(self.n_samples, dtype=bool)
 
-    def __enter__(self) -> TrainSetWriter:
-        self._ctx = atomic_path(self.path, self.force)
-        tmp = self._ctx.__enter__()
-        try:
-            self._f = h5py.File(tmp, "w")
-            self._layout()
-        except BaseException:
-            self._ctx.__exit__(*sys.exc_info())
-            raise
-        return self
-
     def _layout(self) -> None:
         f, m, s, n = self._f, self.meta, self.n_samples, self.n_points
         f.attrs.update(
-            schema=SCHEMA,
-            schema_version=SCHEMA_VERSION,
-            device=m.device,
-            device_spec=json.dumps(m.device_spec or {}),
-            n_actuators=int(m.n_actuators),
-            command_range=np.asarray(m.command_range, dtype=np.float64),
-            fixed_node_order=bool(m.fixed_node_order),
+            **common_attrs(SCHEMA, SCHEMA_VERSION, m),
             preprocess=json.dumps(m.preprocess),
             seed=int(m.seed),
             source_path=m.source_path,
             source_sha256=m.source_sha256,
-            software_version=__version__,
-            command_line=m.command_line or current_command_line(),
-            created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            extra=json.dumps(m.extra),
         )
         comp = {"compression": self.compression} if self.compression and s else {}
         f.create_dataset(
@@ -152,75 +136,36 @@ class TrainSetWriter:
         self._f["commands"][sl] = np.asarray(commands, dtype=np.float32).reshape(b, -1)
         self._f["split"][sl] = np.asarray(split, dtype=np.uint8)
         self._f["trial_index"][sl] = np.asarray(trial_index, dtype=np.int64)
-        self._f["trial_id"][sl] = np.array([str(t) for t in trial_ids], dtype=object)
+        self._f["trial_id"][sl] = str_array(trial_ids)
         self._f["centre"][sl] = np.asarray(centre, dtype=np.float64).reshape(b, 3)
         self._f["scale"][sl] = np.asarray(scale, dtype=np.float64).reshape(b)
         self._written[sl] = True
 
-    def __exit__(self, exc_type, exc, tb) -> None:
-        try:
-            self._f.close()
-        finally:
-            if exc_type is None and not self._written.all():
-                missing = int((~self._written).sum())
-                err = RuntimeError(f"{missing} of {self.n_samples} samples were never written")
-                self._ctx.__exit__(RuntimeError, err, None)
-                raise err
-            self._ctx.__exit__(exc_type, exc, tb)
-
 
 def is_trainset(path: str | os.PathLike) -> bool:
     """True when `path` is an HDF5 file with the training-set schema."""
-    try:
-        with h5py.File(path, "r") as f:
-            return f.attrs.get("schema") == SCHEMA
-    except OSError:
-        return False
+    return is_schema(path, SCHEMA)
 
 
-class TrainSet:
+class TrainSet(H5Reader):
     """Lazy read access to a training set. Use as a context manager or call `close()`."""
 
+    _schema, _version, _what = SCHEMA, SCHEMA_VERSION, "a training set"
+    _hint_not_hdf5 = "give a training set written by smnet preprocess"
+
+    def _hint_other(self, found: str) -> str | None:
+        return "run smnet preprocess on it first" if found == "smnet-raw" else None
+
     def __init__(self, path: str | os.PathLike):
-        self.path = Path(path)
-        if not self.path.exists():
-            raise InputError("no such file", self.path, hint="check the path")
-        try:
-            self._f = h5py.File(self.path, "r")
-        except OSError:
-            raise InputError(
-                "not an HDF5 file",
-                self.path,
-                hint="give a training set written by smnet preprocess",
-            ) from None
+        super().__init__(path)
         a = self._f.attrs
-        if a.get("schema") != SCHEMA:
-            found = a.get("schema", "no schema attribute")
-            self._f.close()
-            hint = "run smnet preprocess on it first" if found == "smnet-raw" else None
-            raise InputError(f"not a training set (schema: {found})", self.path, hint=hint)
-        if int(a["schema_version"]) > SCHEMA_VERSION:
-            self._f.close()
-            raise InputError(
-                f"schema version {int(a['schema_version'])} is newer than this smnet reads",
-                self.path,
-                hint="upgrade smnet-cli",
-            )
         self.meta = TrainMeta(
-            device=str(a["device"]),
-            n_actuators=int(a["n_actuators"]),
+            **common_meta(a),
             preprocess=json.loads(a["preprocess"]),
             seed=int(a["seed"]),
-            command_range=tuple(float(x) for x in a["command_range"]),
-            device_spec=json.loads(a["device_spec"]) or None,
-            fixed_node_order=bool(a["fixed_node_order"]),
             source_path=str(a["source_path"]),
             source_sha256=str(a["source_sha256"]),
-            command_line=str(a["command_line"]),
-            extra=json.loads(a.get("extra", "{}")),
         )
-        self.created = str(a["created"])
-        self.software_version = str(a["software_version"])
 
     @property
     def preprocess(self) -> dict[str, Any]:
@@ -238,13 +183,9 @@ class TrainSet:
         """(N, 3) for an int, (b, N, 3) for a slice or sorted index array; float32."""
         return self._f["points"][index]
 
-    @property
-    def commands(self) -> np.ndarray:
-        return self._f["commands"][:]
+    commands = array_property("commands")
 
-    @property
-    def split(self) -> np.ndarray:
-        return self._f["split"][:]
+    split = array_property("split")
 
     def indices(self, which: str) -> np.ndarray:
         """Sample indices of "train", "test" or "all"."""
@@ -253,25 +194,15 @@ class TrainSet:
         code = {"train": SPLIT_TRAIN, "test": SPLIT_TEST}[which]
         return np.flatnonzero(self.split == code)
 
-    @property
-    def trial_index(self) -> np.ndarray:
-        return self._f["trial_index"][:]
+    trial_index = array_property("trial_index")
 
-    @property
-    def trial_ids(self) -> list[str]:
-        return list(self._f["trial_id"].asstr()[:])
+    trial_ids = strings_property("trial_id")
 
-    @property
-    def centre(self) -> np.ndarray:
-        return self._f["centre"][:]
+    centre = array_property("centre")
 
-    @property
-    def scale(self) -> np.ndarray:
-        return self._f["scale"][:]
+    scale = array_property("scale")
 
-    @property
-    def rest_points(self) -> np.ndarray:
-        return self._f["rest_points"][:]
+    rest_points = array_property("rest_points")
 
     @property
     def node_index(self) -> np.ndarray | None:
@@ -279,18 +210,7 @@ class TrainSet:
 
     def iter_chunks(self, size: int = 256) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """Yield (start, points (b, N, 3), commands (b, A)) blocks."""
-        for s in range(0, self.n_samples, size):
-            e = min(s + size, self.n_samples)
-            yield s, self._f["points"][s:e], self._f["commands"][s:e]
-
-    def close(self) -> None:
-        self._f.close()
-
-    def __enter__(self) -> TrainSet:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        return self._blocks("points", size, 0, self.n_samples)
 
     def summary(self) -> dict[str, Any]:
         split = self.split

@@ -4,8 +4,8 @@ The forward model (the device's shipped basis or a lab's fitted surrogate) is ma
 training set's canonical frame; each prepared scan is then matched by `refine.refine`, whose frame
 rule is the model's own preprocessing record: the forward shape is normalised exactly as the scan
 was (`preprocess.normalise_cloud`), so the Chamfer distance compares like with like. The frame's
-derivative uses the cheaper no-voxel rule (`preprocess.cloud_transform`); only its value must be
-exact. numpy + scipy only.
+derivative uses the cheaper no-voxel rule (`preprocess.cloud_transform`), in closed form
+(`refine.cloud_transform_jacobian`); only its value must be exact. numpy + scipy only.
 """
 
 from __future__ import annotations
@@ -57,12 +57,25 @@ def record_frames(record: dict[str, Any]):
     return exact, approx
 
 
+def record_frame_jacobian(record: dict[str, Any]):
+    """The derivative frame's closed form: (points (n, 3), responses (A, n, 3)) -> (d centre
+    (A, 3), d scale (A,)); zero for a fixed (rest) transform."""
+    from ..refine import cloud_transform_jacobian
+
+    if record.get("scale") == "rest":
+        return lambda y, jac: (np.zeros((len(jac), 3)), np.zeros(len(jac)))
+    robust = record.get("scale") == "robust"
+    pct = record.get("percentile", 99.0)
+    return lambda y, jac: cloud_transform_jacobian(y, jac, record["normalize"], robust, pct)
+
+
 class ClosedLoop:
     """Refines commands for one model + forward model; reused across the scans of a run."""
 
     def __init__(self, fm: ForwardModel, meta: ModelMeta, max_iter: int = 20):
         self.fm = canonical_forward(fm, meta)
         self.frame, self.grad_frame = record_frames(meta.preprocess)
+        self.frame_jac = record_frame_jacobian(meta.preprocess)
         lo, hi = meta.command_range
         self.bounds = (float(lo), float(hi))
         self.max_iter = max_iter
@@ -76,5 +89,6 @@ class ClosedLoop:
             bounds=self.bounds,
             frame=self.frame,
             grad_frame=self.grad_frame,
+            frame_jac=self.frame_jac,
             max_iter=self.max_iter,
         )

@@ -272,7 +272,8 @@ def relative_change(
     """Surface response of mesh a against the reference mesh b at the nodes they share.
 
     Returns the relative L2 difference over all shared nodes and actuators, the worst single
-    actuator's, and how many nodes were compared.
+    actuator's, the best single factor s scaling a onto b (amplitude_ratio) with the relative
+    difference left after it (shape_change_after_amplitude), and how many nodes were compared.
     """
     key = lambda p: [tuple(x) for x in np.round(p / 1e-7).astype(np.int64)]  # noqa: E731
     where_b = {k: i for i, k in enumerate(key(rest_b))}
@@ -283,8 +284,14 @@ def relative_change(
         np.linalg.norm(db.reshape(len(db), -1), axis=1), 1e-30
     )
     total = float(np.linalg.norm(da - db) / np.linalg.norm(db))
+    # split the change into one overall amplitude factor and what is left (the shape); the
+    # amplitude is what the command scale calibrates anyway
+    amp = float((da * db).sum() / (da * da).sum())
+    shape = float(np.linalg.norm(amp * da - db) / np.linalg.norm(db))
     return {
         "relative_l2_change": round(total, 5),
         "worst_actuator_relative_l2_change": round(float(per.max()), 5),
+        "amplitude_ratio": round(amp, 5),
+        "shape_change_after_amplitude": round(shape, 5),
         "compared_nodes": int(len(ia)),
     }

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..atomic import atomic_open
-from ..cli.common import progress_enabled
+from ..cli.common import progress
 
 COLUMNS = [
     "epoch",
@@ -67,33 +67,13 @@ def write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
 
 @contextlib.contextmanager
 def epoch_bar(text: str, total: int, enabled: bool):
-    """A rich bar with the live loss on stderr; a no-op off a terminal, with --quiet, off rank 0."""
-    if not (enabled and progress_enabled()):
+    """`common.progress` with the live loss in its text; a no-op off a terminal, with --quiet,
+    off rank 0."""
+    if not enabled:
         yield lambda loss: None
         return
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    from ..cli.common import console
-
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("loss {task.fields[loss]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console(),
-        transient=True,
-    ) as bar:
-        task = bar.add_task(text, total=total, loss="-")
-        yield lambda loss: bar.update(task, advance=1, loss=f"{loss:.4g}")
+    with progress(text, total) as advance:
+        yield lambda loss: advance(1, description=f"{text}  loss {loss:.4g}")
 
 
 def summarize(o, cfg, run_dir, results, n_train, n_test) -> dict[str, Any]:

@@ -1,0 +1,88 @@
+"""`smnet ingest` as a library: FEA exports + a commands table -> one raw dataset (HDF5).
+
+Modules: `common` (options, reference, staging, checks, the output), `trials` (Abaqus/COMSOL
+trial files), `paper` (the paper's CSV layout).
+
+Checks run cheapest first, so a bad command line costs nothing: the output path, the device, the
+commands table (width, count, finiteness, range, matching to files), the shard, the rest file,
+then the trials. The reference node set and rest positions come from `--rest FILE`, or from the
+first readable trial of the whole sorted list (so every shard of a job agrees and shards merge).
+Every trial must have exactly that node set, keyed by (instance, label), and, where a file
+states its own rest positions (COORD - U, COMSOL's X Y Z), the same ones within 1e-4 of the
+model's size.
+
+Trials are parsed, aligned, checked and compressed by `--jobs` worker processes; the main
+process only stages the compressed chunks in an unnamed temporary file, and writes the dataset
+at the end, when its trial count, provenance and skipped list are known. `RawDatasetWriter` is
+atomic: nothing appears at the output path unless every step succeeded.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ..atomic import check_output
+from ..errors import UsageError
+from .common import (
+    REST_KEYWORDS,
+    REST_TOL,
+    IngestOptions,
+    Reference,
+    check_commands,
+    resolve_device,
+    shard_range,
+    write_dataset,
+)
+from .paper import run_paper
+from .trials import (
+    align,
+    displacement,
+    natural_key,
+    parse_trial,
+    process_trial,
+    run_files,
+    trial_ids,
+)
+
+__all__ = [
+    "REST_KEYWORDS",
+    "REST_TOL",
+    "IngestOptions",
+    "Reference",
+    "align",
+    "check_commands",
+    "displacement",
+    "ingest",
+    "natural_key",
+    "parse_trial",
+    "process_trial",
+    "resolve_device",
+    "shard_range",
+    "trial_ids",
+    "write_dataset",
+]
+
+
+def ingest(opts: IngestOptions, advance: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Run an ingest; returns the summary (also stored in the dataset's `extra` attribute)."""
+    t0 = time.perf_counter()
+    check_output(opts.output, opts.force)
+    if bool(opts.files) == bool(opts.paper_csv):
+        raise UsageError(
+            "give trial files (--abaqus/--comsol FILES...) or --paper-csv DIR, not both or neither",
+            hint="e.g. smnet ingest --abaqus out/*.rpt --controls inputs.csv -o raw.h5",
+        )
+    if opts.rest and opts.rest not in REST_KEYWORDS and not Path(opts.rest).is_file():
+        raise UsageError(
+            f"--rest {opts.rest}: no such file, and not one of {', '.join(REST_KEYWORDS)}"
+        )
+    if opts.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    device = resolve_device(opts)
+    run = run_paper if opts.paper_csv else run_files
+    summary = run(opts, device, advance or (lambda n=1: None))
+    summary["seconds"] = round(time.perf_counter() - t0, 3)
+    return summary
