@@ -182,6 +182,33 @@ def run_scans(bench: Bench, paths: list[Path]) -> list[dict]:
     return rows
 
 
+def sweep_iters(bench: Bench, shapes: np.ndarray, iters: list[int]) -> dict[str, dict]:
+    """Refine from the network's answer with at most k iterations, for each k: the cost/gain
+    trade-off behind the default (`ClosedLoop(max_iter=20)`)."""
+    from smnet_cli.runtime.closed_loop import ClosedLoop
+
+    loops = {k: ClosedLoop(bench.forwards["linear"], bench.meta, max_iter=k) for k in iters}
+    acc: dict[int, list] = {k: [] for k in iters}
+    net = []
+    for shape in shapes:
+        prep, _ = bench.prepare(shape)
+        c_net = bench.pred.clip(bench.pred.run([bench.pred.structure(prep.points)]))[0][0]
+        net.append(bench.repro(c_net, prep))
+        for k, loop in loops.items():
+            p0 = time.process_time()
+            res = loop.run(prep.points, c_net)
+            acc[k].append((bench.repro(res.commands, prep), time.process_time() - p0))
+    out = {}
+    for k, vals in acc.items():
+        ch = float(np.mean([v[0] for v in vals]))
+        out[str(k)] = {
+            "chamfer_repro": ch,
+            "refine_cpu_s": float(np.mean([v[1] for v in vals])),
+            "reduction_vs_network": 1.0 - ch / float(np.mean(net)),
+        }
+    return out
+
+
 def summarise(rows: list[dict], methods: list[str]) -> dict:
     """Means/medians per method and the refine-vs-network ratios."""
     out: dict = {}
@@ -280,6 +307,8 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--no-fea-check", action="store_true", help="skip the TRUE Chamfer (FEA)")
     ap.add_argument("--jobs", type=int, default=1, help="processes for the FEA (not timed)")
+    ap.add_argument("--sweep-iters", default="", help="e.g. 1,2,3,5,10: refine's max_iter sweep")
+    ap.add_argument("--sweep-n", type=int, default=10, help="shapes in the sweep")
     ap.add_argument("--out", type=Path, help="write the figures as JSON")
     ap.add_argument("--force", action="store_true", help="overwrite --out")
     a = ap.parse_args(argv)
@@ -320,6 +349,15 @@ def main(argv=None) -> int:
             f"  refine vs network: "
             f"{1 - r['refine']['chamfer_repro'] / r['network']['chamfer_repro']:+.1%}"
         )
+    sweep = {}
+    if a.sweep_iters:
+        sweep = sweep_iters(bench, shapes[: a.sweep_n], [int(k) for k in a.sweep_iters.split(",")])
+        print(f"\nrefine max_iter sweep ({min(a.sweep_n, len(shapes))} shapes, from the network):")
+        for k, r in sweep.items():
+            print(
+                f"  max_iter {k:>3}: Chamfer repro {r['chamfer_repro']:.4g} "
+                f"({r['reduction_vs_network']:+.1%} vs network), refine CPU {r['refine_cpu_s']:.3f} s"
+            )
     v = verdict(summary)
     print(
         f"\ntarget (>= {TARGET_GAIN:.0%} lower, < {TARGET_S:g} s/scan): "

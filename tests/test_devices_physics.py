@@ -47,8 +47,18 @@ def test_bulges_outward_at_own_location(case):
         j = np.argmin(np.linalg.norm(fm.rest - np.array(a.centre), axis=1))
         e = np.zeros(dev.n_actuators)
         e[a.index] = 1.0
-        up, down = fm.displacement(e)[j], fm.displacement(-e)[j]
-        assert up @ np.array(a.normal) > 0, a.name
+        d_up, d_down = fm.displacement(e), fm.displacement(-e)
+        up, down = d_up[j], d_down[j]
+        n = np.array(a.normal)
+        if dev.kind == "plate":
+            # a bending pixel domes relative to its own rim; next to the clamped centre the whole
+            # pixel may also tilt down, so the absolute motion of its middle can be negative
+            pitch = dev.size / 6
+            cheb = np.abs(fm.rest[:, :2] - np.array(a.centre)[:2]).max(axis=1)
+            rim = (cheb > 0.4 * pitch) & (cheb < 0.5 * pitch)
+            assert (up - d_up[rim].mean(axis=0)) @ n > 0, a.name
+        else:
+            assert up @ n > 0, a.name
         assert np.allclose(down, -up)  # -1 is the mirror of +1
 
 

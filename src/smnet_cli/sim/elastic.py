@@ -10,9 +10,15 @@ first, then edge midpoints, scikit-fem's order), the layout `ndsolve.NDCholesky`
     basis = hexs2_basis(mesh)                          # scalar ElementHexS2 basis, 3x3x3 Gauss
     K = stiffness(basis, lam, mu, hexs2_basis(mesh, INTORDER_VOL))  # lam, mu: (n_elems,)
     F = eigenstrain_loads(basis, lam, mu, eps, groups) # eigenstrain per element, one column per group
-    F = pressure_loads(mesh, facets, groups)           # unit pressure on facet groups
-    U, stats = mirror_solve(K, F, basis, planes, fixed_nodes, axes)  # per parity class
+    F = pressure_loads(mesh, facets, group_of_facet, n)  # unit pressure on facet groups
+    fixed = dofs_in_box(basis, lo, hi)                 # a clamp (vertices and edge midpoints)
+    U, stats = mirror_solve(K, F, basis, planes, fixed, axes)  # per parity class
     disp = mirror_expand(U, basis.doflocs.T, points, source, reflect, axes)  # whole device
+
+The devices are mirror-symmetric, so the mesh is only the part with x_d <= 0 for each mirror
+axis d (an octant of a cube, a quadrant of a plate) and each parity class is solved there:
+2^k factorisations of a 2^k times smaller problem, ~2^k times less work for k mirror planes.
+motion_stats and relative_change give the figures of the manifest (bulge, convergence).
 """
 
 from __future__ import annotations

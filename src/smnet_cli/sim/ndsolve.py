@@ -1,15 +1,15 @@
 """A sparse Cholesky for structured meshes: geometric nested dissection + dense multifrontal.
 
-Why it exists: SuperLU (scipy's only sparse direct solver) factorises the 20-node (HexS2)
-stiffness matrices of the pneumatic and ionic devices at ~1 GFlop/s, minutes for ~60k unknowns,
-and with its own orderings far worse. On a tensor-product mesh a good fill-reducing order is
+Why it exists: SuperLU (scipy's only sparse direct solver) did not factorise the 62k-unknown
+HexS2 stiffness of the coarsest whole pneumatic cube within 4 minutes with its own orderings,
+and took 49 s given a nested-dissection order (this code: 12 s). On a tensor-product mesh a good fill-reducing order is
 free: cut the node set by a grid plane (the nodes on it separate the two halves, since every
 element lies on one side of a vertex plane), recurse, number separators last. The factor is then
 computed front by front with dense LAPACK/BLAS (Cholesky, triangular solves, GEMM), tens of
 GFlop/s on one core.
 
-    order = nested_dissection(points, planes)            # node order, supernodes, tree
-    chol = NDCholesky(K, node_order, fixed_dofs)         # K symmetric positive definite on the free DOFs
+    nd = nested_dissection(points, planes)               # node order, supernodes, tree
+    chol = NDCholesky(K, nd, fixed_dofs)                 # K symmetric positive definite on the free DOFs
     U = chol.solve(F)                                    # F (ndof,) or (ndof, m); U = 0 on fixed DOFs
 
 DOFs are node-major: DOF 3*node + c is component c of `node` (so `dofs_per_node=3`).
@@ -95,7 +95,7 @@ class NDCholesky:
     """K u = f with u = 0 on fixed DOFs: multifrontal Cholesky along a nested dissection.
 
     K (ndof, ndof) symmetric positive definite on the free DOFs, node-major DOFs (3 per node).
-    Memory is the factor (a few hundred MB for ~150k unknowns); it is kept for the solves.
+    Memory is the factor, kept for the solves: ~240 MB for 50k HexS2 unknowns, ~1 GB for 160k.
     """
 
     def __init__(
