@@ -2,7 +2,7 @@
 
     OMP_NUM_THREADS=1 python bench/closed_loop.py                        # shipped thermal model
     python bench/closed_loop.py --model run.onnx --n-test 20 --out closed_loop.json
-    python bench/closed_loop.py --quad thermal_quad.npz                 # + a quadratic surrogate
+    python bench/closed_loop.py --surrogate quad=thermal_quad.npz       # + a fitted surrogate
 
 Held-out test shapes of `thermal-nl`: commands drawn uniformly in the range with `--seed` (not the
 training data's seed 1), the TRUE surface solved by the nonlinear FEA (`simulation.make_simulator`,
@@ -12,7 +12,9 @@ three ways, one scan at a time on one thread:
 - network: structure + one onnxruntime call, clipped to the range;
 - optimize: `ClosedLoop` from zero commands, no network (`invert --method optimize`);
 - refine: the network's answer refined by `ClosedLoop` (`invert --refine`);
-- with `--quad`, refine again through a quadratic surrogate (`invert --refine --forward FILE`).
+- with `--surrogate LABEL=FILE` (repeatable; e.g. a quadratic fit by `smnet fit-forward`), the
+  network's answer refined through that surrogate instead (`invert --refine --forward FILE`):
+  method `refine_LABEL`, its reproduction Chamfer computed through the same surrogate.
 
 Per method: the reproduction Chamfer distance (the forward model's shape at the commands, prepared
 like the scan, against the prepared scan: what `invert --reproduce` reports), the TRUE Chamfer
@@ -57,21 +59,19 @@ class Fixed:
 class Bench:
     """The model, its forward models and closed loops; `invert_one` runs every method on a scan."""
 
-    def __init__(self, pred, forward, quad=None, seed: int = 0):
+    def __init__(self, pred, forward, extra: dict | None = None, seed: int = 0):
+        """forward: the device's own (linear) model; extra: {label: ForwardModel} surrogates."""
         from smnet_cli.runtime.closed_loop import ClosedLoop
 
         self.pred, self.meta, self.seed = pred, pred.meta, seed
-        self.forwards = {"linear": forward}
-        self.loops = {"linear": ClosedLoop(forward, pred.meta)}
-        if quad is not None:
-            self.forwards["quadratic"] = quad
-            self.loops["quadratic"] = ClosedLoop(quad, pred.meta)
+        self.forwards = {"linear": forward, **(extra or {})}
+        self.loops = {k: ClosedLoop(fm, pred.meta) for k, fm in self.forwards.items()}
 
     @property
     def methods(self) -> list[str]:
-        return ["network", "optimize", "refine"] + (
-            ["refine_quad"] if "quadratic" in self.loops else []
-        )
+        return ["network", "optimize", "refine"] + [
+            f"refine_{k}" for k in self.forwards if k != "linear"
+        ]
 
     def prepare(self, points: np.ndarray, name: str = "<shape>"):
         from smnet_cli.runtime.scan import prepare
@@ -111,8 +111,7 @@ class Bench:
         t_net = (t_prep[0] + time.perf_counter() - w0, t_prep[1] + time.process_time() - p0)
         out["network"] = {"commands": c_net, "time_s": t_net[0], "cpu_s": t_net[1]}
         runs = [("optimize", "linear", None, t_prep), ("refine", "linear", c_net, t_net)]
-        if "quadratic" in self.loops:
-            runs.append(("refine_quad", "quadratic", c_net, t_net))
+        runs += [(f"refine_{k}", k, c_net, t_net) for k in self.forwards if k != "linear"]
         for method, surrogate, start, before in runs:
             p0 = time.process_time()
             res = self.loops[surrogate].run(prep.points, start)
@@ -126,7 +125,7 @@ class Bench:
         return out
 
     def surrogate_of(self, method: str) -> str:
-        return "quadratic" if method == "refine_quad" else "linear"
+        return method.removeprefix("refine_") if method.startswith("refine_") else "linear"
 
 
 def simulate_truth(n: int, n_act: int, command_range, seed: int, fea_mesh: int, jobs: int = 1):
@@ -296,7 +295,11 @@ def main(argv=None) -> int:
     ap.add_argument("--fea-mesh", type=int, default=2, help="thermal-nl Hex1 elements per cell")
     ap.add_argument("--seed", type=int, default=1234, help="test commands (training used 1)")
     ap.add_argument(
-        "--quad", help="a quadratic surrogate .npz (smnet fit-forward --method quadratic)"
+        "--surrogate",
+        action="append",
+        default=[],
+        metavar="LABEL=FILE",
+        help="also refine through this forward model .npz (smnet fit-forward), repeatable",
     )
     ap.add_argument(
         "--scans",
@@ -320,8 +323,13 @@ def main(argv=None) -> int:
     if a.out:
         check_output(a.out, a.force)
     pred = load_model(a.model, threads=1) if a.model else load_model(mech="thermal", threads=1)
-    quad = ForwardModel.load(a.quad) if a.quad else None
-    bench = Bench(pred, load_forward("thermal"), quad, seed=0)
+    extra = {}
+    for item in a.surrogate:
+        label, sep, path = item.partition("=")
+        if not sep or not label or label == "linear":
+            ap.error(f"--surrogate {item!r}: give LABEL=FILE.npz (a label other than linear)")
+        extra[label] = ForwardModel.load(path)
+    bench = Bench(pred, load_forward("thermal"), extra, seed=0)
     load0 = os.getloadavg()
     t0 = time.perf_counter()
     cmds, shapes, sim = simulate_truth(
@@ -371,7 +379,7 @@ def main(argv=None) -> int:
         "n_test": a.n_test,
         "seed": a.seed,
         "fea_mesh": a.fea_mesh,
-        "quad": a.quad,
+        "surrogates": dict(item.partition("=")[::2] for item in a.surrogate),
         "fea_seconds": t_fea,
         "machine": {
             "cpus": os.cpu_count(),

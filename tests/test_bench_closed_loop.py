@@ -55,7 +55,7 @@ class _FakeSim:
 
 def test_bench_runs_every_method_and_summarises(setup):
     mod, pred, fm, cmds, _ = setup
-    bench = mod.Bench(pred, fm, quad=fm, seed=0)  # the linear model doubles as the "quadratic"
+    bench = mod.Bench(pred, fm, {"quad": fm}, seed=0)  # the model doubles as a fitted surrogate
     assert bench.methods == ["network", "optimize", "refine", "refine_quad"]
     rows = mod.run_shapes(bench, cmds, fm.shape(cmds), _FakeSim(fm))
     assert len(rows) == 2

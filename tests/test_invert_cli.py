@@ -185,8 +185,9 @@ def test_skip_bad_keeps_going_and_existing_output_is_kept(cli, setup, tmp_path):
 
 def test_missing_shipped_model_names_what_is_shipped(cli, setup):
     _, scans = setup
-    code, _, err = cli("invert", scans / "s0.ply", "--mech", "ionic2d")
-    assert code == 2 and "no shipped model for 'ionic2d' (shipped:" in err
+    code, _, err = cli("invert", scans / "s0.ply", "--mech", "ionic2e")
+    assert code == 2 and "no shipped model for 'ionic2e' (shipped:" in err
+    assert "did you mean 'ionic2d'" in err
     code, _, err = cli("invert", scans / "s0.ply")
     assert code == 2 and "exactly one of --mech" in err
 

@@ -223,7 +223,7 @@ def refine(
     grad_frame = grad_frame or frame
     t0 = time.perf_counter()
     target = np.asarray(target, dtype=np.float64)
-    a_count, n = model.n_actuators, model.n_nodes
+    a_count = model.n_actuators
     c = np.zeros(a_count) if start is None else np.clip(np.asarray(start, float), *bounds)
     tree_t = cKDTree(target)
 
@@ -240,12 +240,13 @@ def refine(
             d_mu[a], d_s[a] = (mu_a - mu) / h, (s_a - s) / h
         return d_mu, d_s
 
-    y, y_raw, mu, s = normalised(c)
+    y, y_raw, _, s = normalised(c)
     best_c, best = c.copy(), chamfer(y, target)
     history = [best]
     converged = False
-    it = 0
+    iterations = 0
     for it in range(1, max_iter + 1):
+        iterations = it
         # correspondences in the current frame
         _, j_of_i = cKDTree(y).query(target)  # target point i -> model node j(i)
         _, i_of_j = tree_t.query(y)  # model node j -> target point i(j)
@@ -264,7 +265,7 @@ def refine(
         step, cd = 1.0, np.inf
         for _ in range(5):
             c_try = c + step * (proposal - c)
-            y_try, y_raw_try, mu_try, s_try = normalised(c_try)
+            y_try, y_raw_try, _, s_try = normalised(c_try)
             cd = chamfer(y_try, target)
             if cd < history[-1]:
                 break
@@ -275,7 +276,7 @@ def refine(
             break
         improved = best - cd > max(tol * best, 1e-12)
         best, best_c = cd, c_try.copy()
-        c, y, y_raw, mu, s = c_try, y_try, y_raw_try, mu_try, s_try
+        c, y, y_raw, s = c_try, y_try, y_raw_try, s_try
         if not improved:
             converged = True
             break
@@ -283,7 +284,7 @@ def refine(
         commands=best_c,
         chamfer_before=history[0],
         chamfer_after=best,
-        iterations=it,
+        iterations=iterations,
         seconds=time.perf_counter() - t0,
         converged=converged,
         history=history,

@@ -13,7 +13,9 @@ import contextlib
 import functools
 import json
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
@@ -124,6 +126,14 @@ def fail(err: SmnetError) -> None:
     raise typer.Exit(err.exit_code)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a batch scheduler's stop, `kill`) raised as an exception so that cleanup runs."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def command(fn: Callable) -> Callable:
     """Wrap a command: apply --quiet/--debug, map exceptions to one-line errors and exit codes."""
 
@@ -131,6 +141,10 @@ def command(fn: Callable) -> Callable:
     def wrapper(*args, **kwargs):
         STATE.quiet = bool(kwargs.get("quiet", False))
         STATE.debug = bool(kwargs.get("debug", False)) or bool(os.environ.get("SMNET_DEBUG"))
+        if threading.current_thread() is threading.main_thread():
+            # SLURM and `kill` stop jobs with SIGTERM: unwind like Ctrl-C, so every temporary
+            # output is removed and no half-written file is left behind
+            signal.signal(signal.SIGTERM, _on_sigterm)
         try:
             return fn(*args, **kwargs)
         except (typer.Exit, typer.Abort, SystemExit):
@@ -143,6 +157,9 @@ def command(fn: Callable) -> Callable:
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush is quiet
             raise typer.Exit(0) from None
+        except Terminated:
+            console().print("Terminated.", style="red")
+            raise typer.Exit(143) from None
         except KeyboardInterrupt:
             console().print("Interrupted.", style="red")
             raise typer.Exit(130) from None
