@@ -88,10 +88,10 @@ class Bench:
             reproduced_cloud(self.forwards[surrogate], commands, self.meta, self.seed), prep
         )
 
-    def prepared_shape(self, shape: np.ndarray) -> np.ndarray:
+    def prepared_shape(self, shape: np.ndarray, seed: int | None = None) -> np.ndarray:
         from smnet_cli.runtime.reproduce import reproduced_cloud
 
-        return reproduced_cloud(Fixed(shape), None, self.meta, self.seed)
+        return reproduced_cloud(Fixed(shape), None, self.meta, self.seed if seed is None else seed)
 
     @staticmethod
     def chamfer_of(cloud: np.ndarray, prep) -> float:
@@ -145,6 +145,8 @@ def run_shapes(bench: Bench, commands: np.ndarray, shapes: np.ndarray, sim=None)
         prep, t_prep = bench.prepare(shape, f"test{k}")
         res = bench.invert_one(prep, t_prep)
         row: dict = {"shape": k, "floor": {s: bench.repro(c_true, prep, s) for s in bench.forwards}}
+        # the metric's own floor: the same true shape, prepared with another subsampling seed
+        row["floor"]["sampling"] = bench.chamfer_of(bench.prepared_shape(shape, bench.seed + 1), prep)
         for m, r in res.items():
             row[m] = {
                 "chamfer_repro": bench.repro(r["commands"], prep, bench.surrogate_of(m)),
@@ -242,6 +244,13 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
                     "reduction_of_means": gain,
                     "median_reduction": float(np.median(per)),
                 }
+                floor = out.get("floor", {}).get("sampling")
+                if floor is not None:  # the part of the distance above the metric's noise floor
+                    ex_net = out["network"][key]["mean"] - floor
+                    ex = out[m][key]["mean"] - floor
+                    out["ratios"][f"{m}_vs_network_{key}"]["reduction_above_sampling_floor"] = (
+                        1.0 - ex / ex_net if ex_net > 0 else None
+                    )
     return out
 
 
@@ -265,7 +274,9 @@ def table(summary: dict, methods: list[str], title: str) -> str:
             f"{cell(s, 'iterations', '.1f', 5)}"
         )
     for k, v in summary.get("floor", {}).items():
-        lines.append(f"floor: {k} surrogate at the TRUE commands, Chamfer repro {v:.4g}")
+        what = ("the true shape itself, subsampled with another seed" if k == "sampling"
+                else f"{k} surrogate at the TRUE commands")
+        lines.append(f"floor: {what}, Chamfer repro {v:.4g}")
     for k, v in summary.get("ratios", {}).items():
         lines.append(
             f"{k}: {v['reduction_of_means']:+.1%} (median per shape {v['median_reduction']:+.1%})"

@@ -16,9 +16,22 @@ def test_sigterm_removes_the_temporary_output(tmp_path):
     out = tmp_path / "raw.h5"
     # thermal-nl solves FEA per trial: slow enough to be stopped half-way
     proc = subprocess.Popen(
-        [sys.executable, "-m", "smnet_cli", "simulate", "thermal-nl", "-n", "400",
-         "--fea-mesh", "1", "-o", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "smnet_cli",
+            "simulate",
+            "thermal-nl",
+            "-n",
+            "400",
+            "--fea-mesh",
+            "1",
+            "-o",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
         env={**os.environ, "OMP_NUM_THREADS": "1"},
     )
     deadline = time.monotonic() + 60

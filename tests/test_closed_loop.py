@@ -126,5 +126,7 @@ def test_refine_never_worse_than_its_start():
     res = refine(model, target, start)
     assert res.chamfer_after <= res.chamfer_before
     assert res.chamfer_before == pytest.approx(
-        chamfer((lambda y: (y - sphere_frame(y)[0]) / sphere_frame(y)[1])(model.shape(start)), target)
+        chamfer(
+            (lambda y: (y - sphere_frame(y)[0]) / sphere_frame(y)[1])(model.shape(start)), target
+        )
     )

@@ -38,8 +38,17 @@ def test_refine_lowers_the_chamfer_distance_and_approaches_the_truth(cli, setup,
     code, _, err = cli("invert", *scans, "--model", k["onnx"], "-o", base, "--wide")
     assert code == 0, err
     code, out, err = cli(
-        "invert", *scans, "--model", k["onnx"], "-o", ref, "--wide", "--refine",
-        "--forward", fwd, "--json",
+        "invert",
+        *scans,
+        "--model",
+        k["onnx"],
+        "-o",
+        ref,
+        "--wide",
+        "--refine",
+        "--forward",
+        fwd,
+        "--json",
     )
     assert code == 0, err
     for s in json.loads(out)["scans"]:
@@ -57,8 +66,18 @@ def test_optimize_needs_no_network_and_stays_in_range(cli, setup, tmp_path):
     k, d, fwd, truth = setup
     out_csv = tmp_path / "opt.csv"
     code, out, err = cli(
-        "invert", d / "t0.ply", "--model", k["onnx"], "-o", out_csv, "--wide",
-        "--method", "optimize", "--forward", fwd, "--json",
+        "invert",
+        d / "t0.ply",
+        "--model",
+        k["onnx"],
+        "-o",
+        out_csv,
+        "--wide",
+        "--method",
+        "optimize",
+        "--forward",
+        fwd,
+        "--json",
     )
     assert code == 0, err
     r = json.loads(out)["scans"][0]["optimize"]

@@ -57,8 +57,9 @@ def _features(c: np.ndarray, pairs: np.ndarray | None) -> np.ndarray:
     return np.concatenate(cols, axis=1)
 
 
-def _solve(ds: RawDataset, rows: np.ndarray, pairs: np.ndarray | None, ridge: float,
-           chunk: int) -> np.ndarray:
+def _solve(
+    ds: RawDataset, rows: np.ndarray, pairs: np.ndarray | None, ridge: float, chunk: int
+) -> np.ndarray:
     """Least squares over the trials `rows` -> coefficients (F, n*3)."""
     commands = ds.commands
     f = 1 + ds.meta.n_actuators + (0 if pairs is None else len(pairs))
@@ -77,8 +78,9 @@ def _solve(ds: RawDataset, rows: np.ndarray, pairs: np.ndarray | None, ridge: fl
     return np.linalg.solve(gram + reg, rhs)
 
 
-def _score(ds: RawDataset, rows: np.ndarray, coef: np.ndarray, pairs: np.ndarray | None,
-           chunk: int) -> tuple[float, np.ndarray]:
+def _score(
+    ds: RawDataset, rows: np.ndarray, coef: np.ndarray, pairs: np.ndarray | None, chunk: int
+) -> tuple[float, np.ndarray]:
     """Held-out R2 (uniform average over coordinates) and per-(trial, node) errors."""
     commands = ds.commands
     n3 = ds.n_nodes * 3
@@ -99,9 +101,15 @@ def _score(ds: RawDataset, rows: np.ndarray, coef: np.ndarray, pairs: np.ndarray
     return r2, np.concatenate(errors)
 
 
-def fit_forward(path, method: str = "linear", test: float = 0.1, seed: int = 0,
-                neighbours: int = 6, ridge: float = 1e-6, chunk: int = 512
-                ) -> tuple[ForwardModel, FitReport]:
+def fit_forward(
+    path,
+    method: str = "linear",
+    test: float = 0.1,
+    seed: int = 0,
+    neighbours: int = 6,
+    ridge: float = 1e-6,
+    chunk: int = 512,
+) -> tuple[ForwardModel, FitReport]:
     """Fit a linear or quadratic surrogate on the raw dataset at `path`; score on held-out trials."""
     if method not in ("linear", "quadratic"):
         raise InputError(f"unknown method {method!r}", hint="use linear or quadratic")

@@ -123,12 +123,20 @@ def invert(
         ),
     ] = None,
     refine: Annotated[
-        bool, typer.Option("--refine", help="Closed loop: refine the network's commands through "
-                           "the forward model until the Chamfer distance to the scan stops falling.")
+        bool,
+        typer.Option(
+            "--refine",
+            help="Closed loop: refine the network's commands through "
+            "the forward model until the Chamfer distance to the scan stops falling.",
+        ),
     ] = False,
     method: Annotated[
-        str, typer.Option("--method", help="network (the model's answer) or optimize (the closed "
-                          "loop from zero commands, no network: the baseline for the network).")
+        str,
+        typer.Option(
+            "--method",
+            help="network (the model's answer) or optimize (the closed "
+            "loop from zero commands, no network: the baseline for the network).",
+        ),
     ] = "network",
     batch_size: Annotated[
         int, typer.Option("--batch-size", "-b", min=1, help="Scans per model call.")
@@ -183,7 +191,9 @@ def invert(
     if method not in ("network", "optimize"):
         raise UsageError(f"--method {method!r}: use network or optimize")
     if forward is not None and reproduce is None and not refine and method == "network":
-        raise UsageError("--forward only applies with --reproduce DIR, --refine or --method optimize")
+        raise UsageError(
+            "--forward only applies with --reproduce DIR, --refine or --method optimize"
+        )
     if output is not None:
         check_output(output, force)
     opts = Options(

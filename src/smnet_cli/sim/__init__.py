@@ -46,7 +46,9 @@ def build(name: str, **options: Any) -> tuple[ForwardModel, dict[str, Any]]:
     return model, info
 
 
-def save_basis(name: str, model: ForwardModel, info: dict[str, Any], folder: Path | None = None) -> Path:
+def save_basis(
+    name: str, model: ForwardModel, info: dict[str, Any], folder: Path | None = None
+) -> Path:
     """Write `<folder>/<name>.npz` and its manifest entry (sha256, info, date), atomically."""
     from ..io.hdf5 import sha256_file
 

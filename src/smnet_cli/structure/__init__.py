@@ -47,8 +47,12 @@ def _module(model_name: str):
     return getattr(m, attr) if attr else m
 
 
-def compute(model_name: str, config: dict[str, Any], points: np.ndarray,
-            device_spec: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
+def compute(
+    model_name: str,
+    config: dict[str, Any],
+    points: np.ndarray,
+    device_spec: dict[str, Any] | None = None,
+) -> dict[str, np.ndarray]:
     return _module(model_name).compute(config, np.asarray(points, dtype=np.float32), device_spec)
 
 

@@ -173,7 +173,9 @@ def _run(
             )
         if run_dir is None:  # rank 0 claims a fresh folder; the others learn its name
             claimed = runs.new_run_dir(o.project, o.model, o.name) if dist.is_main else None
-            run_dir = Path(distributed.broadcast_str(dist, None if claimed is None else str(claimed)))
+            run_dir = Path(
+                distributed.broadcast_str(dist, None if claimed is None else str(claimed))
+            )
         if dist.is_main:
             run_dir.mkdir(parents=True, exist_ok=True)
             runs.write_json(
