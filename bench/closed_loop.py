@@ -21,7 +21,9 @@ like the scan, against the prepared scan: what `invert --reproduce` reports), th
 distance (the nonlinear FEA at the commands, prepared the same way; `--no-fea-check` skips it) and
 the command MAE, with the time per scan (prepare included). As context, the floors: each
 surrogate's reproduction Chamfer at the TRUE commands (what a perfect answer scores through that
-surrogate). Then the real clay scans (`--scans`, default `../shared/scans/demo1_thermal.ply`):
+surrogate), and the metric's own: the true shape against itself prepared with another
+subsampling seed (two random subsets of the voxel means never coincide), with the reductions of
+the distance above that floor. Then the real clay scans (`--scans`, default `../shared/scans/demo1_thermal.ply`):
 reproduction Chamfer and time (no true commands there). Target: refine's reproduction Chamfer at
 least 30% below the network's, under 1 s per scan on one thread. Figures from a shared CPU are
 noisy: compare rows of one run.
@@ -146,7 +148,9 @@ def run_shapes(bench: Bench, commands: np.ndarray, shapes: np.ndarray, sim=None)
         res = bench.invert_one(prep, t_prep)
         row: dict = {"shape": k, "floor": {s: bench.repro(c_true, prep, s) for s in bench.forwards}}
         # the metric's own floor: the same true shape, prepared with another subsampling seed
-        row["floor"]["sampling"] = bench.chamfer_of(bench.prepared_shape(shape, bench.seed + 1), prep)
+        row["floor"]["sampling"] = bench.chamfer_of(
+            bench.prepared_shape(shape, bench.seed + 1), prep
+        )
         for m, r in res.items():
             row[m] = {
                 "chamfer_repro": bench.repro(r["commands"], prep, bench.surrogate_of(m)),
@@ -274,12 +278,18 @@ def table(summary: dict, methods: list[str], title: str) -> str:
             f"{cell(s, 'iterations', '.1f', 5)}"
         )
     for k, v in summary.get("floor", {}).items():
-        what = ("the true shape itself, subsampled with another seed" if k == "sampling"
-                else f"{k} surrogate at the TRUE commands")
+        what = (
+            "the true shape itself, subsampled with another seed"
+            if k == "sampling"
+            else f"{k} surrogate at the TRUE commands"
+        )
         lines.append(f"floor: {what}, Chamfer repro {v:.4g}")
     for k, v in summary.get("ratios", {}).items():
+        above = v.get("reduction_above_sampling_floor")
+        extra = "" if above is None else f"; above the sampling floor {above:+.1%}"
         lines.append(
-            f"{k}: {v['reduction_of_means']:+.1%} (median per shape {v['median_reduction']:+.1%})"
+            f"{k}: {v['reduction_of_means']:+.1%} (median per shape "
+            f"{v['median_reduction']:+.1%}{extra})"
         )
     return "\n".join(lines)
 

@@ -65,6 +65,7 @@ def test_bench_runs_every_method_and_summarises(setup):
         # the truth is a linear shape: the closed loop cannot end above its start
         assert r["refine"]["chamfer_repro"] <= r["network"]["chamfer_repro"] * 1.05
         assert r["floor"]["linear"] < 1e-9  # the model's own shape at the true commands
+        assert r["floor"]["sampling"] > 0  # two subsamplings of one shape never coincide
     s = mod.summarise(rows, bench.methods)
     assert s["ratios"]["refine_vs_network_chamfer_repro"]["reduction_of_means"] > 0
     assert s["floor"]["linear"] < 1e-9

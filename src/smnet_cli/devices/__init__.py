@@ -69,6 +69,23 @@ def _manifest(folder: Path) -> dict:
         raise InputError(f"corrupt manifest ({exc.msg})", path, exc.lineno) from None
 
 
+def checking_forward(device_or_name: str | Device) -> tuple[ForwardModel, str | None]:
+    """The forward model to check answers with, and a note when it is not the device's own.
+
+    A device simulated per sample (`thermal-nl`) has no basis; its answers are checked through the
+    linear basis of the device it is a variant of (its first-order model), and the note says so.
+    """
+    device = device_or_name if isinstance(device_or_name, Device) else get_device(device_or_name)
+    base = device.extra.get("variant_of")
+    if device.forward is None and base:
+        note = (
+            f"{device.name} has no linear basis: its answers are checked through the basis of "
+            f"{base}, its first-order (linear) model"
+        )
+        return load_forward(base), note
+    return load_forward(device), None
+
+
 def load_forward(
     device_or_name: str | os.PathLike | Device, folder: Path | None = None
 ) -> ForwardModel:

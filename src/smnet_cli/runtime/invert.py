@@ -90,7 +90,7 @@ def invert_scans(
     if o.reproduce is not None or o.closed_loop:
         from .reproduce import load_forward_for
 
-        forward = load_forward_for(pred.meta, o.forward)
+        forward = load_forward_for(pred.meta, o.forward, warn)
     if o.closed_loop:
         from .closed_loop import ClosedLoop
 

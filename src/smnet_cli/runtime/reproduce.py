@@ -19,11 +19,16 @@ from .metadata import ModelMeta
 from .scan import PreparedScan
 
 
-def load_forward_for(meta: ModelMeta, forward: str | None = None):
+def load_forward_for(meta: ModelMeta, forward: str | None = None, warn=lambda msg: None):
     """The forward model for the model's device (or `forward`: a .npz or a device name)."""
-    from ..devices import load_forward
+    from ..devices import checking_forward, load_forward
 
-    fm = load_forward(forward if forward is not None else meta.device())
+    if forward is not None:
+        fm = load_forward(forward)
+    else:
+        fm, note = checking_forward(meta.device())
+        if note:
+            warn(note)
     if fm.n_actuators != meta.n_actuators:
         raise InputError(
             f"forward model has {fm.n_actuators} actuators, the ONNX model {meta.n_actuators}",

@@ -52,16 +52,20 @@ def check_outputs(out_dir: str | os.PathLike, force: bool) -> Path:
 def forward_for(device_spec: dict[str, Any] | None, override: str | None = None):
     """The forward model to reproduce shapes with: `override` (a .npz or a device name), else the
     device's own; None when it has none (the reason is logged)."""
-    from ..devices import Device, load_forward
+    from ..devices import Device, checking_forward, load_forward
     from ..errors import SmnetError
 
     if override is not None:
         return load_forward(override)
-    if not device_spec or not device_spec.get("forward"):
+    spec = device_spec or {}
+    if not spec.get("forward") and not spec.get("extra", {}).get("variant_of"):
         info("no reproduction error: the device has no forward model (pass --forward FILE.npz)")
         return None
     try:
-        return load_forward(Device.from_dict(device_spec))
+        fm, note = checking_forward(Device.from_dict(spec))
+        if note:
+            info(note)
+        return fm
     except SmnetError as err:
         warn(f"no reproduction error: {err}")
         return None
