@@ -16,10 +16,17 @@ three ways, one scan at a time on one thread:
   network's answer refined through that surrogate instead (`invert --refine --forward FILE`):
   method `refine_LABEL`, its reproduction Chamfer computed through the same surrogate.
 
-Per method: the reproduction Chamfer distance (the forward model's shape at the commands, prepared
-like the scan, against the prepared scan: what `invert --reproduce` reports), the TRUE Chamfer
-distance (the nonlinear FEA at the commands, prepared the same way; `--no-fea-check` skips it) and
-the command MAE, with the time per scan (prepare included). As context, the floors: each
+Per method, four Chamfer distances in the model's normalised frame:
+
+- repro: the forward model's shape at the commands, prepared like the scan, against the prepared
+  scan (what `invert --reproduce` reports; the issue's metric);
+- dense: the same without the random subsample: all voxel means of the forward shape against all
+  voxel means of the true shape (two subsamples of one shape never coincide, so `repro` has a
+  noise floor; `dense` does not);
+- true, true dense: the same two with the nonlinear FEA's shape at the commands instead of the
+  surrogate's (`--no-fea-check` skips them): how close the device itself would come;
+
+and the command MAE, with the time per scan (prepare included). As context, the floors: each
 surrogate's reproduction Chamfer at the TRUE commands (what a perfect answer scores through that
 surrogate), and the metric's own: the true shape against itself prepared with another
 subsampling seed (two random subsets of the voxel means never coincide), with the reductions of
@@ -126,8 +133,24 @@ class Bench:
             }
         return out
 
+    def dense(self, shape: np.ndarray) -> np.ndarray:
+        """All the voxel means of a surface in the normalised frame (V, 3): the prepared cloud
+        before its random subsample, so two clouds of one shape coincide exactly."""
+        from smnet_cli.geometry.frame import apply_frame
+        from smnet_cli.preprocess import normalise_cloud
+
+        frame = self.meta.preprocess.get("frame")
+        canonical = apply_frame(shape, frame) if frame else np.asarray(shape, dtype=np.float64)
+        return normalise_cloud(canonical, self.meta.preprocess)[0]
+
     def surrogate_of(self, method: str) -> str:
         return method.removeprefix("refine_") if method.startswith("refine_") else "linear"
+
+
+def chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    from smnet_cli.geometry.metrics import chamfer as _chamfer
+
+    return float(_chamfer(a, b))
 
 
 def simulate_truth(n: int, n_act: int, command_range, seed: int, fea_mesh: int, jobs: int = 1):
@@ -146,27 +169,33 @@ def run_shapes(bench: Bench, commands: np.ndarray, shapes: np.ndarray, sim=None)
     for k, (c_true, shape) in enumerate(zip(commands, shapes, strict=True)):
         prep, t_prep = bench.prepare(shape, f"test{k}")
         res = bench.invert_one(prep, t_prep)
+        truth = bench.dense(shape)  # (V, 3)
         row: dict = {"shape": k, "floor": {s: bench.repro(c_true, prep, s) for s in bench.forwards}}
         # the metric's own floor: the same true shape, prepared with another subsampling seed
         row["floor"]["sampling"] = bench.chamfer_of(
             bench.prepared_shape(shape, bench.seed + 1), prep
         )
+        row["floor_dense"] = {
+            s: chamfer(bench.dense(fm.shape(c_true)), truth) for s, fm in bench.forwards.items()
+        }
         for m, r in res.items():
+            fm = bench.forwards[bench.surrogate_of(m)]
             row[m] = {
                 "chamfer_repro": bench.repro(r["commands"], prep, bench.surrogate_of(m)),
+                "chamfer_dense": chamfer(bench.dense(fm.shape(r["commands"])), truth),
                 "mae": float(np.abs(r["commands"] - c_true).mean()),
                 **{key: v for key, v in r.items() if key != "commands"},
             }
         rows.append(row)
-        answers.append((prep, res))
+        answers.append((prep, res, truth))
     if sim is not None:  # the TRUE shape at each method's commands: one FEA solve each
-        order = [(k, m) for k, (_, res) in enumerate(answers) for m in res]
+        order = [(k, m) for k, (_, res, _) in enumerate(answers) for m in res]
         block = np.stack([answers[k][1][m]["commands"] for k, m in order])  # (K, A)
         solved = sim.shapes(block.copy())  # the simulator may scale an unreachable row down
         for (k, m), shape in zip(order, solved, strict=True):
-            rows[k][m]["chamfer_true"] = bench.chamfer_of(
-                bench.prepared_shape(shape), answers[k][0]
-            )
+            prep, _, truth = answers[k]
+            rows[k][m]["chamfer_true"] = bench.chamfer_of(bench.prepared_shape(shape), prep)
+            rows[k][m]["chamfer_true_dense"] = chamfer(bench.dense(shape), truth)
     return rows
 
 
@@ -214,20 +243,15 @@ def sweep_iters(bench: Bench, shapes: np.ndarray, iters: list[int]) -> dict[str,
     return out
 
 
+CHAMFERS = ("chamfer_repro", "chamfer_dense", "chamfer_true", "chamfer_true_dense")
+
+
 def summarise(rows: list[dict], methods: list[str]) -> dict:
-    """Means/medians per method and the refine-vs-network ratios."""
+    """Means/medians per method, the floors, and every method's reductions against the network."""
     out: dict = {}
     for m in methods:
         s: dict = {}
-        for key in (
-            "chamfer_repro",
-            "chamfer_true",
-            "mae",
-            "time_s",
-            "cpu_s",
-            "refine_s",
-            "iterations",
-        ):
+        for key in (*CHAMFERS, "mae", "time_s", "cpu_s", "refine_s", "iterations"):
             vals = [r[m][key] for r in rows if key in r[m]]
             if vals:
                 s[key] = {
@@ -236,34 +260,37 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
                     "p95": float(np.percentile(vals, 95)),
                 }
         out[m] = s
-    floors = {k for r in rows for k in r.get("floor", {})}
-    if floors:
-        out["floor"] = {k: float(np.mean([r["floor"][k] for r in rows])) for k in sorted(floors)}
+    for fkey in ("floor", "floor_dense"):
+        names = sorted({k for r in rows for k in r.get(fkey, {})})
+        if names:
+            out[fkey] = {k: float(np.mean([r[fkey][k] for r in rows])) for k in names}
+    floor = out.get("floor", {}).get("sampling")
     for m in [x for x in methods if x != "network"]:
-        for key in ("chamfer_repro", "chamfer_true"):
-            if key in out[m] and key in out["network"]:
-                gain = 1.0 - out[m][key]["mean"] / out["network"][key]["mean"]
-                per = [1.0 - r[m][key] / r["network"][key] for r in rows if r["network"][key] > 0]
-                out.setdefault("ratios", {})[f"{m}_vs_network_{key}"] = {
-                    "reduction_of_means": gain,
-                    "median_reduction": float(np.median(per)),
-                }
-                floor = out.get("floor", {}).get("sampling")
-                if floor is not None:  # the part of the distance above the metric's noise floor
-                    ex_net = out["network"][key]["mean"] - floor
-                    ex = out[m][key]["mean"] - floor
-                    out["ratios"][f"{m}_vs_network_{key}"]["reduction_above_sampling_floor"] = (
-                        1.0 - ex / ex_net if ex_net > 0 else None
-                    )
+        for key in CHAMFERS:
+            if key not in out[m] or key not in out["network"]:
+                continue
+            net = out["network"][key]["mean"]
+            per = [1.0 - r[m][key] / r["network"][key] for r in rows if r["network"][key] > 0]
+            ratio = {
+                "reduction_of_means": 1.0 - out[m][key]["mean"] / net,
+                "median_reduction": float(np.median(per)),
+            }
+            if floor is not None and not key.endswith("_dense") and net > floor:
+                # the part of a subsampled distance above the metric's noise floor
+                ratio["reduction_above_sampling_floor"] = 1.0 - (out[m][key]["mean"] - floor) / (
+                    net - floor
+                )
+            out.setdefault("ratios", {})[f"{m}_vs_network_{key}"] = ratio
     return out
 
 
 def table(summary: dict, methods: list[str], title: str) -> str:
     head = (
-        f"{'method':<12} {'Chamfer repro':>14} {'Chamfer true':>13} {'cmd MAE':>8} "
-        f"{'s/scan':>7} {'p95 s':>6} {'cpu s':>6} {'iters':>5}"
+        f"{'method':<13} {'repro':>9} {'dense':>9} {'true':>9} {'true dns':>9} {'cmd MAE':>7} "
+        f"{'s/scan':>6} {'p95 s':>6} {'cpu s':>6} {'iters':>5}"
     )
-    lines = [title, head, "-" * len(head)]
+    lines = [title, "Chamfer distances (normalised frame; see the docstring) and times", head]
+    lines.append("-" * len(head))
 
     def cell(s, key, fmt, width):
         return f"{s[key]['mean']:{width}{fmt}}" if key in s else f"{'-':>{width}}"
@@ -271,19 +298,21 @@ def table(summary: dict, methods: list[str], title: str) -> str:
     for m in methods:
         s = summary[m]
         p95 = f"{s['time_s']['p95']:6.3f}" if "time_s" in s else f"{'-':>6}"
+        chamfers = " ".join(cell(s, k, ".4g", 9) for k in CHAMFERS)
         lines.append(
-            f"{m:<12} {cell(s, 'chamfer_repro', '.4g', 14)} "
-            f"{cell(s, 'chamfer_true', '.4g', 13)} {cell(s, 'mae', '.4f', 8)} "
-            f"{cell(s, 'time_s', '.3f', 7)} {p95} {cell(s, 'cpu_s', '.3f', 6)} "
-            f"{cell(s, 'iterations', '.1f', 5)}"
+            f"{m:<13} {chamfers} {cell(s, 'mae', '.4f', 7)} {cell(s, 'time_s', '.3f', 6)} "
+            f"{p95} {cell(s, 'cpu_s', '.3f', 6)} {cell(s, 'iterations', '.1f', 5)}"
         )
+    dense = summary.get("floor_dense", {})
     for k, v in summary.get("floor", {}).items():
-        what = (
-            "the true shape itself, subsampled with another seed"
-            if k == "sampling"
-            else f"{k} surrogate at the TRUE commands"
-        )
-        lines.append(f"floor: {what}, Chamfer repro {v:.4g}")
+        if k == "sampling":
+            lines.append(
+                f"floor: the true shape itself, subsampled with another seed: repro {v:.4g}"
+            )
+        else:
+            lines.append(
+                f"floor: {k} surrogate at the TRUE commands: repro {v:.4g}, dense {dense[k]:.4g}"
+            )
     for k, v in summary.get("ratios", {}).items():
         above = v.get("reduction_above_sampling_floor")
         extra = "" if above is None else f"; above the sampling floor {above:+.1%}"

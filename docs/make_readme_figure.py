@@ -1,11 +1,12 @@
 """Render docs/img/readme_thermal.png: target scan, reproduction, per-point error (three panels).
 
-    smnet invert examples/scans/thermal_example.ply --mech thermal --refine --reproduce rep -o c.csv
-    python docs/make_readme_figure.py rep/thermal_example.scan.ply rep/thermal_example.reproduced.ply
+    smnet invert examples/scans/thermal_example.ply --mech thermal --refine -o c.csv
+    smnet reproduce c.csv --device thermal -o reproduced.ply
+    python docs/make_readme_figure.py examples/scans/thermal_example.ply reproduced.ply
 
-Both clouds are in the model's normalised frame (as `invert --reproduce` writes them). Colours of
-the first two panels: distance from the centre (the bulges); of the third: the distance from each
-reproduced point to the nearest target point.
+Both clouds at full resolution in the device's frame (metres), so the third panel shows the shape
+error rather than the spacing of two subsamples. Colours of the first two panels: distance from
+the centre (the bulges); of the third: distance from each reproduced point to the target, in mm.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ def main(target: str, reproduced: str, out: str = "docs/img/readme_thermal.png")
 
     a, b = read_scan(target), read_scan(reproduced)
     err, _ = cKDTree(a).query(b)  # (Nb,) distance of each reproduced point to the target
+    err = err * 1e3  # mm
     fig = plt.figure(figsize=(13, 4.4))
     panels = [
         (a, np.linalg.norm(a, axis=1), "target scan", "viridis"),
@@ -44,8 +46,8 @@ def main(target: str, reproduced: str, out: str = "docs/img/readme_thermal.png")
         ax.set_axis_off()
         ax.set_title(title)
         if k == 2:
-            fig.colorbar(sc, ax=ax, shrink=0.6, label="normalised units")
-    fig.tight_layout()
+            fig.colorbar(sc, ax=ax, shrink=0.6, label="mm")
+    fig.subplots_adjust(left=0.0, right=0.95, top=0.9, bottom=0.02, wspace=0.0)
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")

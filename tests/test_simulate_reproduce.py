@@ -136,3 +136,22 @@ def test_stdin(cli, tmp_path, ionic2d_like):
     )
     assert code == 0, err
     assert np.allclose(read_ply(tmp_path / "s.ply"), model.shape(np.full(36, 0.5)), atol=1e-7)
+
+
+def test_reproduce_reads_what_invert_writes(cli, tmp_path):
+    """The long CSV of `smnet invert` (one row per scan and actuator) is a valid input."""
+    from smnet_cli.devices import get_device
+    from smnet_cli.io.commands_csv import read_commands
+
+    dev = get_device("ionic2d")
+    names = [a.name for a in dev.actuators]
+    lines = ["scan,actuator,name,face,row,col,value"]
+    for scan, v in (("a.ply", 0.5), ("b.ply", -0.25)):
+        lines += [f"{scan},{a.index},{a.name},,{a.row},{a.col},{v}" for a in dev.actuators]
+    (tmp_path / "long.csv").write_text("\n".join(lines) + "\n")
+    ids, c, _ = read_commands(tmp_path / "long.csv", names, (-1.0, 1.0))
+    assert ids == ["a.ply", "b.ply"] and c.shape == (2, 36)
+    assert np.allclose(c[0], 0.5) and np.allclose(c[1], -0.25)
+    (tmp_path / "short.csv").write_text("\n".join(lines[:-1]) + "\n")  # one actuator missing
+    code, _, err = cli("reproduce", tmp_path / "short.csv", "--device", "ionic2d", "-o", tmp_path / "x.npy")
+    assert code == 1 and "1 actuators have no value" in err and "b.ply" in err

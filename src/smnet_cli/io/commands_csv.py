@@ -6,7 +6,9 @@ Accepted layouts, one row per command vector (blank lines and `#` comments skipp
 - no header, an id column first (non-numeric) then n_actuators numbers;
 - a header: if it names every actuator of the device, those columns are taken in the device's
   order (other columns, such as `scan` or `trial`, are ignored; the first of them gives row ids);
-  otherwise n_actuators columns, or an id column plus n_actuators columns.
+  otherwise n_actuators columns, or an id column plus n_actuators columns;
+- the long layout `smnet invert` writes by default: a header with `name` and `value` columns
+  (and `scan`), one row per scan and actuator; each scan becomes one command vector.
 
 Every fault names the file and the line: wrong width, a non-number, NaN/inf, a value outside the
 command range (unless `clip`).
@@ -31,6 +33,46 @@ def _num(s: str) -> float | None:
         return float(s)
     except ValueError:
         return None
+
+
+def _long_to_wide(rows: list, names: Sequence[str], label: str) -> list:
+    """`smnet invert`'s long layout (a header with `name` and `value`, optionally `scan`: one row
+    per scan and actuator) -> the wide layout, one row per scan in order of appearance."""
+    header = rows[0][1]
+    if "name" not in header or "value" not in header:
+        return rows
+    i_name, i_value = header.index("name"), header.index("value")
+    i_scan = header.index("scan") if "scan" in header else None
+    known = set(names)
+    groups: dict[str, tuple[int, dict[str, str]]] = {}
+    for ln, r in rows[1:]:
+        if len(r) != len(header):
+            raise InputError(f"expected {len(header)} columns, found {len(r)}", label, ln)
+        key = r[i_scan] if i_scan is not None else ""
+        line, vals = groups.setdefault(key, (ln, {}))
+        name = r[i_name]
+        if name not in known:
+            raise InputError(
+                f"unknown actuator {name!r}",
+                label,
+                ln,
+                hint="the names of `smnet devices show DEVICE`",
+            )
+        if name in vals:
+            raise InputError(f"actuator {name!r} appears twice for this scan", label, ln)
+        vals[name] = r[i_value]
+    wide = [(rows[0][0], ["scan", *names])]
+    for key, (ln, vals) in groups.items():
+        missing = [n for n in names if n not in vals]
+        if missing:
+            raise InputError(
+                f"{len(missing)} actuators have no value (first: {missing[0]!r})"
+                + (f" for scan {key!r}" if key else ""),
+                label,
+                ln,
+            )
+        wide.append((ln, [key or "row_0001", *(vals[n] for n in names)]))
+    return wide
 
 
 def read_commands(
@@ -60,6 +102,7 @@ def read_commands(
         raise InputError(
             "no command rows", label, hint="one row per command vector, one column per actuator"
         )
+    rows = _long_to_wide(rows, names, label)
     n_act = len(names)
     take: list[int] | None = None  # column indices of the actuators, in device order
     id_col: int | None = None
