@@ -218,27 +218,34 @@ def run_scans(bench: Bench, paths: list[Path]) -> list[dict]:
 
 def sweep_iters(bench: Bench, shapes: np.ndarray, iters: list[int]) -> dict[str, dict]:
     """Refine from the network's answer with at most k iterations, for each k: the cost/gain
-    trade-off behind the default (`ClosedLoop(max_iter=20)`)."""
+    trade-off behind the default (`ClosedLoop(max_iter=20)`), on the repro and dense Chamfers."""
     from smnet_cli.runtime.closed_loop import ClosedLoop
 
-    loops = {k: ClosedLoop(bench.forwards["linear"], bench.meta, max_iter=k) for k in iters}
+    fm = bench.forwards["linear"]
+    loops = {k: ClosedLoop(fm, bench.meta, max_iter=k) for k in iters}
     acc: dict[int, list] = {k: [] for k in iters}
     net = []
     for shape in shapes:
         prep, _ = bench.prepare(shape)
+        truth = bench.dense(shape)
         c_net = bench.pred.clip(bench.pred.run([bench.pred.structure(prep.points)]))[0][0]
-        net.append(bench.repro(c_net, prep))
+        net.append((bench.repro(c_net, prep), chamfer(bench.dense(fm.shape(c_net)), truth)))
         for k, loop in loops.items():
             p0 = time.process_time()
             res = loop.run(prep.points, c_net)
-            acc[k].append((bench.repro(res.commands, prep), time.process_time() - p0))
+            cpu = time.process_time() - p0
+            dense = chamfer(bench.dense(fm.shape(res.commands)), truth)
+            acc[k].append((bench.repro(res.commands, prep), dense, cpu))
+    net_repro, net_dense = (float(np.mean([v[i] for v in net])) for i in (0, 1))
     out = {}
     for k, vals in acc.items():
-        ch = float(np.mean([v[0] for v in vals]))
+        repro, dense, cpu = (float(np.mean([v[i] for v in vals])) for i in (0, 1, 2))
         out[str(k)] = {
-            "chamfer_repro": ch,
-            "refine_cpu_s": float(np.mean([v[1] for v in vals])),
-            "reduction_vs_network": 1.0 - ch / float(np.mean(net)),
+            "chamfer_repro": repro,
+            "chamfer_dense": dense,
+            "refine_cpu_s": cpu,
+            "reduction_vs_network": 1.0 - repro / net_repro,
+            "dense_reduction_vs_network": 1.0 - dense / net_dense,
         }
     return out
 
@@ -414,7 +421,8 @@ def main(argv=None) -> int:
         for k, r in sweep.items():
             print(
                 f"  max_iter {k:>3}: Chamfer repro {r['chamfer_repro']:.4g} "
-                f"({r['reduction_vs_network']:+.1%} vs network), refine CPU {r['refine_cpu_s']:.3f} s"
+                f"({r['reduction_vs_network']:+.1%} vs network), dense {r['chamfer_dense']:.4g} "
+                f"({r['dense_reduction_vs_network']:+.1%}), refine CPU {r['refine_cpu_s']:.3f} s"
             )
     v = verdict(summary)
     print(
@@ -440,6 +448,7 @@ def main(argv=None) -> int:
         "rescaled_trials": truth_stats.get("rescaled_trials", {}),
         "summary": summary,
         "verdict": v,
+        "max_iter_sweep": sweep,
         "shapes": rows,
         "scans": scan_rows,
     }
