@@ -130,3 +130,18 @@ def test_refine_never_worse_than_its_start():
             (lambda y: (y - sphere_frame(y)[0]) / sphere_frame(y)[1])(model.shape(start)), target
         )
     )
+
+
+def test_surrogate_fitted_on_simulated_linear_data_equals_the_shipped_basis(tmp_path, cli):
+    """fit-forward on `simulate thermal` trials gives back the shipped thermal basis."""
+    from smnet_cli.devices import load_forward
+
+    raw = tmp_path / "thermal.h5"
+    code, _, err = cli("simulate", "thermal", "-n", "260", "--seed", "4", "-o", raw)
+    assert code == 0, err
+    model, report = fit_forward(raw, method="linear", test=0.1)
+    shipped = load_forward("thermal")
+    scale = np.abs(shipped.basis).max()
+    assert np.abs(model.basis - shipped.basis).max() < 1e-4 * scale  # float32 displacements
+    assert np.abs(model.rest - shipped.rest).max() < 1e-6
+    assert report.r2 > 0.99999
