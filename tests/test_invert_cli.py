@@ -310,3 +310,20 @@ def test_models_and_data_of_another_device_are_refused(cli, setup, tmp_path):
         fwd,
     )
     assert code == 1 and "forward model has 36 actuators" in err and not out.exists()
+
+
+def test_a_failed_run_prints_no_csv_header_and_folders_skip_csv_tables(cli, setup, tmp_path):
+    """`smnet invert ... > out.csv` must not leave a header-only table after an error, and a
+    folder of scans that also holds command tables (.csv) inverts the scans only."""
+    k, scans = setup
+    bad = tmp_path / "bad.ply"
+    bad.write_text("not a ply\n")
+    code, out, err = cli("invert", bad, "--model", k["onnx"])
+    assert code == 1 and out == "" and "bad.ply" in err
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    (folder / "s0.ply").write_bytes((scans / "s0.ply").read_bytes())
+    (folder / "s0.commands.csv").write_text("actuator,name,value\n0,c000,0.1\n")
+    code, out, err = cli("invert", folder, "--model", k["onnx"], "--wide")
+    assert code == 0, err
+    assert len(rows(out)) == 2  # header + the one scan

@@ -35,7 +35,11 @@ def expand_sources(scans: list[str], list_file: Path | None = None) -> list[str]
             out += expand_sources([ln for ln in lines if ln and not ln.startswith("#")])
         elif Path(a).is_dir():
             found = sorted(
-                str(f) for f in Path(a).iterdir() if f.is_file() and f.suffix.lower() in EXTENSIONS
+                str(f)
+                for f in Path(a).iterdir()
+                # .csv in a folder is far more often a commands table (invert's own output, a
+                # truth table) than an XYZ scan: name such a scan explicitly to invert it
+                if f.is_file() and f.suffix.lower() in EXTENSIONS and f.suffix.lower() != ".csv"
             )
             if not found:
                 raise InputError(
@@ -110,8 +114,10 @@ def invert(
         Path | None,
         typer.Option(
             "--reproduce",
-            help="Folder: write the shape the device will take (PLY, via "
-            "its forward model) and Chamfer/Hausdorff/complexity (reproduce.csv).",
+            help="Folder: write the prepared scan and the shape the device will take (PLY, via "
+            "its forward model, both in the model's normalised frame, not metres: compare them "
+            "with each other; smnet reproduce writes metres) and Chamfer/Hausdorff/complexity "
+            "(reproduce.csv).",
         ),
     ] = None,
     forward: Annotated[

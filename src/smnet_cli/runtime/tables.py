@@ -39,10 +39,15 @@ class CommandWriter:
         if wide and len(set(names)) != len(names):
             # duplicate names would make ambiguous columns: fall back on index-qualified ones
             names = [f"{a['index']}:{a['name']}" for a in self.acts]
-        self.w.writerow(["scan", *names] if wide else LONG_HEADER)
+        # the header waits for the first row: a run that fails before any scan is inverted
+        # prints nothing, so `smnet invert ... > out.csv` leaves no header-only table
+        self.header: list | None = ["scan", *names] if wide else LONG_HEADER
 
     def write(self, scans: Sequence[str], commands: np.ndarray) -> None:
         """scans (B,), commands (B, A)."""
+        if self.header is not None:
+            self.w.writerow(self.header)
+            self.header = None
         commands = np.asarray(commands, dtype=np.float64).reshape(len(scans), len(self.acts))
         for scan, row in zip(scans, commands, strict=True):
             values = [f"{v:.6f}" for v in row]
