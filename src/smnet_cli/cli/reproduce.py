@@ -111,7 +111,8 @@ def reproduce(
         )
     if to_dir:
         output.mkdir(parents=True, exist_ok=True)
-        names = [f"{i}.ply" for i in ids]
+        # ids that are scan paths (invert's `scan` column) name the files by the scan's stem
+        names = [f"{Path(i).stem if _is_path(i) else i}.ply" for i in ids]
         if len(set(names)) != len(names) or any("/" in n or "\\" in n for n in names):
             names = [f"row_{k + 1:04d}.ply" for k in range(len(ids))]
         if not force:
@@ -177,3 +178,9 @@ def reproduce(
             f"Wrote {len(written)} file(s): {len(cmds)} shape(s) of {dev.name}, "
             f"{sim.n_nodes} surface points each"
         )
+
+
+def _is_path(row_id: str) -> bool:
+    from ..io.scans import EXTENSIONS
+
+    return "/" in row_id or "\\" in row_id or Path(row_id).suffix.lower() in EXTENSIONS

@@ -44,13 +44,13 @@ def _long_to_wide(rows: list, names: Sequence[str], label: str) -> list:
     i_name, i_value = header.index("name"), header.index("value")
     i_scan = header.index("scan") if "scan" in header else None
     known = set(names)
-    groups: dict[str, tuple[int, dict[str, str]]] = {}
+    # consecutive rows form one vector; a new one starts when the scan changes or an actuator
+    # comes round again (the same scan inverted twice)
+    groups: list[tuple[str, int, dict[str, str]]] = []
     for ln, r in rows[1:]:
         if len(r) != len(header):
             raise InputError(f"expected {len(header)} columns, found {len(r)}", label, ln)
-        key = r[i_scan] if i_scan is not None else ""
-        line, vals = groups.setdefault(key, (ln, {}))
-        name = r[i_name]
+        key, name = (r[i_scan] if i_scan is not None else ""), r[i_name]
         if name not in known:
             raise InputError(
                 f"unknown actuator {name!r}",
@@ -58,11 +58,11 @@ def _long_to_wide(rows: list, names: Sequence[str], label: str) -> list:
                 ln,
                 hint="the names of `smnet devices show DEVICE`",
             )
-        if name in vals:
-            raise InputError(f"actuator {name!r} appears twice for this scan", label, ln)
-        vals[name] = r[i_value]
+        if not groups or groups[-1][0] != key or name in groups[-1][2]:
+            groups.append((key, ln, {}))
+        groups[-1][2][name] = r[i_value]
     wide = [(rows[0][0], ["scan", *names])]
-    for key, (ln, vals) in groups.items():
+    for key, ln, vals in groups:
         missing = [n for n in names if n not in vals]
         if missing:
             raise InputError(
