@@ -4,7 +4,8 @@
 #
 #   examples/train_shipped_models.sh [DEVICE...]        # default: thermal pneumatic ionic3d ionic2d
 #
-# Sizes and budgets (override with the environment): TRIALS=4200 (200 of them test), EPOCHS=12,
+# Sizes and budgets, as shipped (override with the environment): trials 4200 for thermal and
+# ionic3d, 2200 for pneumatic and ionic2d (200 of them test), or TRIALS for all; EPOCHS=10;
 # WORK=shipwork; points per cloud 2048 (ionic3d 1536, ionic2d 1024: their FEA surfaces have only
 # 2168 and 1369 nodes), or POINTS for all. The thermal model learns the geometrically nonlinear variant
 # (thermal-nl, the FEA solved per sample, ~0.3 CPU s each); the others their linear bases.
@@ -12,19 +13,19 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
-TRIALS=${TRIALS:-4200}
-EPOCHS=${EPOCHS:-12}
+EPOCHS=${EPOCHS:-10}
 WORK=${WORK:-shipwork}
 mkdir -p "$WORK"
 
 ship() {
     local dev=$1 sim=$1
     [ "$dev" = thermal ] && sim=thermal-nl
-    local points=${POINTS:-2048}
+    local trials=${TRIALS:-4200} points=${POINTS:-2048}
+    [ -z "${TRIALS:-}" ] && { [ "$dev" = pneumatic ] || [ "$dev" = ionic2d ]; } && trials=2200
     [ -z "${POINTS:-}" ] && [ "$dev" = ionic3d ] && points=1536
     [ -z "${POINTS:-}" ] && [ "$dev" = ionic2d ] && points=1024
     local raw="$WORK/${dev}_raw.h5" train="$WORK/${dev}_train.h5" run="$WORK/runs/anchored/$dev"
-    [ -f "$raw" ] || smnet simulate "$sim" -n "$TRIALS" --seed 1 --jobs 2 -o "$raw"
+    [ -f "$raw" ] || smnet simulate "$sim" -n "$trials" --seed 1 --jobs 2 -o "$raw"
     [ -f "$train" ] || smnet preprocess "$raw" -o "$train" --points "$points" --test 200 --seed 0
     if [ -f "$run/last.pt" ]; then   # resumable: continue an interrupted run
         smnet train --resume "$run" --threads 1
