@@ -13,37 +13,13 @@ from smnet_cli.structure import kpconv as kps
 
 torch = pytest.importorskip("torch")
 
+from model_kit import calibrate, cloud, tensors  # noqa: E402
+
 from smnet_cli.models import kpconv_layers as kl  # noqa: E402
 from smnet_cli.models.registry import build_model, resolve_config  # noqa: E402
 
 pytestmark = pytest.mark.torch
 TINY = {"grid": 0.05, "max_neighbors": 8, "kp_width": 4, "head": [16]}
-
-
-def cloud(n: int, seed: int = 0) -> np.ndarray:
-    """Points on a unit-norm cube's surface, (n, 3) float32."""
-    rng = np.random.default_rng(seed)
-    p = rng.uniform(-1, 1, (n, 3))
-    p[np.arange(n), rng.integers(0, 3, n)] = rng.choice([-1.0, 1.0], n)
-    return (p / np.linalg.norm(p, axis=1).max()).astype(np.float32)
-
-
-def calibrate(model, example: dict[str, torch.Tensor]):
-    """BatchNorm statistics from one batch, then eval(): with the untrained (0, 1) statistics the
-    signal shrinks to ~1e-5 and every output would be the same (a vacuous comparison)."""
-    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    for m in bns:
-        m.momentum, m.saved = 1.0, m.momentum
-    with torch.no_grad():
-        model.train()(**example)
-    for m in bns:
-        m.momentum = m.saved
-        del m.saved
-    return model.eval()
-
-
-def tensors(batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-    return {k: torch.from_numpy(v) for k, v in batch.items()}
 
 
 def test_kernel_file_and_points():

@@ -278,6 +278,25 @@ def _model(name: str, rest, disp, info) -> ForwardModel:
     return ForwardModel(rest=rest.astype(np.float32), basis=disp.astype(np.float32), meta=meta)
 
 
+def _build(name, responses, level, check_level, sample_level, scale, compared_at):
+    """Solve at `level`, scale to the unit command, and check against `check_level`."""
+    fine = responses(level, sample_level)
+    disp = fine["disp"] * ALPHA * scale
+    check = None
+    if check_level:
+        coarse = responses(
+            check_level, sample_level if sample_level % check_level == 0 else check_level
+        )
+        check = {
+            "levels_elements_per_pixel": [check_level, level],
+            **elastic.relative_change(coarse["rest"], coarse["disp"], fine["rest"], fine["disp"]),
+            "compared_at": compared_at,
+            "coarse_seconds": coarse["solve_seconds"],
+        }
+    info = _info(name, level, check, fine, fine["rest"], disp, scale)
+    return _model(name, fine["rest"], disp, info), info
+
+
 def build_ionic3d(
     level: int = LEVEL,
     check_level: int | None = SAMPLE_LEVEL,
@@ -285,21 +304,8 @@ def build_ionic3d(
     scale: float = SCALE["ionic3d"],
 ) -> tuple[ForwardModel, dict[str, Any]]:
     """The shipped ionic3d basis (216 x surface nodes) and its info, with a convergence check."""
-    fine = responses_3d(level, sample_level)
-    disp = fine["disp"] * ALPHA * scale
-    check = None
-    if check_level:
-        coarse = responses_3d(
-            check_level, sample_level if sample_level % check_level == 0 else check_level
-        )
-        check = {
-            "levels_elements_per_pixel": [check_level, level],
-            **elastic.relative_change(coarse["rest"], coarse["disp"], fine["rest"], fine["disp"]),
-            "compared_at": "the shipped surface nodes present in both meshes, all 216 pixels",
-            "coarse_seconds": coarse["solve_seconds"],
-        }
-    info = _info("ionic3d", level, check, fine, fine["rest"], disp, scale)
-    return _model("ionic3d", fine["rest"], disp, info), info
+    where = "the shipped surface nodes present in both meshes, all 216 pixels"
+    return _build("ionic3d", responses_3d, level, check_level, sample_level, scale, where)
 
 
 def build_ionic2d(
@@ -309,18 +315,5 @@ def build_ionic2d(
     scale: float = SCALE["ionic2d"],
 ) -> tuple[ForwardModel, dict[str, Any]]:
     """The shipped ionic2d basis (36 x mid-plane nodes) and its info, with a convergence check."""
-    fine = responses_2d(level, sample_level)
-    disp = fine["disp"] * ALPHA * scale
-    check = None
-    if check_level:
-        coarse = responses_2d(
-            check_level, sample_level if sample_level % check_level == 0 else check_level
-        )
-        check = {
-            "levels_elements_per_pixel": [check_level, level],
-            **elastic.relative_change(coarse["rest"], coarse["disp"], fine["rest"], fine["disp"]),
-            "compared_at": "the shipped mid-plane nodes present in both meshes, all 36 pixels",
-            "coarse_seconds": coarse["solve_seconds"],
-        }
-    info = _info("ionic2d", level, check, fine, fine["rest"], disp, scale)
-    return _model("ionic2d", fine["rest"], disp, info), info
+    where = "the shipped mid-plane nodes present in both meshes, all 36 pixels"
+    return _build("ionic2d", responses_2d, level, check_level, sample_level, scale, where)
