@@ -135,6 +135,13 @@ def test_compare_table_and_chart(cli, tiny, trained, tmp_path, monkeypatch):
     short_line = next(ln for ln in lines if ln.startswith("tiny/short"))
     assert "±" in short_line  # two repeats: mean ± std
     assert (tmp_path / "compare.csv").is_file() and (tmp_path / "compare_r2.png").is_file()
+    assert (tmp_path / "compare_r2_minutes.png").is_file()
+    from smnet_cli.training.compare import compare, curves
+
+    cur = curves(compare([run, short]))
+    assert [c["label"] for c in cur] == ["tiny/exp", "tiny/short", "tiny/short"]  # one a repeat
+    for c in cur:
+        assert len(c["minutes"]) == len(c["r2"]) and np.all(np.diff(c["minutes"]) > 0)
     code, out, err = cli("eval", "--compare", run, short, "--json", "--force", "--scores", "best")
     assert code == 0
     rows = json.loads(out)["runs"]

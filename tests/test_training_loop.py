@@ -196,3 +196,65 @@ def test_a_last_batch_of_one_sample_is_dropped_not_fed_to_batchnorm(tiny, tmp_pa
     opts = _opts(toy17, tmp_path, model="pointnet", epochs=1, lr=0.01)
     s = train(opts)
     assert s["repeats"][0]["epochs"] == 1
+
+
+@pytest.fixture
+def fake_clock(monkeypatch):
+    """Every reading of the train clock advances it by one second (deterministic budgets)."""
+    from smnet_cli.training import loop
+
+    t = {"now": 0.0}
+
+    def now():
+        t["now"] += 1.0
+        return t["now"]
+
+    monkeypatch.setattr(loop._Clock, "now", staticmethod(now))
+    return t
+
+
+def _rows(run: Path) -> list[dict[str, float]]:
+    with open(run / "metrics.csv") as f:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def test_time_budget_stops_inside_an_epoch_and_decays_the_schedule(toy, tmp_path, fake_clock):
+    from smnet_cli.training.checkpoint import load_checkpoint
+    from smnet_cli.training.loop import resume, train
+
+    # 96 samples / batch 8 = 12 steps an epoch of ~2 fake seconds each: a 12 s budget ends
+    # inside epoch 1
+    opts = _opts(toy, tmp_path, epochs=5, time_budget=0.2, optimizer="adamw", lr=0.01)
+    s = train(opts)
+    run = Path(s["run"])
+    rows = _rows(run)
+    assert len(rows) == 1 and 0 < rows[-1]["epoch"] < 1  # one row, at a fraction of epoch 1
+    assert 12.0 <= sum(r["train_s"] for r in rows) <= 16.0  # the budget, plus at most one step
+    assert rows[-1]["lr"] < 0.01 * 0.05  # cosine ran its course over the minutes, not the epochs
+    assert load_checkpoint(run / "last.pt")["epoch"] == 1 and (run / "best.pt").is_file()
+    resume(run)  # the budget is spent: nothing more is trained
+    assert len(_rows(run)) == 1
+    more = resume(run, time_budget=1.0)  # a larger budget continues with the next epoch
+    rows = _rows(run)
+    assert len(rows) > 1 and rows[1]["epoch"] > 1
+    assert more["repeats"][0]["epochs"] == rows[-1]["epoch"]
+
+
+def test_eval_every_adds_rows_inside_epochs(toy, tmp_path, fake_clock):
+    from smnet_cli.training.loop import train
+
+    s = train(_opts(toy, tmp_path, epochs=2, eval_every=0.1))  # every 6 fake seconds
+    rows = _rows(Path(s["run"]))
+    ep = [r["epoch"] for r in rows]
+    assert ep == sorted(ep) and ep[-1] == 2 and 1.0 in ep  # epoch ends are still rows
+    assert any(0 < e < 1 for e in ep) and any(1 < e < 2 for e in ep)
+    assert all(r["train_s"] <= 6.0 + 4.0 for r in rows)  # each row: at most one step past due
+    assert s["repeats"][0]["train_s"] == pytest.approx(sum(r["train_s"] for r in rows))
+
+
+def test_time_options_must_be_positive(toy, tmp_path):
+    from smnet_cli.errors import UsageError
+    from smnet_cli.training.loop import train
+
+    with pytest.raises(UsageError, match="--time-budget"):
+        train(_opts(toy, tmp_path, time_budget=0.0))

@@ -79,7 +79,8 @@ def eval_(
     scores go to stdout as a small table, or as JSON with --json.
 
     With --compare, the arguments are run folders (or folders of runs): a table of the models
-    side by side like the paper's Extended Data Tables 1-3, compare.csv and compare_r2.png.
+    side by side like the paper's Extended Data Tables 1-3, compare.csv, compare_r2.png (bars)
+    and compare_r2_minutes.png (test R2 against training minutes, from each run's metrics.csv).
 
     Example:
 
@@ -157,21 +158,22 @@ def eval_(
 def _compare(paths, output, which, force, json_) -> None:
     from ..atomic import check_output
     from ..training import compare as cmp
-    from ..training.plots import compare_bars
+    from ..training.plots import compare_bars, compare_curves
 
     out = output or Path(".")
     if not out.is_dir():
         raise UsageError(f"-o {out}: not a folder", hint="create it first (mkdir -p)")
     csv_path, png_path = out / "compare.csv", out / "compare_r2.png"
+    curve_path = out / "compare_r2_minutes.png"
     rows = cmp.compare([str(p) for p in paths], which)  # reads small JSON/CSV files only
-    check_output(csv_path, force)
-    check_output(png_path, force)
+    for p in (csv_path, png_path, curve_path):
+        check_output(p, force)
     cmp.write_csv(rows, csv_path, force)
     compare_bars(rows, png_path, force)
-    info(f"wrote {csv_path} and {png_path}")
+    compare_curves(cmp.curves(rows), curve_path, force)
+    info(f"wrote {csv_path}, {png_path} and {curve_path}")
     if json_:
-        emit_json(
-            {"scores": which, "runs": rows, "files": {"csv": str(csv_path), "chart": str(png_path)}}
-        )
+        files = {"csv": str(csv_path), "chart": str(png_path), "curves": str(curve_path)}
+        emit_json({"scores": which, "runs": rows, "files": files})
     else:
         typer.echo(cmp.table(rows))

@@ -112,6 +112,24 @@ def train(
         int | None,
         typer.Option("--limit-train", min=1, help="Use only N training samples (learning curves)."),
     ] = None,
+    time_budget: Annotated[
+        float | None,
+        typer.Option(
+            "--time-budget",
+            min=0.0,
+            help="Stop after MIN minutes of training (evaluation excluded), inside an epoch if "
+            "need be; cosine schedules decay over the budget. For equal-budget comparisons.",
+        ),
+    ] = None,
+    eval_every: Annotated[
+        float | None,
+        typer.Option(
+            "--eval-every",
+            min=0.0,
+            help="Also score the test split every MIN minutes of training inside an epoch "
+            "(rows with a fractional epoch in metrics.csv: R2 against minutes).",
+        ),
+    ] = None,
     device: Annotated[
         str, typer.Option("--device", help="auto, cpu or cuda (under torchrun: cuda:LOCAL_RANK).")
     ] = "auto",
@@ -151,7 +169,7 @@ def train(
         typer.Option(
             "--resume",
             help="Continue a run folder from its last.pt (identical "
-            "continuation; --epochs may extend it).",
+            "continuation; --epochs or --time-budget may extend it).",
         ),
     ] = None,
     seed: Seed = 0,
@@ -186,6 +204,7 @@ def train(
         summary = resume_run(
             resume,
             epochs=epochs,
+            time_budget=time_budget,
             device=device if device != "auto" else None,
             threads=threads or None,
             workers=workers or None,
@@ -212,6 +231,8 @@ def train(
             device=device,
             threads=threads,
             limit_train=limit_train,
+            time_budget=time_budget,
+            eval_every=eval_every,
             workers=workers,
             jobs=jobs,
             cache_dir=None if cache_dir is None else str(cache_dir),

@@ -77,7 +77,7 @@ def _from_metrics(run: Path, which: str) -> list[dict[str, Any]]:
         r = rows[-1] if which == "final" else max(rows, key=lambda x: x["test_r2"])
         reps.append(
             {
-                "epochs": int(rows[-1]["epoch"]),
+                "epochs": rows[-1]["epoch"],  # fractional when a time budget ended it
                 "train_s": sum(x["train_s"] for x in rows),
                 which: {"mse": r["test_loss"], "mae": r["test_mae"], "r2": r["test_r2"]},
             }
@@ -106,7 +106,7 @@ def load_run(run: Path, which: str = "final") -> dict[str, Any]:
         "model": cfg["model"],
         "run": str(run),
         "repeats": len(reps),
-        "epochs": max(int(r["epochs"]) for r in reps),
+        "epochs": max(float(r["epochs"]) for r in reps),
         "n_train": n_train,
         "n_params": reps[0].get("n_params"),
         "minutes": float(np.mean([r["train_s"] for r in reps])) / 60.0,
@@ -129,6 +129,24 @@ def compare(paths: list[str | os.PathLike], which: str = "final") -> list[dict[s
     return rows
 
 
+def curves(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per run and repeat: test R2 against cumulative training minutes (from metrics.csv)."""
+    out = []
+    for r in rows:
+        run = Path(r["run"])
+        folders = [run] if (run / "metrics.csv").is_file() else sorted(run.glob("seed*/"))
+        for f in folders:
+            if not (f / "metrics.csv").is_file():
+                continue
+            m = _metrics_rows(f)
+            if m:
+                minutes = np.cumsum([x["train_s"] for x in m]) / 60.0
+                out.append(
+                    {"label": r["label"], "minutes": minutes, "r2": [x["test_r2"] for x in m]}
+                )
+    return out
+
+
 def _pm(mean: float, std: float | None, digits: int = 4) -> str:
     return f"{mean:.{digits}f}" if std is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
@@ -143,7 +161,7 @@ def table(rows: list[dict[str, Any]]) -> str:
             _pm(r["mae_mean"], r["mae_std"]),
             _pm(r["r2_mean"], r["r2_std"]),
             str(r["repeats"]),
-            str(r["epochs"]) + ("*" if r["status"] == "running" else ""),
+            f"{r['epochs']:.3g}" + ("*" if r["status"] == "running" else ""),
             f"{r['minutes']:.1f}",
         ]
         for r in rows

@@ -94,6 +94,18 @@ def all_reduce_sum(d: Dist, values: np.ndarray, device) -> np.ndarray:
     return t.cpu().numpy()
 
 
+def broadcast_array(d: Dist, values: np.ndarray, device) -> np.ndarray:
+    """Rank 0's float vector on every rank (decisions taken by rank 0's clock)."""
+    if not d.enabled:
+        return values
+    import torch
+    import torch.distributed as tdist
+
+    t = torch.as_tensor(values, dtype=torch.float64, device=device)
+    tdist.broadcast(t, src=0)
+    return t.cpu().numpy()
+
+
 def wrap(d: Dist, model, device):
     """DDP-wrap the model when distributed (device_ids only on CUDA)."""
     if not d.enabled:

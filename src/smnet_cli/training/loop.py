@@ -12,6 +12,12 @@ and `last.pt` (every epoch, with the optimiser), `learning_curve.png` and `summa
 Identical continuation: the shuffle is a function of (seed, epoch), and a checkpoint carries the
 optimiser, schedule and RNG states, so `resume` after epoch e produces the parameters an
 uninterrupted run would have (bitwise on CPU).
+
+Equal-budget comparisons: `time_budget` (minutes of training, evaluation excluded) stops a run
+inside an epoch once spent, and a cosine schedule then decays over the minutes; `eval_every` adds
+test evaluations inside epochs (metrics.csv rows with a fractional epoch), so even a model that
+sees less than one epoch in its budget has an R2-against-minutes curve. Such runs depend on the
+machine's speed, so they are not bitwise repeatable; rank 0's clock decides for every rank.
 """
 
 from __future__ import annotations
@@ -53,6 +59,8 @@ class TrainOptions:
     device: str = "auto"
     threads: int = 0  # 0: torch's default (divided among local DDP processes)
     limit_train: int | None = None
+    time_budget: float | None = None  # minutes of training (evaluation excluded); then stop
+    eval_every: float | None = None  # minutes of training between test evaluations in an epoch
     workers: int = 0
     jobs: int = 1  # processes for the structure cache
     cache_dir: str | None = None
@@ -78,6 +86,9 @@ class TrainOptions:
                 raise UsageError(f"--{k.replace('_', '-')} must be at least 1")
         if o.lr <= 0:
             raise UsageError("--lr must be positive")
+        for k in ("time_budget", "eval_every"):
+            if getattr(o, k) is not None and getattr(o, k) <= 0:
+                raise UsageError(f"--{k.replace('_', '-')} must be positive (minutes)")
         if o.scheduler not in optim.SCHEDULERS:
             raise UsageError(
                 f"--scheduler {o.scheduler!r}", hint=f"choose one of {optim.SCHEDULERS}"
@@ -116,6 +127,7 @@ def resume(
     device: str | None = None,
     threads: int | None = None,
     workers: int | None = None,
+    time_budget: float | None = None,
 ) -> dict[str, Any]:
     """Continue a run from its last.pt files (a run folder, a repeat folder or a last.pt)."""
     p = Path(path)
@@ -137,6 +149,7 @@ def resume(
         ("device", device),
         ("threads", threads),
         ("workers", workers),
+        ("time_budget", time_budget),
     ):
         if v is not None:
             setattr(opts, k, v)
@@ -266,7 +279,9 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
         # since the shuffle puts those samples into full batches in other epochs
         drop_last=len(sampler) % o.batch_size == 1 and len(sampler) > o.batch_size,
     )
-    sched = optim.make_scheduler(o.scheduler, opt, len(loader) * o.epochs)
+    # a budgeted run's cosine decays over its minutes (or its epochs, whichever ends first)
+    clock = _Clock(0.0, o.time_budget, o.eval_every)
+    sched = optim.make_scheduler(o.scheduler, opt, len(loader) * o.epochs, lambda: clock.agreed)
     test = Samples(data, cache, test_idx)
     start, history, best = 0, [], -math.inf
     if ckpt is not None:
@@ -291,11 +306,49 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
         "n_params": n_params,
     }
     predictor = TorchPredictor(model, device, o.model, cfg)
-    last_plot = time.monotonic()
+    state = {"last_plot": time.monotonic(), "best": best}
+    clock.spent = clock.last_row = float(sum(r["train_s"] for r in history))
+    clock.agreed = clock.fraction()
+    if clock.over():
+        if dist.is_main:
+            info(f"{out}: its time budget of {o.time_budget:g} min is spent; nothing to do")
+        start = o.epochs
+
+    def record(at: float, acc: Accumulator, done_epochs: int | None, final: bool = False) -> None:
+        """Score the test split and write the row; `done_epochs` set: also write last.pt."""
+        t_train = clock.pause()
+        acc_all = Accumulator(data.n_actuators)
+        acc_all.load_state(distributed.all_reduce_sum(dist, acc.state(), device))
+        if dist.is_main:
+            _write_row(
+                o,
+                out,
+                seed,
+                model,
+                opt,
+                sched,
+                predictor,
+                test,
+                base,
+                history,
+                state,
+                at,
+                acc_all.result(),
+                t_train,
+                clock.spent,
+                done_epochs,
+                final,
+            )
+        distributed.barrier(dist)
+        net.train()
+        clock.start()
+
     for epoch in range(start, o.epochs):
         sampler.set_epoch(epoch)
         net.train()
-        acc, t0 = Accumulator(data.n_actuators), time.perf_counter()
+        acc = Accumulator(data.n_actuators)
+        clock.start()
+        stop = False
         with runs.epoch_bar(f"epoch {epoch + 1}/{o.epochs}", len(loader), dist.is_main) as tick:
             for step, (_, batch, target) in enumerate(loader):
                 x = {n: torch.as_tensor(batch[n]).to(device, non_blocking=True) for n in names}
@@ -314,71 +367,20 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
                     )
                 acc.update(target, pred.detach().float().cpu().numpy())
                 tick(value)
-        acc.load_state(distributed.all_reduce_sum(dist, acc.state(), device))
-        tr, t_train = acc.result(), time.perf_counter() - t0
-        if dist.is_main:
-            t1 = time.perf_counter()
-            ev = predict(predictor, test, max(o.batch_size, 16))
-            te, t_eval = scores(ev.y_true, ev.y_pred), time.perf_counter() - t1
-            elapsed = (history[-1]["elapsed_s"] if history else 0.0) + t_train + t_eval
-            row = {
-                "epoch": epoch + 1,
-                "train_loss": tr["mse"],
-                "train_mae": tr["mae"],
-                "train_r2": tr["r2"],
-                "test_loss": te["mse"],
-                "test_mae": te["mae"],
-                "test_r2": te["r2"],
-                "lr": float(opt.param_groups[0]["lr"]),
-                "train_s": t_train,
-                "eval_s": t_eval,
-                "elapsed_s": elapsed,
-            }
-            history.append(row)
-            info(
-                f"epoch {epoch + 1}/{o.epochs}  train {tr['mse']:.4g}  test {te['mse']:.4g}  "
-                f"MAE {te['mae']:.4g}  R2 {te['r2']:.4f}  ({t_train:.1f}+{t_eval:.1f} s)"
-            )
-            sc = {
-                "mse": te["mse"],
-                "mae": te["mae"],
-                "r2": te["r2"],
-                "train_loss": tr["mse"],
-                "epoch": epoch + 1,
-            }
-            improved = te["r2"] > best
-            best = max(best, te["r2"])
-            payload = {
-                **base,
-                "state_dict": model.state_dict(),
-                "scores": sc,
-                "epoch": epoch + 1,
-                "history": history,
-                "best_r2": best,
-            }
-            if improved:
-                save_checkpoint(
-                    out / "best.pt", {**payload, "optimizer": None, "scheduler": None, "rng": None}
-                )
-            save_checkpoint(
-                out / "last.pt",
-                {
-                    **payload,
-                    "optimizer": opt.state_dict(),
-                    "scheduler": sched.state_dict(),
-                    "rng": rng_state(),
-                },
-            )
-            runs.write_metrics(out / "metrics.csv", history)
-            # The plot costs ~0.1 s: redraw it at most once a minute, and after the last epoch.
-            if epoch + 1 == o.epochs or time.monotonic() - last_plot > 60:
-                plots.learning_curve(
-                    history,
-                    out / "learning_curve.png",
-                    title=f"{o.model} ({out.name}, seed {seed})",
-                )
-                last_plot = time.monotonic()
-        distributed.barrier(dist)
+                if step + 1 == len(loader):
+                    break
+                stop, due = _agree(dist, device, clock)  # every rank decides alike
+                if stop:
+                    break
+                if due:  # an evaluation inside the epoch: a point of the R2-vs-minutes curve
+                    record(round(epoch + (step + 1) / len(loader), 4), acc, None)
+                    acc = Accumulator(data.n_actuators)
+        at = epoch + 1 if not stop else round(epoch + (step + 1) / len(loader), 4)
+        record(at, acc, epoch + 1, final=stop or epoch + 1 == o.epochs)
+        if stop:
+            if dist.is_main:
+                info(f"time budget of {o.time_budget:g} min spent in epoch {epoch + 1}")
+            break
     return {
         "seed": seed,
         "dir": str(out),
@@ -386,3 +388,129 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
         "n_train": len(train_idx),
         "history": history,
     }
+
+
+def _agree(dist, device, clock: _Clock) -> tuple[bool, bool]:
+    """(budget spent, evaluation due) as rank 0's clock says, the same on every rank."""
+    if clock.budget is None and clock.every is None:
+        return False, False
+    flags = np.array([clock.over(), clock.eval_due(), clock.fraction()], dtype=np.float64)
+    if dist.enabled:
+        flags = distributed.broadcast_array(dist, flags, device)
+    clock.agreed = float(flags[2])  # the schedule reads this, so all ranks step the same rate
+    return bool(flags[0]), bool(flags[1])
+
+
+def _write_row(
+    o,
+    out,
+    seed,
+    model,
+    opt,
+    sched,
+    predictor,
+    test,
+    base,
+    history,
+    state,
+    at,
+    tr,
+    t_train,
+    train_total,
+    done_epochs,
+    final,
+) -> None:
+    """Rank 0: evaluate, append the metrics row, write best.pt (if better), last.pt (at an
+    epoch's end), metrics.csv and the learning curve."""
+    t1 = time.perf_counter()
+    ev = predict(predictor, test, max(o.batch_size, 16))
+    te, t_eval = scores(ev.y_true, ev.y_pred), time.perf_counter() - t1
+    elapsed = (history[-1]["elapsed_s"] if history else 0.0) + t_train + t_eval
+    row = {
+        "epoch": at,
+        "train_loss": tr["mse"],
+        "train_mae": tr["mae"],
+        "train_r2": tr["r2"],
+        "test_loss": te["mse"],
+        "test_mae": te["mae"],
+        "test_r2": te["r2"],
+        "lr": float(opt.param_groups[0]["lr"]),
+        "train_s": t_train,
+        "eval_s": t_eval,
+        "elapsed_s": elapsed,
+    }
+    history.append(row)
+    label = f"epoch {at:g}/{o.epochs}"
+    info(
+        f"{label}  train {tr['mse']:.4g}  test {te['mse']:.4g}  MAE {te['mae']:.4g}  "
+        f"R2 {te['r2']:.4f}  ({t_train:.1f}+{t_eval:.1f} s, {train_total / 60:.1f} min trained)"
+    )
+    sc = {"mse": te["mse"], "mae": te["mae"], "r2": te["r2"], "train_loss": tr["mse"], "epoch": at}
+    improved = te["r2"] > state["best"]
+    state["best"] = max(state["best"], te["r2"])
+    payload = {
+        **base,
+        "state_dict": model.state_dict(),
+        "scores": sc,
+        "epoch": done_epochs if done_epochs is not None else int(at),
+        "history": history,
+        "best_r2": state["best"],
+    }
+    if improved:
+        save_checkpoint(
+            out / "best.pt", {**payload, "optimizer": None, "scheduler": None, "rng": None}
+        )
+    if done_epochs is not None:
+        save_checkpoint(
+            out / "last.pt",
+            {
+                **payload,
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "rng": rng_state(),
+            },
+        )
+    runs.write_metrics(out / "metrics.csv", history)
+    # The plot costs ~0.1 s: redraw it at most once a minute, and after the last epoch.
+    if final or time.monotonic() - state["last_plot"] > 60:
+        plots.learning_curve(
+            history, out / "learning_curve.png", title=f"{o.model} ({out.name}, seed {seed})"
+        )
+        state["last_plot"] = time.monotonic()
+
+
+class _Clock:
+    """Training seconds (evaluation excluded) against --time-budget and --eval-every."""
+
+    now = staticmethod(time.perf_counter)  # tests replace it with a fake clock
+
+    def __init__(self, spent: float, budget_min: float | None, every_min: float | None):
+        self.spent = float(spent)  # seconds trained up to the last pause
+        self.budget = None if budget_min is None else 60.0 * budget_min
+        self.every = None if every_min is None else 60.0 * every_min
+        self.last_row = self.spent
+        self.agreed = 0.0  # rank 0's fraction() at the last _agree
+        self.t0 = self.now()
+
+    def start(self) -> None:
+        self.t0 = self.now()
+
+    def pause(self) -> float:
+        """Seconds trained since the last row (a row's train_s)."""
+        self.spent += self.now() - self.t0
+        self.t0 = self.now()
+        dt, self.last_row = self.spent - self.last_row, self.spent
+        return dt
+
+    def total(self) -> float:
+        return self.spent + (self.now() - self.t0)
+
+    def fraction(self) -> float:
+        """Share of the budget used (0 without one)."""
+        return 0.0 if self.budget is None else min(1.0, self.total() / self.budget)
+
+    def over(self) -> bool:
+        return self.budget is not None and self.total() >= self.budget
+
+    def eval_due(self) -> bool:
+        return self.every is not None and self.total() - self.last_row >= self.every

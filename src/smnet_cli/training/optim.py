@@ -69,15 +69,22 @@ def make_optimizer(name: str, params, lr: float, momentum: float, weight_decay: 
     raise UsageError(f"--optimizer {name!r}", hint=f"choose one of {OPTIMIZERS}")
 
 
-def make_scheduler(name: str, optimizer, total_steps: int):
-    """Stepped once per optimiser step. `none` keeps the rate constant (the paper)."""
+def make_scheduler(name: str, optimizer, total_steps: int, progress=None):
+    """Stepped once per optimiser step. `none` keeps the rate constant (the paper). `progress`
+    (a callable -> [0, 1], e.g. the share of a time budget used) makes cosine decay by whichever
+    of steps and progress is further along."""
     import torch
 
     if name == "none":
         return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: 1.0)
     if name == "cosine":
         t = max(1, int(total_steps))
-        return torch.optim.lr_scheduler.LambdaLR(
-            optimizer, lambda step: 0.5 * (1.0 + math.cos(math.pi * min(step, t) / t))
-        )
+
+        def factor(step: int) -> float:
+            f = min(step, t) / t
+            if progress is not None:
+                f = max(f, progress())
+            return 0.5 * (1.0 + math.cos(math.pi * f))
+
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
     raise UsageError(f"--scheduler {name!r}", hint=f"choose one of {SCHEDULERS}")

@@ -56,7 +56,7 @@ def _save(fig, path: str | os.PathLike, force: bool) -> Path:
 def learning_curve(rows: list[dict[str, Any]], path, title: str = "", force: bool = True) -> Path:
     """rows: metrics.csv rows (epoch, train_loss, test_loss, test_r2, ...)."""
     plt = _pyplot()
-    ep = [int(r["epoch"]) for r in rows]
+    ep = [float(r["epoch"]) for r in rows]  # fractional for evaluations inside an epoch
     fig, ax = plt.subplots(figsize=(6, 3.6))
     ax.plot(ep, [float(r["train_loss"]) for r in rows], "o-", ms=3, label="train loss (MSE)")
     ax.plot(ep, [float(r["test_loss"]) for r in rows], "s-", ms=3, label="test loss (MSE)")
@@ -297,4 +297,32 @@ def compare_bars(rows: list[dict[str, Any]], path, force: bool = False) -> Path:
     ax.set_ylim(min(0.0, float(np.min(mean - std)) if len(mean) else 0.0), 1.05)
     ax.grid(axis="y", alpha=0.3)
     ax.set_title("test R2 by model (mean and std over repeats)")
+    return _save(fig, path, force)
+
+
+def compare_curves(curves: list[dict[str, Any]], path, force: bool = False) -> Path:
+    """curves: {"label", "minutes", "r2"} per run and repeat; test R2 against training minutes."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    colours: dict[str, Any] = {}
+    for c in curves:
+        first = c["label"] not in colours
+        if first:
+            colours[c["label"]] = f"C{len(colours) % 10}"
+        ax.plot(
+            c["minutes"],
+            c["r2"],
+            "o-",
+            ms=2.5,
+            lw=1.2,
+            color=colours[c["label"]],
+            label=c["label"] if first else None,  # repeats share their run's colour and label
+        )
+    lo = min((min(c["r2"]) for c in curves), default=0.0)
+    ax.set_ylim(max(-0.5, min(0.0, lo)), 1.0)
+    ax.set_xlabel("training minutes (evaluation excluded)")
+    ax.set_ylabel("test R2")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title("test R2 against training time")
     return _save(fig, path, force)
