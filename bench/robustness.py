@@ -6,6 +6,10 @@ about a random axis, then inverted by the network alone, the network + `--refine
 rotation also with `--align`. Prints the command MAE per case.
 
     python bench/robustness.py [--devices thermal pneumatic ...] [-k 8] [--seed 99]
+    python bench/robustness.py --devices thermal --models anchored=a.onnx smnet-s=s.onnx
+
+--models compares exported networks of one device (LABEL=FILE.onnx, side by side on the same
+shapes and disturbances) instead of the shipped ones.
 """
 
 from __future__ import annotations
@@ -52,6 +56,7 @@ def main() -> None:
     ap.add_argument("--devices", nargs="*", default=None)
     ap.add_argument("-k", type=int, default=8, help="target shapes per device")
     ap.add_argument("--seed", type=int, default=99)
+    ap.add_argument("--models", nargs="*", default=None, help="LABEL=FILE.onnx (one device)")
     args = ap.parse_args()
 
     from smnet_cli.devices import get_device, load_forward
@@ -59,12 +64,23 @@ def main() -> None:
     from smnet_cli.runtime.closed_loop import ClosedLoop
     from smnet_cli.runtime.shipped import shipped_names
 
-    cases = [("clean", 0.0, 0.0, False), ("noise 0.05 mm", 0.05, 0.0, False),
-             ("noise 0.1 mm", 0.1, 0.0, False), ("noise 0.2 mm", 0.2, 0.0, False),
-             ("rotated 3 deg", 0.0, 3.0, False), ("rotated 3 deg, --align", 0.0, 3.0, True)]
-    print(f"{'device':10s} {'case':24s} {'network MAE':>12s} {'+ refine MAE':>13s}")
-    for name in args.devices or shipped_names():
-        pred = load_model(mech=name)
+    cases = [
+        ("clean", 0.0, 0.0, False),
+        ("noise 0.05 mm", 0.05, 0.0, False),
+        ("noise 0.1 mm", 0.1, 0.0, False),
+        ("noise 0.2 mm", 0.2, 0.0, False),
+        ("rotated 3 deg", 0.0, 3.0, False),
+        ("rotated 3 deg, --align", 0.0, 3.0, True),
+    ]
+    print(f"{'model':10s} {'case':24s} {'network MAE':>12s} {'+ refine MAE':>13s}")
+    if args.models:
+        if not args.devices or len(args.devices) != 1:
+            ap.error("--models needs exactly one --devices NAME")
+        runs = [(lab, args.devices[0], load_model(f)) for lab, f in
+                (m.split("=", 1) for m in args.models)]  # fmt: skip
+    else:
+        runs = [(n, n, load_model(mech=n)) for n in args.devices or shipped_names()]
+    for label_, name, pred in runs:
         dev = get_device(name)
         loop = ClosedLoop(load_forward(name), pred.meta)
         rng = np.random.default_rng(args.seed)
@@ -81,8 +97,10 @@ def main() -> None:
                 for refine in (False, True):
                     got = invert(pred, loop, cloud, align, refine, seed=i)
                     errs[refine].append(np.abs(got - c).mean())
-            print(f"{name:10s} {label:24s} {np.mean(errs[False]):12.4f} {np.mean(errs[True]):13.4f}")
-        print(f"{name:10s} ({args.k} shapes, {time.perf_counter() - t0:.0f} s)")
+            print(
+                f"{label_:10s} {label:24s} {np.mean(errs[False]):12.4f} {np.mean(errs[True]):13.4f}"
+            )
+        print(f"{label_:10s} ({args.k} shapes of {name}, {time.perf_counter() - t0:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ ship() {
     smnet eval "$run/best.pt" "$train" -o "$run/eval" --force --json > "$run/eval.json"
     smnet export "$run/best.pt" -o "$WORK/$dev.onnx" --force
     python examples/ship_model.py "$dev" "$WORK/$dev.onnx" "$run" "$run/eval" \
-        --data "smnet simulate $sim -n $TRIALS --seed 1; preprocess --points $points --test 200"
+        --data "smnet simulate $sim -n $trials --seed 1; preprocess --points $points --test 200"
 }
 
 for dev in "${@:-thermal pneumatic ionic3d ionic2d}"; do
