@@ -153,5 +153,7 @@ def test_reproduce_reads_what_invert_writes(cli, tmp_path):
     assert ids == ["a.ply", "b.ply"] and c.shape == (2, 36)
     assert np.allclose(c[0], 0.5) and np.allclose(c[1], -0.25)
     (tmp_path / "short.csv").write_text("\n".join(lines[:-1]) + "\n")  # one actuator missing
-    code, _, err = cli("reproduce", tmp_path / "short.csv", "--device", "ionic2d", "-o", tmp_path / "x.npy")
+    code, _, err = cli(
+        "reproduce", tmp_path / "short.csv", "--device", "ionic2d", "-o", tmp_path / "x.npy"
+    )
     assert code == 1 and "1 actuators have no value" in err and "b.ply" in err
