@@ -25,8 +25,12 @@ def _rows(run: Path) -> list[dict[str, float]]:
 
 
 def _at(rows, minutes, t):
-    """The last evaluation at or before t minutes (None before the first)."""
-    i = int(np.searchsorted(minutes, t + 1e-6, side="right")) - 1
+    """The last evaluation at or before t minutes (None before the first, or past the run's
+    end). A budgeted run stops at the first step past its budget, so 1% of slack counts as "at"."""
+    slack = 0.01 * t
+    if t > minutes[-1] + slack:
+        return None
+    i = int(np.searchsorted(minutes, t + slack, side="right")) - 1
     return rows[i] if i >= 0 else None
 
 

@@ -4,8 +4,9 @@
 #
 #   examples/train_shipped_models.sh [DEVICE...]        # default: thermal pneumatic ionic3d ionic2d
 #
-# Sizes and budgets, as shipped (override with the environment): trials 4200 for thermal and
-# ionic3d, 2200 for pneumatic and ionic2d (200 of them test), or TRIALS for all; EPOCHS=10;
+# Sizes and budgets, as shipped (override with the environment): trials 5200 for thermal, 4200 for
+# ionic3d, 2200 for pneumatic and ionic2d (200 of them test), or TRIALS for all; EPOCHS=10, except
+# thermal, which trains for THERMAL_BUDGET=25 minutes (--time-budget; bench/equal_budget.sh);
 # WORK=shipwork; points per cloud 2048 (ionic3d 1536, ionic2d 1024: their FEA surfaces have only
 # 2168 and 1369 nodes), or POINTS for all. The thermal model learns the geometrically nonlinear variant
 # (thermal-nl, the FEA solved per sample, ~0.3 CPU s each); the others their linear bases.
@@ -22,6 +23,12 @@ ship() {
     [ "$dev" = thermal ] && sim=thermal-nl
     local trials=${TRIALS:-4200} points=${POINTS:-2048}
     [ -z "${TRIALS:-}" ] && { [ "$dev" = pneumatic ] || [ "$dev" = ionic2d ]; } && trials=2200
+    [ -z "${TRIALS:-}" ] && [ "$dev" = thermal ] && trials=5200
+    local budget=(--epochs "$EPOCHS") note=""
+    if [ "$dev" = thermal ]; then
+        budget=(--epochs 1000 --time-budget "${THERMAL_BUDGET:-25}")
+        note="; train --time-budget ${THERMAL_BUDGET:-25}"
+    fi
     [ -z "${POINTS:-}" ] && [ "$dev" = ionic3d ] && points=1536
     [ -z "${POINTS:-}" ] && [ "$dev" = ionic2d ] && points=1024
     local raw="$WORK/${dev}_raw.h5" train="$WORK/${dev}_train.h5" run="$WORK/runs/anchored/$dev"
@@ -30,13 +37,13 @@ ship() {
     if [ -f "$run/last.pt" ]; then   # resumable: continue an interrupted run
         smnet train --resume "$run" --threads 1
     else
-        smnet train "$train" --model anchored --epochs "$EPOCHS" --threads 1 \
+        smnet train "$train" --model anchored "${budget[@]}" --threads 1 \
             --project "$WORK/runs" --name "$dev" --seed 0
     fi
     smnet eval "$run/best.pt" "$train" -o "$run/eval" --force --json > "$run/eval.json"
     smnet export "$run/best.pt" -o "$WORK/$dev.onnx" --force
     python examples/ship_model.py "$dev" "$WORK/$dev.onnx" "$run" "$run/eval" \
-        --data "smnet simulate $sim -n $trials --seed 1; preprocess --points $points --test 200"
+        --data "smnet simulate $sim -n $trials --seed 1; preprocess --points $points --test 200$note"
 }
 
 for dev in "${@:-thermal pneumatic ionic3d ionic2d}"; do
