@@ -28,6 +28,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -308,11 +309,17 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
     predictor = TorchPredictor(model, device, o.model, cfg)
     state = {"last_plot": time.monotonic(), "best": best}
     clock.spent = clock.last_row = float(sum(r["train_s"] for r in history))
-    clock.agreed = clock.fraction()
+    # from the history alone (not the running clock), so every rank starts from the same rate
+    clock.agreed = 0.0 if clock.budget is None else min(1.0, clock.spent / clock.budget)
     if clock.over():
         if dist.is_main:
             info(f"{out}: its time budget of {o.time_budget:g} min is spent; nothing to do")
         start = o.epochs
+
+    ctx = SimpleNamespace(
+        o=o, out=out, seed=seed, model=model, opt=opt, sched=sched, predictor=predictor,
+        test=test, base=base, history=history, state=state,
+    )  # fmt: skip
 
     def record(at: float, acc: Accumulator, done_epochs: int | None, final: bool = False) -> None:
         """Score the test split and write the row; `done_epochs` set: also write last.pt."""
@@ -320,25 +327,7 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
         acc_all = Accumulator(data.n_actuators)
         acc_all.load_state(distributed.all_reduce_sum(dist, acc.state(), device))
         if dist.is_main:
-            _write_row(
-                o,
-                out,
-                seed,
-                model,
-                opt,
-                sched,
-                predictor,
-                test,
-                base,
-                history,
-                state,
-                at,
-                acc_all.result(),
-                t_train,
-                clock.spent,
-                done_epochs,
-                final,
-            )
+            _write_row(ctx, at, acc_all.result(), t_train, clock.spent, done_epochs, final)
         distributed.barrier(dist)
         net.train()
         clock.start()
@@ -401,29 +390,12 @@ def _agree(dist, device, clock: _Clock) -> tuple[bool, bool]:
     return bool(flags[0]), bool(flags[1])
 
 
-def _write_row(
-    o,
-    out,
-    seed,
-    model,
-    opt,
-    sched,
-    predictor,
-    test,
-    base,
-    history,
-    state,
-    at,
-    tr,
-    t_train,
-    train_total,
-    done_epochs,
-    final,
-) -> None:
+def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
     """Rank 0: evaluate, append the metrics row, write best.pt (if better), last.pt (at an
-    epoch's end), metrics.csv and the learning curve."""
+    epoch's end), metrics.csv and the learning curve. `ctx`: the run's fixed parts (_fit)."""
+    o, out, opt, history, state = ctx.o, ctx.out, ctx.opt, ctx.history, ctx.state
     t1 = time.perf_counter()
-    ev = predict(predictor, test, max(o.batch_size, 16))
+    ev = predict(ctx.predictor, ctx.test, max(o.batch_size, 16))
     te, t_eval = scores(ev.y_true, ev.y_pred), time.perf_counter() - t1
     elapsed = (history[-1]["elapsed_s"] if history else 0.0) + t_train + t_eval
     row = {
@@ -449,8 +421,8 @@ def _write_row(
     improved = te["r2"] > state["best"]
     state["best"] = max(state["best"], te["r2"])
     payload = {
-        **base,
-        "state_dict": model.state_dict(),
+        **ctx.base,
+        "state_dict": ctx.model.state_dict(),
         "scores": sc,
         "epoch": done_epochs if done_epochs is not None else int(at),
         "history": history,
@@ -466,7 +438,7 @@ def _write_row(
             {
                 **payload,
                 "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(),
+                "scheduler": ctx.sched.state_dict(),
                 "rng": rng_state(),
             },
         )
@@ -474,7 +446,7 @@ def _write_row(
     # The plot costs ~0.1 s: redraw it at most once a minute, and after the last epoch.
     if final or time.monotonic() - state["last_plot"] > 60:
         plots.learning_curve(
-            history, out / "learning_curve.png", title=f"{o.model} ({out.name}, seed {seed})"
+            history, out / "learning_curve.png", title=f"{o.model} ({out.name}, seed {ctx.seed})"
         )
         state["last_plot"] = time.monotonic()
 
