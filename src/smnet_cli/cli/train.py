@@ -259,6 +259,6 @@ def _report(summary: dict[str, Any]) -> None:
 
     info(
         f"{summary['model']}: test MSE {fmt('mse')}  MAE {fmt('mae')}  R2 {fmt('r2')} "
-        f"({len(reps)} run{'s' if len(reps) > 1 else ''}, {reps[0]['epochs']} epochs) -> "
+        f"({len(reps)} run{'s' if len(reps) > 1 else ''}, {reps[0]['epochs']:.4g} epochs) -> "
         f"{summary['run']}"
     )
