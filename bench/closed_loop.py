@@ -70,7 +70,7 @@ class Bench:
 
     def __init__(self, pred, forward, extra: dict | None = None, seed: int = 0):
         """forward: the device's own (linear) model; extra: {label: ForwardModel} surrogates."""
-        from smnet_cli.runtime.closed_loop import ClosedLoop
+        from smnet_cli.solver.closed_loop import ClosedLoop
 
         self.pred, self.meta, self.seed = pred, pred.meta, seed
         self.forwards = {"linear": forward, **(extra or {})}
@@ -137,7 +137,7 @@ class Bench:
         """All the voxel means of a surface in the normalised frame (V, 3): the prepared cloud
         before its random subsample, so two clouds of one shape coincide exactly."""
         from smnet_cli.geometry.frame import apply_frame
-        from smnet_cli.preprocess import normalise_cloud
+        from smnet_cli.preprocess.cloud import normalise_cloud
 
         frame = self.meta.preprocess.get("frame")
         canonical = apply_frame(shape, frame) if frame else np.asarray(shape, dtype=np.float64)
@@ -156,7 +156,7 @@ def chamfer(a: np.ndarray, b: np.ndarray) -> float:
 def simulate_truth(n: int, n_act: int, command_range, seed: int, fea_mesh: int, jobs: int = 1):
     """(commands (n, A), true surfaces (n, nodes, 3)) by the nonlinear FEA. Commands the solver
     cannot reach are scaled down by the simulator; the returned commands are the applied ones."""
-    from smnet_cli.simulation import make_simulator, sample_commands
+    from smnet_cli.sim.simulator import make_simulator, sample_commands
 
     cmds = sample_commands(n, n_act, tuple(command_range), seed=seed)
     sim = make_simulator("thermal-nl", jobs=jobs, fea_mesh=fea_mesh)
@@ -219,7 +219,7 @@ def run_scans(bench: Bench, paths: list[Path]) -> list[dict]:
 def sweep_iters(bench: Bench, shapes: np.ndarray, iters: list[int]) -> dict[str, dict]:
     """Refine from the network's answer with at most k iterations, for each k: the cost/gain
     trade-off behind the default (`ClosedLoop(max_iter=20)`), on the repro and dense Chamfers."""
-    from smnet_cli.runtime.closed_loop import ClosedLoop
+    from smnet_cli.solver.closed_loop import ClosedLoop
 
     fm = bench.forwards["linear"]
     loops = {k: ClosedLoop(fm, bench.meta, max_iter=k) for k in iters}
@@ -374,8 +374,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     from smnet_cli.atomic import atomic_open, check_output
-    from smnet_cli.devices import ForwardModel, load_forward
     from smnet_cli.runtime import load_model
+    from smnet_cli.solver.bases import load_forward
+    from smnet_cli.solver.forward import ForwardModel
 
     if a.out:
         check_output(a.out, a.force)

@@ -108,7 +108,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from smnet_cli.geometry import compare_clouds, farthest_point_sampling, radius_neighbors
-    from smnet_cli.preprocess import process_cloud
+    from smnet_cli.preprocess.cloud import process_cloud
 
     n = args.points
     p = cube_surface(n)
@@ -166,7 +166,7 @@ def main() -> None:
         fa, fb = Path(d) / "a.ply", Path(d) / "b.ply"
         write_ply(fa, p)
         write_ply(fb, b)
-        from smnet_cli.compare import compare_pair
+        from smnet_cli.evaluation.shapes import compare_pair
 
         t_pair = best_of(lambda: compare_pair(str(fa), str(fb)), args.reps)
         rows.append((f"compare_pair: read 2 PLY + metrics {n}", t_pair, None, "target < 100 ms"))

@@ -31,7 +31,7 @@ import numpy as np
 
 def make_batch(folder: Path, trials: int, nodes: int, actuators: int = 8, seed: int = 0) -> int:
     """Write trial_0001.rpt ... and inputs.csv; return the bytes of report text written."""
-    from smnet_cli.io.abaqus_rpt_writer import format_block
+    from smnet_cli.io.fea.abaqus_rpt_writer import format_block
 
     rng = np.random.default_rng(seed)
     side = int(np.ceil(nodes ** (1 / 3)))
@@ -186,7 +186,7 @@ def main() -> None:
             )
         import h5py
 
-        from smnet_cli.io.hdf5 import RawDataset
+        from smnet_cli.io.datasets.raw import RawDataset
 
         with RawDataset(folder / "raw1.h5") as ds, h5py.File(folder / "naive.h5") as h:
             same = np.allclose(ds.displacement(slice(0, 5)), h["displacement"][:5], atol=1e-9)

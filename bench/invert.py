@@ -50,8 +50,8 @@ def make_trainset(folder: Path, points: int) -> Path:
     sys.path.insert(0, str(ROOT / "tests"))
     import test_runtime_kit as kit
 
-    from smnet_cli.io.hdf5 import RawDatasetWriter, RawMeta
-    from smnet_cli.preprocess_dataset import preprocess_dataset
+    from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
+    from smnet_cli.preprocess.dataset import preprocess_dataset
 
     dev = kit.device("thermal")
     rest = kit.rest_surface(dev, per_edge=int(np.ceil(np.sqrt(points / 4))) + 2)
@@ -79,7 +79,7 @@ def build(folder: Path, trainset: Path, name: str) -> tuple[Path, Path, int]:
     import test_runtime_kit as kit
     import torch
 
-    from smnet_cli.export import export_onnx
+    from smnet_cli.training.export import export_onnx
 
     ckpt = kit.hand_checkpoint(folder / f"{name}.pt", trainset, name, config={})
     onnx = folder / f"{name}.onnx"
@@ -101,11 +101,11 @@ def build(folder: Path, trainset: Path, name: str) -> tuple[Path, Path, int]:
 def bench_model(name, ckpt, onnx, scan: Path, folder: Path, reps: int, n_batch: int) -> dict:
     import torch
 
+    from smnet_cli.io.commands.writer import CommandWriter
     from smnet_cli.io.scans import read_scan
     from smnet_cli.runtime import load_model
     from smnet_cli.runtime.invert import Options, invert_scans
     from smnet_cli.runtime.scan import prepare
-    from smnet_cli.runtime.tables import CommandWriter
     from smnet_cli.training.checkpoint import build_from_checkpoint, load_checkpoint
 
     pred = load_model(onnx, threads=1)

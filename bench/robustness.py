@@ -30,7 +30,7 @@ def shapes(name: str, commands: np.ndarray) -> np.ndarray:
 
         model, rest = ThermalNL(2), output_rest()
         return np.stack([rest + model.surface(c)[0] for c in commands])
-    from smnet_cli.devices import load_forward
+    from smnet_cli.solver.bases import load_forward
 
     return load_forward(name).shape(commands)
 
@@ -59,10 +59,11 @@ def main() -> None:
     ap.add_argument("--models", nargs="*", default=None, help="LABEL=FILE.onnx (one device)")
     args = ap.parse_args()
 
-    from smnet_cli.devices import get_device, load_forward
+    from smnet_cli.devices import get_device
     from smnet_cli.runtime import load_model
-    from smnet_cli.runtime.closed_loop import ClosedLoop
     from smnet_cli.runtime.shipped import shipped_names
+    from smnet_cli.solver.bases import load_forward
+    from smnet_cli.solver.closed_loop import ClosedLoop
 
     cases = [
         ("clean", 0.0, 0.0, False),

@@ -41,7 +41,7 @@ def naive(n: int, path: Path) -> float:
     """What a hand-written script does: one sample at a time, one HDF5 write per trial."""
     import h5py
 
-    from smnet_cli.devices import load_forward
+    from smnet_cli.solver.bases import load_forward
 
     fm = load_forward("thermal")
     c = np.random.default_rng(0).uniform(-1, 1, (n, fm.n_actuators))

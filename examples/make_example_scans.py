@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from smnet_cli.devices import get_device, load_forward
+from smnet_cli.devices import get_device
 from smnet_cli.io.scans import write_ply
+from smnet_cli.solver.bases import load_forward
 
 OUT = Path(__file__).parent / "scans"
 DEVICES = {"thermal": 11, "pneumatic": 12, "ionic3d": 13, "ionic2d": 14}  # name -> seed

@@ -16,10 +16,10 @@ import pytest
 from scipy.optimize import lsq_linear
 from test_runtime_kit import kit, make_forward
 
-from smnet_cli.devices import ForwardModel
 from smnet_cli.io.scans import write_ply
-from smnet_cli.preprocess import cloud_transform
-from smnet_cli.refine import cloud_transform_jacobian, gauss_newton_step
+from smnet_cli.preprocess.cloud import cloud_transform
+from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.refine import cloud_transform_jacobian, gauss_newton_step
 
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "closed_loop.py"
 

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from smnet_cli.devices.forward import ForwardModel
-from smnet_cli.forward_fit import fit_forward
-from smnet_cli.io.hdf5 import RawDatasetWriter, RawMeta
-from smnet_cli.refine import chamfer, refine, sphere_frame
+from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
+from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.refine import chamfer, refine, sphere_frame
+from smnet_cli.solver.surrogate import fit_forward
 
 
 def _toy_device(n=1500, a=24, seed=0):
@@ -134,7 +134,7 @@ def test_refine_never_worse_than_its_start():
 
 def test_surrogate_fitted_on_simulated_linear_data_equals_the_shipped_basis(tmp_path, cli):
     """fit-forward on `simulate thermal` trials gives back the shipped thermal basis."""
-    from smnet_cli.devices import load_forward
+    from smnet_cli.solver.bases import load_forward
 
     raw = tmp_path / "thermal.h5"
     code, _, err = cli("simulate", "thermal", "-n", "260", "--seed", "4", "-o", raw)

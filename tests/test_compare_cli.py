@@ -82,7 +82,7 @@ def test_complexity_of_a_scan_and_a_surface(cli, tmp_path):
 def test_max_complexity_of_a_dataset(cli, tmp_path):
     from test_preprocess_dataset import make_raw
 
-    from smnet_cli.preprocess_dataset import preprocess_dataset
+    from smnet_cli.preprocess.dataset import preprocess_dataset
 
     raw = make_raw(tmp_path / "raw.h5", trials=6)
     preprocess_dataset(raw, tmp_path / "t.h5", test=1, points=300)

@@ -110,7 +110,7 @@ def test_cli_build_refuses_without_builder_or_force(cli, tmp_path):
 
 
 def _tiny_builder():
-    from smnet_cli.devices import ForwardModel
+    from smnet_cli.solver.forward import ForwardModel
 
     rest = np.zeros((4, 3))
     basis = np.ones((152, 4, 3)) * 1e-3
@@ -140,7 +140,7 @@ def test_cli_build_writes_basis_and_manifest(cli, tmp_path, monkeypatch):
     assert summary["actuators"] == 152 and summary["build_seconds"] >= 0
     entry = json.loads((tmp_path / "manifest.json").read_text())["thermal"]
     assert entry["mesh"] == "tiny" and len(entry["sha256"]) == 64 and "scikit_fem_version" in entry
-    from smnet_cli.devices import load_forward
+    from smnet_cli.solver.bases import load_forward
 
     assert load_forward("thermal", folder=tmp_path).n_nodes == 4
     code, _, err = cli("devices", "build", "thermal", "-o", tmp_path)

@@ -93,7 +93,8 @@ def test_missing_file_and_cli(cli, fixtures, tmp_path):
 
 
 def test_user_device_with_forward_file(tmp_path, cli):
-    from smnet_cli.devices import ForwardModel, load_forward
+    from smnet_cli.solver.bases import load_forward
+    from smnet_cli.solver.forward import ForwardModel
 
     rest = np.array([[0.0, 0, 0], [0.01, 0, 0], [0.02, 0, 0]])
     basis = np.zeros((2, 3, 3))

@@ -12,8 +12,9 @@ import json
 import numpy as np
 import pytest
 
-from smnet_cli.devices import BASES_DIR, get_device, load_forward
+from smnet_cli.devices import get_device
 from smnet_cli.errors import InputError
+from smnet_cli.solver.bases import BASES_DIR, load_forward
 
 NAMES = ["thermal", "pneumatic", "ionic3d", "ionic2d"]
 

@@ -80,8 +80,8 @@ def test_eval_scores_files_and_reproduction(cli, tiny, trained):
     assert rep["truth"] == "forward model of the true commands" and rep["n_samples"] == 16
     assert rep["chamfer"] > 0 and rep["hausdorff"] >= rep["point_error"] > 0
     # the same check by hand for one sample
-    from smnet_cli.devices.forward import ForwardModel
     from smnet_cli.geometry.metrics import hausdorff
+    from smnet_cli.solver.forward import ForwardModel
 
     fm = ForwardModel.load(fwd)
     y = np.array(rows[1][2:11], dtype=float)
@@ -136,7 +136,7 @@ def test_compare_table_and_chart(cli, tiny, trained, tmp_path, monkeypatch):
     assert "±" in short_line  # two repeats: mean ± std
     assert (tmp_path / "compare.csv").is_file() and (tmp_path / "compare_r2.png").is_file()
     assert (tmp_path / "compare_r2_minutes.png").is_file()
-    from smnet_cli.training.compare import compare, curves
+    from smnet_cli.evaluation.comparison import compare, curves
 
     cur = curves(compare([run, short]))
     assert [c["label"] for c in cur] == ["tiny/exp", "tiny/short", "tiny/short"]  # one a repeat

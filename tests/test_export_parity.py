@@ -82,8 +82,8 @@ def test_metadata_round_trip(tmp_path_factory):
 
 
 def test_failed_parity_leaves_no_file(tmp_path_factory, tmp_path, monkeypatch):
-    from smnet_cli import export
     from smnet_cli.errors import SmnetError
+    from smnet_cli.training import export
 
     class Program:  # the exporter itself is tested above; here only what happens on failure
         class model:  # noqa: N801

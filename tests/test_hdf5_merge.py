@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from smnet_cli.errors import InputError
-from smnet_cli.io.hdf5 import RawDataset, RawDatasetWriter, RawMeta, merge_raw
+from smnet_cli.io.datasets.raw import RawDataset, RawDatasetWriter, RawMeta, merge_raw
 
 
 def _part(path, k, n, trials=3, shard=True):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from smnet_cli.errors import ReadError
-from smnet_cli.io.abaqus_inp import read, read_buffer, rotation_matrix
+from smnet_cli.io.fea.abaqus_inp import read, read_buffer, rotation_matrix
 
 
 def test_fixture_model(fixtures):

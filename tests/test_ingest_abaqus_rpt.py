@@ -10,9 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from smnet_cli.errors import ReadError, SmnetError
-from smnet_cli.io import abaqus_inp, abaqus_rpt
-from smnet_cli.io.abaqus_rpt import read_buffer
-from smnet_cli.io.abaqus_rpt_writer import abaqus_number, format_block
+from smnet_cli.io.fea import abaqus_inp, abaqus_rpt
+from smnet_cli.io.fea.abaqus_rpt import read_buffer
+from smnet_cli.io.fea.abaqus_rpt_writer import abaqus_number, format_block
 
 
 @pytest.fixture

@@ -8,8 +8,8 @@ import shutil
 import numpy as np
 import pytest
 
-from smnet_cli.io.abaqus_rpt_writer import format_block
-from smnet_cli.io.hdf5 import RawDataset
+from smnet_cli.io.datasets.raw import RawDataset
+from smnet_cli.io.fea.abaqus_rpt_writer import format_block
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -56,7 +56,7 @@ def test_brief_form(cli, batch, monkeypatch):
 
 def test_round_trip_values(cli, batch, fixtures):
     """Displacements and rest positions in the dataset equal what the reports say (m)."""
-    from smnet_cli.io import abaqus_rpt
+    from smnet_cli.io.fea import abaqus_rpt
 
     out = batch / "raw.h5"
     code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", out, "-u", "mm")
@@ -139,7 +139,7 @@ def test_rest_from_inp_and_u_only(cli, batch, fixtures):
     s = json.loads(out)
     assert "Step-1" in s["frame"] and "Increment 10" in s["frame"]
     with RawDataset(batch / "a.h5") as ds:
-        from smnet_cli.io import abaqus_inp
+        from smnet_cli.io.fea import abaqus_inp
 
         np.testing.assert_allclose(ds.rest, abaqus_inp.read(batch / "model.inp").rest)
 

@@ -8,8 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from smnet_cli.errors import ReadError, SmnetError
-from smnet_cli.io import comsol
-from smnet_cli.io.registry import pick_reader
+from smnet_cli.io.fea import comsol
+from smnet_cli.io.fea.registry import pick_reader
 
 
 @pytest.fixture

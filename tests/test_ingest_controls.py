@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from smnet_cli.errors import InputError, ReadError, UsageError
-from smnet_cli.io.controls import command_problems, match_rows, read_controls
+from smnet_cli.io.commands.controls import command_problems, match_rows, read_controls
 
 
 def _table(tmp_path, text, name="c.csv"):

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from smnet_cli.errors import InputError, ReadError
-from smnet_cli.io import paper_csv
-from smnet_cli.io.hdf5 import RawDataset
+from smnet_cli.io.datasets.raw import RawDataset
+from smnet_cli.io.fea import paper_csv
 
 
 @pytest.fixture

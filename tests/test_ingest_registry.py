@@ -8,10 +8,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from smnet_cli.errors import InputError, ReadError, SmnetError, UsageError
-from smnet_cli.io.abaqus_inp import read_buffer as read_inp
-from smnet_cli.io.controls import read_controls
-from smnet_cli.io.registry import decode_text, pick_reader, read_rest
-from smnet_cli.io.units import length_factor
+from smnet_cli.io.commands.controls import read_controls
+from smnet_cli.io.fea.abaqus_inp import read_buffer as read_inp
+from smnet_cli.io.fea.registry import pick_reader, read_rest
+from smnet_cli.io.fea.units import length_factor
+from smnet_cli.io.text import decode_text
 
 
 def test_units():

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from test_runtime_kit import kit, make_forward
 
-from smnet_cli.devices import ForwardModel
 from smnet_cli.io.scans import write_ply
+from smnet_cli.solver.forward import ForwardModel
 
 
 @pytest.fixture(scope="module")

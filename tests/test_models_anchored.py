@@ -197,9 +197,9 @@ def grid_cube_surface(n: int, half: float) -> np.ndarray:
 def test_prepare_config_places_a_users_actuators(tmp_path, scale):
     """A user's device (3 cm cube at (1, 2, 3) m, actuators at cell centres half a cell below the
     skin): after preprocessing, the anchors sit on the normalised rest surface above each cell."""
-    from smnet_cli.io.hdf5 import RawDatasetWriter, RawMeta
-    from smnet_cli.io.trainset import TrainSet
-    from smnet_cli.preprocess_dataset import preprocess_dataset
+    from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
+    from smnet_cli.io.datasets.trainset import TrainSet
+    from smnet_cli.preprocess.dataset import preprocess_dataset
 
     half, offset = 0.015, np.array([1.0, 2.0, 3.0])
     surf_anchors, normals = cube_device(per_side=2, half=half)  # (24, 3) on the skin

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from smnet_cli.errors import InputError, UsageError
-from smnet_cli.io.hdf5 import RawDatasetWriter, RawMeta
-from smnet_cli.io.trainset import TrainSet
-from smnet_cli.preprocess_dataset import preprocess_dataset
+from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
+from smnet_cli.io.datasets.trainset import TrainSet
+from smnet_cli.preprocess.dataset import preprocess_dataset
 
 
 def make_raw(path, trials=24, n=11, fixed_order=True, surface_only=False, seed=0):

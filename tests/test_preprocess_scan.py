@@ -9,10 +9,10 @@ from test_preprocess_dataset import make_raw
 from smnet_cli.errors import InputError
 from smnet_cli.geometry import chamfer
 from smnet_cli.geometry.frame import apply_frame
-from smnet_cli.io.hdf5 import RawDataset
-from smnet_cli.io.trainset import TrainSet
-from smnet_cli.preprocess import prepare_scan
-from smnet_cli.preprocess_dataset import preprocess_dataset
+from smnet_cli.io.datasets.raw import RawDataset
+from smnet_cli.io.datasets.trainset import TrainSet
+from smnet_cli.preprocess.cloud import prepare_scan
+from smnet_cli.preprocess.dataset import preprocess_dataset
 
 
 def _rot(deg):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from smnet_cli.errors import InputError
-from smnet_cli.io.trainset import TrainMeta, TrainSet, TrainSetWriter, is_trainset
+from smnet_cli.io.datasets.trainset import TrainMeta, TrainSet, TrainSetWriter, is_trainset
 
 
 def _write(path, s=5, n=8):

@@ -12,8 +12,8 @@ import pytest
 from test_runtime_kit import cube_scan, kit
 
 from smnet_cli.errors import InputError, UsageError
+from smnet_cli.io.commands.writer import LONG_HEADER, CommandWriter, read_commands
 from smnet_cli.runtime.metadata import ModelMeta
-from smnet_cli.runtime.tables import LONG_HEADER, CommandWriter, read_commands
 
 
 @pytest.fixture(scope="module")

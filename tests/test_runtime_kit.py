@@ -67,7 +67,7 @@ def basis(dev, rest: np.ndarray) -> np.ndarray:
 
 
 def make_raw(path: Path, name: str = "thermal", n_trials: int = 48, seed: int = 0) -> Path:
-    from smnet_cli.io.hdf5 import RawDatasetWriter, RawMeta
+    from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
 
     dev = device(name)
     rest = rest_surface(dev)
@@ -90,7 +90,7 @@ def make_raw(path: Path, name: str = "thermal", n_trials: int = 48, seed: int = 
 
 
 def make_trainset(folder: Path, name: str = "thermal") -> Path:
-    from smnet_cli.preprocess_dataset import preprocess_dataset
+    from smnet_cli.preprocess.dataset import preprocess_dataset
 
     raw = make_raw(folder / f"{name}_raw.h5", name)
     out = folder / f"{name}_train.h5"
@@ -118,7 +118,7 @@ def make_checkpoint(folder: Path, trainset: Path, model: str = "anchored") -> Pa
 
 def make_forward(path: Path, name: str = "thermal") -> Path:
     """The synthetic device's forward model (the same basis as its raw data) as a .npz."""
-    from smnet_cli.devices import ForwardModel
+    from smnet_cli.solver.forward import ForwardModel
 
     dev = device(name)
     rest = rest_surface(dev)
@@ -138,7 +138,7 @@ def hand_checkpoint(
     import torch
 
     from smnet_cli import structure
-    from smnet_cli.io.trainset import TrainSet
+    from smnet_cli.io.datasets.trainset import TrainSet
     from smnet_cli.models.registry import build_model, resolve_config
     from smnet_cli.training.checkpoint import save_checkpoint
 
@@ -175,7 +175,7 @@ def hand_checkpoint(
 
 
 def export_model(ckpt: Path, out: Path, **kw) -> dict:
-    from smnet_cli.export import export_onnx
+    from smnet_cli.training.export import export_onnx
 
     return export_onnx(ckpt, out, **kw)
 
@@ -210,7 +210,7 @@ def cube_scan(rng, n: int = 3000, half: float = 0.03, noise: float = 0.0) -> np.
 
 
 def test_kit_trainset_has_a_test_split(tmp_path):
-    from smnet_cli.io.trainset import TrainSet
+    from smnet_cli.io.datasets.trainset import TrainSet
 
     ts = make_trainset(tmp_path)
     with TrainSet(ts) as t:

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from smnet_cli.devices import BASES_DIR, get_device, load_forward
+from smnet_cli.devices import get_device
 from smnet_cli.devices.catalog import surface_cells
+from smnet_cli.solver.bases import BASES_DIR, load_forward
 
 EDGE = 0.06
 

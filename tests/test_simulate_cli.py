@@ -8,9 +8,9 @@ import h5py
 import numpy as np
 import pytest
 
-from smnet_cli.devices import load_forward
-from smnet_cli.io.hdf5 import RawDataset, merge_raw
-from smnet_cli.simulation import sample_commands
+from smnet_cli.io.datasets.raw import RawDataset, merge_raw
+from smnet_cli.sim.simulator import sample_commands
+from smnet_cli.solver.bases import load_forward
 
 
 @pytest.fixture(scope="module")

@@ -89,7 +89,7 @@ def test_thermal_nl_matches_linear_for_small_commands():
 
 @pytest.mark.slow
 def test_shipped_thermal_basis_matches_rebuild():
-    from smnet_cli.devices import load_forward
+    from smnet_cli.solver.bases import load_forward
 
     shipped = load_forward("thermal")
     fresh, _ = TH.build_thermal(convergence=())

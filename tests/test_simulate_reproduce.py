@@ -7,8 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from smnet_cli.devices import ForwardModel, get_device, load_forward
-from smnet_cli.io.hdf5 import RawDataset
+from smnet_cli.devices import get_device
+from smnet_cli.io.datasets.raw import RawDataset
+from smnet_cli.solver.bases import load_forward
+from smnet_cli.solver.forward import ForwardModel
 
 
 def read_ply(path) -> np.ndarray:
@@ -141,7 +143,7 @@ def test_stdin(cli, tmp_path, ionic2d_like):
 def test_reproduce_reads_what_invert_writes(cli, tmp_path):
     """The long CSV of `smnet invert` (one row per scan and actuator) is a valid input."""
     from smnet_cli.devices import get_device
-    from smnet_cli.io.commands_csv import read_commands
+    from smnet_cli.io.commands.reader import read_commands
 
     dev = get_device("ionic2d")
     names = [a.name for a in dev.actuators]

@@ -58,7 +58,7 @@ def test_simulate_records_rescaled_trials(monkeypatch, tmp_path, cli):
     )
     assert code == 0, err
     summary = json.loads(stdout)
-    from smnet_cli.io.hdf5 import RawDataset
+    from smnet_cli.io.datasets.raw import RawDataset
 
     with RawDataset(out) as ds:
         listed = ds.meta.extra.get("rescaled_trials", {})

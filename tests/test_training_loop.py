@@ -139,7 +139,7 @@ def test_default_optimisers():
 
 def test_structure_cache_is_computed_once_and_keyed_by_config(toy, tmp_path, monkeypatch):
     from smnet_cli import structure
-    from smnet_cli.training import data as data_mod
+    from smnet_cli.structure import batches as data_mod
 
     calls = []
     real = structure.compute

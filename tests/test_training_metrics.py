@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smnet_cli.training.metrics import Accumulator, mae, mse, per_actuator_mae, r2, scores
+from smnet_cli.evaluation.metrics import Accumulator, mae, mse, per_actuator_mae, r2, scores
 
 
 def _r2_reference(y, p):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smnet_cli.training import plots
+from smnet_cli.evaluation import plots
 
 
 def _cube_surface(n=12, half=0.03):

@@ -11,7 +11,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import OutputExistsError
+from smnet_cli.errors import OutputExistsError
 
 
 def check_output(path: str | os.PathLike, force: bool = False) -> Path:
@@ -23,7 +23,7 @@ def check_output(path: str | os.PathLike, force: bool = False) -> Path:
         raise OutputExistsError(p)
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.exists():
-        from .errors import UsageError
+        from smnet_cli.errors import UsageError
 
         raise UsageError(f"{p}: folder {parent} does not exist", hint="create it first (mkdir -p)")
     return p

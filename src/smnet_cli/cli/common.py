@@ -23,7 +23,7 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from ..errors import SmnetError
+from smnet_cli.errors import SmnetError
 
 # ---------------------------------------------------------------------------------------------
 # Shared options: add them to a command's signature; `@command` reads quiet/debug from them.
@@ -180,7 +180,7 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
     """`--shard K/N` (1-based K) -> (K-1, N); None passes through."""
     if text is None:
         return None
-    from ..errors import UsageError
+    from smnet_cli.errors import UsageError
 
     try:
         k, n = (int(x) for x in text.split("/"))

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json, info
+from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json, info
 
 
 def _fmt(v) -> str:
@@ -110,9 +110,9 @@ def compare(
 
     Example: smnet compare target.ply reproduced.ply --plot error.png
     """
-    from .. import compare as lib
-    from ..errors import UsageError
-    from .common import progress
+    from smnet_cli.cli.common import progress
+    from smnet_cli.errors import UsageError
+    from smnet_cli.evaluation import shapes as lib
 
     clouds = list(clouds or [])
     if json_ and csv_:
@@ -154,7 +154,7 @@ def compare(
     if not pairs:
         raise UsageError("nothing to compare", hint="give clouds A B, or --manifest pairs.csv")
     if plot is not None:
-        from ..atomic import check_output
+        from smnet_cli.atomic import check_output
 
         if len(pairs) != 1:
             raise UsageError("--plot draws one pair; give exactly A B")
@@ -169,7 +169,7 @@ def compare(
             )
             advance(1)
     if plot is not None:
-        from ..io.scans import read_scan
+        from smnet_cli.io.scans import read_scan
 
         pa = lib.normalise(
             read_scan(pairs[0][0], fmt, seed=seed, mesh_points=mesh_points), normalize

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Json, Quiet, command, emit_json, info
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json, info
 
 app = typer.Typer(
     name="devices",
@@ -26,8 +26,9 @@ def _stdout_console():
 
 
 def _rows() -> list[dict]:
-    from ..devices import BASES_DIR, list_devices
-    from ..devices.catalog import VARIANTS
+    from smnet_cli.devices import list_devices
+    from smnet_cli.devices.catalog import VARIANTS
+    from smnet_cli.solver.bases import BASES_DIR
 
     out = []
     for dev in [*list_devices(), *(make() for make in VARIANTS.values())]:
@@ -107,7 +108,7 @@ def show(
 
     Example: smnet devices show thermal --csv > thermal_actuators.csv
     """
-    from ..devices import get_device
+    from smnet_cli.devices import get_device
 
     dev = get_device(name)
     if json_:
@@ -196,9 +197,9 @@ def build(
 
     Example: smnet devices build thermal -o /tmp/bases
     """
-    from ..errors import OutputExistsError, UsageError, require
-    from ..sim import BASES_DIR, BUILDERS, save_basis
-    from ..sim import build as run_build
+    from smnet_cli.errors import OutputExistsError, UsageError, require
+    from smnet_cli.sim import BASES_DIR, BUILDERS, save_basis
+    from smnet_cli.sim import build as run_build
 
     if name not in BUILDERS:
         raise UsageError(

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from ..errors import UsageError
-from .common import Debug, Force, Json, Quiet, command, emit_json, info
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json, info
+from smnet_cli.errors import UsageError
 
 
 @command
@@ -99,20 +99,20 @@ def eval_(
         )
     if split not in ("test", "train", "all"):
         raise UsageError(f"--split {split!r}", hint="use test, train or all")
-    from ..errors import InputError, require
-    from ..training.report import check_outputs, eval_report
+    from smnet_cli.errors import InputError, require
+    from smnet_cli.evaluation.report import check_outputs, eval_report
 
     ckpt_path = paths[0]
     out = output or ((ckpt_path if ckpt_path.is_dir() else ckpt_path.parent) / f"eval_{split}")
     check_outputs(out, force)
     if ckpt_path.suffix.lower() == ".onnx":  # an exported model, scored through onnxruntime
-        from ..runtime.evaluate import onnx_predictor
+        from smnet_cli.evaluation.onnx import onnx_predictor
 
         predictor, data, source = onnx_predictor(ckpt_path, paths[1] if len(paths) == 2 else None)
     else:
         require("torch", "train", "smnet eval of a checkpoint")
-        from ..training.checkpoint import load_checkpoint
-        from ..training.evaluate import TorchPredictor
+        from smnet_cli.evaluation.evaluate import TorchPredictor
+        from smnet_cli.training.checkpoint import load_checkpoint
 
         ckpt = load_checkpoint(ckpt_path)
         data = paths[1] if len(paths) == 2 else ckpt.get("data")
@@ -156,9 +156,9 @@ def eval_(
 
 
 def _compare(paths, output, which, force, json_) -> None:
-    from ..atomic import check_output
-    from ..training import compare as cmp
-    from ..training.plots import compare_bars, compare_curves
+    from smnet_cli.atomic import check_output
+    from smnet_cli.evaluation import comparison as cmp
+    from smnet_cli.evaluation.plots import compare_bars, compare_curves
 
     out = output or Path(".")
     if not out.is_dir():

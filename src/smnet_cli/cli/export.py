@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Json, Quiet, Seed, command, emit_json, info
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, Seed, command, emit_json, info
 
 
 @command
@@ -51,7 +51,7 @@ def export(
 
         smnet export runs/train/thermal/weights/best.pt -o thermal.onnx
     """
-    from ..export import export_onnx
+    from smnet_cli.training.export import export_onnx
 
     report = export_onnx(
         checkpoint,

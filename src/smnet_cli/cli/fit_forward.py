@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Json, Quiet, RawInput, Seed, command, emit_json, info
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, RawInput, Seed, command, emit_json, info
 
 
 @command
@@ -39,8 +39,8 @@ def fit_forward(
 
     Example: smnet fit-forward raw.h5 -o forward.npz --method quadratic
     """
-    from ..atomic import atomic_path, check_output
-    from ..forward_fit import fit_forward as fit
+    from smnet_cli.atomic import atomic_path, check_output
+    from smnet_cli.solver.surrogate import fit_forward as fit
 
     check_output(output, force)
     model, report = fit(

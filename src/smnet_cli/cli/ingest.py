@@ -7,7 +7,18 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Json, Quiet, command, emit_json, info, parse_shard, progress, warn
+from smnet_cli.cli.common import (
+    Debug,
+    Force,
+    Json,
+    Quiet,
+    command,
+    emit_json,
+    info,
+    parse_shard,
+    progress,
+    warn,
+)
 
 _EXPORTS = "Export files"
 _TABLE = "Commands"
@@ -207,7 +218,7 @@ def ingest(
 
         smnet ingest --merge part*.h5 -o raw.h5
     """
-    from ..errors import UsageError
+    from smnet_cli.errors import UsageError
 
     files = list(files or [])
     if merge:
@@ -215,8 +226,8 @@ def ingest(
         return
     if abaqus and comsol:
         raise UsageError("--abaqus and --comsol are exclusive: ingest one kind of file per run")
-    from ..ingest import IngestOptions, shard_range
-    from ..ingest import ingest as run
+    from smnet_cli.ingest import IngestOptions, shard_range
+    from smnet_cli.ingest import ingest as run
 
     opts = IngestOptions(
         output=output,
@@ -257,9 +268,9 @@ def ingest(
 
 
 def _merge(files: list[Path], output: Path, force: bool, json_: bool) -> None:
-    from ..atomic import check_output
-    from ..errors import UsageError
-    from ..io.hdf5 import merge_raw
+    from smnet_cli.atomic import check_output
+    from smnet_cli.errors import UsageError
+    from smnet_cli.io.datasets.raw import merge_raw
 
     if len(files) < 2:
         raise UsageError(

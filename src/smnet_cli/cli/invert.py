@@ -10,15 +10,26 @@ from typing import Annotated
 
 import typer
 
-from ..errors import InputError, UsageError
-from .common import Debug, Force, Json, Quiet, Seed, command, emit_json, info, progress, warn
+from smnet_cli.cli.common import (
+    Debug,
+    Force,
+    Json,
+    Quiet,
+    Seed,
+    command,
+    emit_json,
+    info,
+    progress,
+    warn,
+)
+from smnet_cli.errors import InputError, UsageError
 
 _GLOB = set("*?[")
 
 
 def expand_sources(scans: list[str], list_file: Path | None = None) -> list[str]:
     """Scan arguments -> paths: files, folders (their scan files), globs, @lists, and `-`."""
-    from ..io.scans import EXTENSIONS
+    from smnet_cli.io.scans import EXTENSIONS
 
     args = list(scans)
     if list_file is not None:
@@ -182,10 +193,10 @@ def invert(
 
         smnet invert scans/*.ply --mech thermal -o commands.csv --align --json
     """
-    from ..atomic import atomic_open, check_output
-    from ..runtime import load_model
-    from ..runtime.invert import Options, check_outputs, invert_scans
-    from ..runtime.tables import CommandWriter
+    from smnet_cli.atomic import atomic_open, check_output
+    from smnet_cli.io.commands.writer import CommandWriter
+    from smnet_cli.runtime import load_model
+    from smnet_cli.runtime.invert import Options, check_outputs, invert_scans
 
     if json_ and output is None:
         raise UsageError("--json prints the summary on stdout: pass -o FILE.csv for the commands")

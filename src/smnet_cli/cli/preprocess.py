@@ -7,11 +7,22 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Jobs, Json, Quiet, RawInput, Seed, command, emit_json, info
+from smnet_cli.cli.common import (
+    Debug,
+    Force,
+    Jobs,
+    Json,
+    Quiet,
+    RawInput,
+    Seed,
+    command,
+    emit_json,
+    info,
+)
 
 
 def _voxel(text: str) -> float | str | None:
-    from ..errors import UsageError
+    from smnet_cli.errors import UsageError
 
     if text == "auto":
         return "auto"
@@ -108,8 +119,8 @@ def preprocess(
 
     Example: smnet preprocess raw.h5 -o train.h5 --points 2048 --test 100 --jobs 4
     """
-    from ..preprocess_dataset import preprocess_dataset
-    from .common import progress
+    from smnet_cli.cli.common import progress
+    from smnet_cli.preprocess.dataset import preprocess_dataset
 
     summary = preprocess_dataset(
         raw,

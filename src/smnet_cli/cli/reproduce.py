@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import Debug, Force, Jobs, Json, Quiet, command, emit_json, info, warn
+from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, command, emit_json, info, warn
 
 
 @command
@@ -72,11 +72,11 @@ def reproduce(
     """
     import numpy as np
 
-    from ..atomic import atomic_path, check_output
-    from ..errors import UsageError
-    from ..io.commands_csv import read_commands
-    from ..io.ply import write_ply
-    from ..simulation import device_for_forward, make_simulator
+    from smnet_cli.atomic import atomic_path, check_output
+    from smnet_cli.errors import UsageError
+    from smnet_cli.io.commands.reader import read_commands
+    from smnet_cli.io.scans import write_ply
+    from smnet_cli.sim.simulator import device_for_forward, make_simulator
 
     if device is None and forward is None:
         raise UsageError(
@@ -120,7 +120,7 @@ def reproduce(
                 check_output(output / nm, force)
     src = f"device {dev.name}" + (f", forward {forward}" if forward else "")
     if suffix in (".h5", ".hdf5") and not to_dir:
-        from ..io.hdf5 import RawDatasetWriter, RawMeta
+        from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
 
         meta = RawMeta(
             device=dev.name,
@@ -151,10 +151,10 @@ def reproduce(
         if to_dir:
             written = []
             for nm, shp, rid in zip(names, shapes, ids, strict=True):
-                write_ply(output / nm, shp, force=force, comment=f"{src}, row {rid}")
+                write_ply(output / nm, shp, force=force, comment=f"{src}, row {rid}", double=False)
                 written.append(str(output / nm))
         elif suffix == ".ply":
-            write_ply(output, shapes[0], force=force, comment=f"{src}, row {ids[0]}")
+            write_ply(output, shapes[0], force=force, comment=f"{src}, row {ids[0]}", double=False)
             written = [str(output)]
         else:
             with atomic_path(output, force) as tmp, open(tmp, "wb") as f:
@@ -181,6 +181,6 @@ def reproduce(
 
 
 def _is_path(row_id: str) -> bool:
-    from ..io.scans import EXTENSIONS
+    from smnet_cli.io.scans import EXTENSIONS
 
     return "/" in row_id or "\\" in row_id or Path(row_id).suffix.lower() in EXTENSIONS

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import (
+from smnet_cli.cli.common import (
     Debug,
     Force,
     Jobs,
@@ -112,11 +112,11 @@ def simulate(
     """
     import numpy as np
 
-    from ..atomic import check_output
-    from ..errors import UsageError
-    from ..io.fea_export import TrialExporter
-    from ..io.hdf5 import RawDatasetWriter, RawMeta, compress_trial
-    from ..simulation import DISTRIBUTIONS, make_simulator, sample_commands
+    from smnet_cli.atomic import check_output
+    from smnet_cli.errors import UsageError
+    from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta, compress_trial
+    from smnet_cli.io.fea.export import TrialExporter
+    from smnet_cli.sim.simulator import DISTRIBUTIONS, make_simulator, sample_commands
 
     if compression not in ("gzip", "none"):
         raise UsageError(f"--compression {compression!r}: expected gzip or none")

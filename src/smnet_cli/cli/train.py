@@ -9,8 +9,8 @@ from typing import Annotated, Any
 
 import typer
 
-from ..errors import UsageError
-from .common import Debug, Json, Quiet, Seed, command, emit_json, info
+from smnet_cli.cli.common import Debug, Json, Quiet, Seed, command, emit_json, info
+from smnet_cli.errors import UsageError
 
 
 def parse_config(items: list[str] | None) -> dict[str, Any]:
@@ -31,7 +31,7 @@ def parse_config(items: list[str] | None) -> dict[str, Any]:
 
 def check_model(name: str, config: dict[str, Any]) -> None:
     """Unknown model or option -> a usage error with "did you mean"."""
-    from ..models.registry import DEFAULTS, MODELS
+    from smnet_cli.models.registry import DEFAULTS, MODELS
 
     if name not in MODELS:
         close = difflib.get_close_matches(name, list(MODELS), n=1)
@@ -193,12 +193,12 @@ def train(
 
         smnet train thermal.h5 --model anchored --epochs 4 --threads 1
     """
-    from ..errors import require
+    from smnet_cli.errors import require
 
     require("torch", "train", "smnet train")
-    from ..training.loop import TrainOptions
-    from ..training.loop import resume as resume_run
-    from ..training.loop import train as train_run
+    from smnet_cli.training.loop import TrainOptions
+    from smnet_cli.training.loop import resume as resume_run
+    from smnet_cli.training.loop import train as train_run
 
     if resume is not None:
         summary = resume_run(

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .base import Actuator, Device
+from smnet_cli.devices.base import Actuator, Device
 
 EDGE = 0.06  # cube edge / plate width, metres
 N = 6  # cells (or pixels) per edge

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from .base import Actuator, Device
+from smnet_cli.devices.base import Actuator, Device
+from smnet_cli.errors import InputError
 
 SUFFIXES = (".toml", ".json")
 _HINT = "see docs/devices.md (user devices) for the fields"

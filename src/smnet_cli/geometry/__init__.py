@@ -6,18 +6,18 @@ All take `(N, 3)` arrays; see each module for conventions (shadow padding in `ne
 voxel-key rule in `sampling`, the metric definitions in `metrics`, the re-gridding in `complexity`).
 """
 
-from .align import IcpResult, icp, rotation_angle_deg
-from .complexity import (
+from smnet_cli.geometry.align import IcpResult, icp, rotation_angle_deg
+from smnet_cli.geometry.complexity import (
     cube_complexity,
     height_field_complexity,
     shape_complexity,
     surface_complexity,
 )
-from .metrics import chamfer, compare_clouds, hausdorff, nn_distances
-from .neighbors import SupportIndex, ball_query, knn, radius_neighbors, three_nn
-from .normals import pca_normals
-from .outliers import remove_statistical_outliers, statistical_outliers
-from .sampling import (
+from smnet_cli.geometry.metrics import chamfer, compare_clouds, hausdorff, nn_distances
+from smnet_cli.geometry.neighbors import SupportIndex, ball_query, knn, radius_neighbors, three_nn
+from smnet_cli.geometry.normals import pca_normals
+from smnet_cli.geometry.outliers import remove_statistical_outliers, statistical_outliers
+from smnet_cli.geometry.sampling import (
     as_points,
     farthest_point_sampling,
     lexicographic_order,

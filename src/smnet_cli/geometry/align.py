@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .sampling import as_points
+from smnet_cli.geometry.sampling import as_points
 
 
 @dataclass

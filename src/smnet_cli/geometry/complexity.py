@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sampling import as_points
+from smnet_cli.geometry.sampling import as_points
 
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 

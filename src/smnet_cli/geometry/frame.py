@@ -17,7 +17,7 @@ import itertools
 
 import numpy as np
 
-from .sampling import as_points
+from smnet_cli.geometry.sampling import as_points
 
 
 def _box_volume(p: np.ndarray) -> float:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .sampling import as_points
+from smnet_cli.geometry.sampling import as_points
 
 
 def nn_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:

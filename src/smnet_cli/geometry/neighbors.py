@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .sampling import as_points, lexicographic_order
+from smnet_cli.geometry.sampling import as_points, lexicographic_order
 
 
 class SupportIndex:

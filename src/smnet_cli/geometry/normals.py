@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .neighbors import SupportIndex
-from .sampling import as_points
+from smnet_cli.geometry.neighbors import SupportIndex
+from smnet_cli.geometry.sampling import as_points
 
 
 def pca_normals(points: np.ndarray, k: int = 16, reference: np.ndarray | None = None) -> np.ndarray:

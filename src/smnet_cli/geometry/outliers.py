@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .neighbors import SupportIndex
-from .sampling import as_points
+from smnet_cli.geometry.neighbors import SupportIndex
+from smnet_cli.geometry.sampling import as_points
 
 
 def statistical_outliers(points: np.ndarray, k: int = 20, std_ratio: float = 2.0) -> np.ndarray:

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .neighbors import SupportIndex
-from .sampling import as_points
+from smnet_cli.geometry.neighbors import SupportIndex
+from smnet_cli.geometry.sampling import as_points
 
 
 def hull_distance(points: np.ndarray, query: np.ndarray | None = None) -> np.ndarray:

@@ -24,9 +24,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..atomic import check_output
-from ..errors import UsageError
-from .common import (
+from smnet_cli.atomic import check_output
+from smnet_cli.errors import UsageError
+from smnet_cli.ingest.common import (
     REST_KEYWORDS,
     REST_TOL,
     IngestOptions,
@@ -36,8 +36,8 @@ from .common import (
     shard_range,
     write_dataset,
 )
-from .paper import run_paper
-from .trials import (
+from smnet_cli.ingest.paper import run_paper
+from smnet_cli.ingest.trials import (
     align,
     displacement,
     natural_key,

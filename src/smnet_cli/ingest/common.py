@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, UsageError
-from ..io.hdf5 import RawDatasetWriter, RawMeta, current_command_line, sha256_file
-from ..io.registry import LABEL_BITS
+from smnet_cli.errors import InputError, UsageError
+from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta, current_command_line
+from smnet_cli.io.digest import sha256_file
+from smnet_cli.io.fea.base import LABEL_BITS
 
 REST_KEYWORDS = ("auto", "coord-u", "coord", "frame0")
 REST_TOL = 1e-4  # relative to the model's size; 6-digit reports agree to ~1e-5
@@ -118,7 +119,7 @@ def resolve_device(opts: IngestOptions) -> dict[str, Any]:
     """From --device (catalogue name or file); else 'custom', sized by --actuators or the table."""
     if not opts.device:
         return {"name": "custom", "n": opts.actuators, "range": None, "spec": None}
-    from ..devices import get_device
+    from smnet_cli.devices import get_device
 
     dev = get_device(opts.device)
     if opts.actuators is not None and opts.actuators != dev.n_actuators:
@@ -136,7 +137,7 @@ def resolve_device(opts: IngestOptions) -> dict[str, Any]:
 
 def check_commands(values: np.ndarray, device: dict[str, Any], where: str, lines=None) -> list:
     """Width against the device; per row None or why not. With no device, the range is recorded."""
-    from ..io.controls import command_problems
+    from smnet_cli.io.commands.controls import command_problems
 
     if device["n"] is None:
         device["n"] = values.shape[1]

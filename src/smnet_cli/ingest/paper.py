@@ -8,10 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, UsageError
-from ..io.hdf5 import compress_trial, sha256_file
-from ..io.registry import read_rest
-from .common import (
+from smnet_cli.errors import InputError, UsageError
+from smnet_cli.ingest.common import (
     REST_KEYWORDS,
     Batch,
     IngestOptions,
@@ -21,11 +19,14 @@ from .common import (
     shard_range,
     write_dataset,
 )
+from smnet_cli.io.datasets.raw import compress_trial
+from smnet_cli.io.digest import sha256_file
+from smnet_cli.io.fea.registry import read_rest
 
 
 def run_paper(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str, Any]:
-    from ..io import paper_csv
-    from ..io.controls import read_controls
+    from smnet_cli.io.commands.controls import read_controls
+    from smnet_cli.io.fea import paper_csv
 
     splits = paper_csv.find_splits(opts.paper_csv)
     counts = [paper_csv.count_rows(s.x) for s in splits]
@@ -126,7 +127,7 @@ def run_paper(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str,
 
 def _paper_rows(splits, length_unit):
     """(global trial index, positions (P, 3)) over all splits in order."""
-    from ..io import paper_csv
+    from smnet_cli.io.fea import paper_csv
 
     base = 0
     for s in splits:

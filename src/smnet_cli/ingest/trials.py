@@ -18,10 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, SmnetError, UsageError
-from ..io.hdf5 import compress_trial
-from ..io.registry import LABEL_BITS, NodalData, decode_text, pick_reader, read_bytes, read_rest
-from .common import (
+from smnet_cli.errors import InputError, SmnetError, UsageError
+from smnet_cli.ingest.common import (
     REST_KEYWORDS,
     Batch,
     IngestOptions,
@@ -31,9 +29,14 @@ from .common import (
     shard_range,
     write_dataset,
 )
-
+from smnet_cli.io.datasets.raw import compress_trial
 
 # -- one trial (this part runs in worker processes) -------------------------------------------
+from smnet_cli.io.fea.base import LABEL_BITS, NodalData
+from smnet_cli.io.fea.registry import pick_reader, read_rest
+from smnet_cli.io.text import decode_text, read_bytes
+
+
 @dataclass
 class _Ctx:
     family: str | None
@@ -168,7 +171,7 @@ def trial_ids(files: list[Path]) -> list[str]:
 
 # -- the run ----------------------------------------------------------------------------------
 def run_files(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str, Any]:
-    from ..io.controls import match_rows, read_controls
+    from smnet_cli.io.commands.controls import match_rows, read_controls
 
     files = sorted(dict.fromkeys(Path(f) for f in opts.files), key=natural_key)
     for f in files:

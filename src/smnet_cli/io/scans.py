@@ -24,8 +24,9 @@ from typing import BinaryIO
 
 import numpy as np
 
-from ..atomic import atomic_path
-from ..errors import InputError, MissingDependencyError, ReadError, UsageError
+from smnet_cli import __version__
+from smnet_cli.atomic import atomic_open
+from smnet_cli.errors import InputError, MissingDependencyError, ReadError, UsageError
 
 EXTENSIONS = {
     ".ply": "ply",
@@ -206,38 +207,34 @@ def write_ply(
     points: np.ndarray,
     colors: np.ndarray | None = None,
     force: bool = False,
-    comment: str = "written by smnet",
+    comment: str | None = None,
+    double: bool = True,
 ) -> Path:
-    """Write points (M, 3) as a binary little-endian PLY (double x, y, z; uchar rgb when given).
-
-    Without colours this is `io.ply.write_ply(..., double=True)`; colours are floats in [0, 1]
-    or uint8.
-    """
-    if colors is None:
-        from .ply import write_ply as plain
-
-        plain(path, points, force=force, double=True, comment=comment)
-        return Path(path)
-    p = np.asarray(points, dtype="<f8").reshape(-1, 3)
-    c = np.asarray(colors)
-    c = (np.clip(c, 0, 1) * 255).round() if c.dtype.kind == "f" else c
-    c = c.astype(np.uint8).reshape(-1, 3)
-    rec = np.empty(
-        len(p), dtype=[(a, "<f8") for a in "xyz"] + [(a, "u1") for a in ("red", "green", "blue")]
-    )
+    """Write points (M, 3) as a binary little-endian PLY, atomically (never clobbering without
+    `force`): x, y, z as double (float with `double=False`, what `smnet reproduce` writes), then
+    uchar red, green, blue when `colors` (floats in [0, 1], or uint8) are given; no faces."""
+    kind, code = ("double", "<f8") if double else ("float", "<f4")
+    p = np.asarray(points, dtype=code).reshape(-1, 3)  # (M, 3)
+    fields = [(a, code) for a in "xyz"]
+    if colors is not None:
+        c = np.asarray(colors)
+        c = (np.clip(c, 0, 1) * 255).round() if c.dtype.kind == "f" else c
+        c = c.astype(np.uint8).reshape(-1, 3)  # (M, 3)
+        fields += [(a, "u1") for a in ("red", "green", "blue")]
+    rec = np.empty(len(p), dtype=fields)
     for j, a in enumerate("xyz"):
         rec[a] = p[:, j]
-    for j, a in enumerate(("red", "green", "blue")):
-        rec[a] = c[:, j]
-    props = [f"property double {a}" for a in "xyz"] + [
-        f"property uchar {a}" for a in ("red", "green", "blue")
-    ]
-    lines = ["ply", "format binary_little_endian 1.0", f"comment {comment}"]
+    props = [f"property {kind} {a}" for a in "xyz"]
+    if colors is not None:
+        for j, a in enumerate(("red", "green", "blue")):
+            rec[a] = c[:, j]
+        props += [f"property uchar {a}" for a in ("red", "green", "blue")]
+    lines = ["ply", "format binary_little_endian 1.0", f"comment written by smnet {__version__}"]
+    lines += [f"comment {line}" for line in (comment or "").splitlines()]
     header = "\n".join([*lines, f"element vertex {len(p)}", *props, "end_header"]) + "\n"
-    with atomic_path(path, force) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(header.encode("ascii"))
-            fh.write(rec.tobytes())
+    with atomic_open(path, "wb", force=force) as fh:
+        fh.write(header.encode("ascii"))
+        fh.write(rec.tobytes())
     return Path(path)
 
 

@@ -25,8 +25,8 @@ from typing import Any
 import torch
 from torch import nn
 
-from ..errors import SmnetError
-from ..structure.anchored import anchors_of
+from smnet_cli.errors import SmnetError
+from smnet_cli.structure.anchored import anchors_of
 
 N_FEATURES = 8  # d (3), d.n (1), tangential |d| (1), n (3)
 

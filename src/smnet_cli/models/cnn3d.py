@@ -14,7 +14,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from ..errors import SmnetError
+from smnet_cli.errors import SmnetError
 
 
 def _conv(cin: int, cout: int, stride: int) -> list[nn.Module]:

@@ -16,7 +16,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from ..structure.simple import fixed_order
+from smnet_cli.structure.simple import fixed_order
 
 
 class FixedOrderNet(nn.Module):

@@ -11,9 +11,9 @@ from typing import Any
 
 from torch import nn
 
-from ..structure import kpconv as kp_structure
-from .kpconv_layers import KPConvUNet
-from .smnet import regression_head
+from smnet_cli.models.kpconv_layers import KPConvUNet
+from smnet_cli.models.smnet import regression_head
+from smnet_cli.structure import kpconv as kp_structure
 
 
 class KPConvNet(nn.Module):

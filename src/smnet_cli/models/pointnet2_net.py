@@ -11,9 +11,9 @@ from typing import Any
 
 from torch import nn
 
-from ..structure import pointnet2 as pn_structure
-from .pointnet2_layers import PointNet2Encoder
-from .smnet import regression_head
+from smnet_cli.models.pointnet2_layers import PointNet2Encoder
+from smnet_cli.models.smnet import regression_head
+from smnet_cli.structure import pointnet2 as pn_structure
 
 
 class PointNet2Net(nn.Module):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from ..errors import UsageError, require
+from smnet_cli.errors import UsageError, require
 
 # name -> "module:builder"; builder(config: dict, n_actuators: int, device_spec: dict|None) -> nn.Module
 MODELS: dict[str, str] = {

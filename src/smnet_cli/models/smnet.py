@@ -17,9 +17,9 @@ from typing import Any
 import torch
 from torch import nn
 
-from ..structure import pointnet2 as pn_structure
-from .kpconv_layers import KPConvUNet
-from .pointnet2_layers import PointNet2UNet
+from smnet_cli.models.kpconv_layers import KPConvUNet
+from smnet_cli.models.pointnet2_layers import PointNet2UNet
+from smnet_cli.structure import pointnet2 as pn_structure
 
 
 def regression_head(cin: int, hidden: list[int], n_out: int) -> nn.Sequential:

@@ -18,19 +18,19 @@ from __future__ import annotations
 
 import os
 
-from .predict import Predictor
+from smnet_cli.runtime.predict import Predictor
 
 
 def load_model(
     model: str | os.PathLike | None = None, mech: str | None = None, threads: int = 1
 ) -> Predictor:
     """A `Predictor` for an `.onnx` file, or for the shipped model of mechanism `mech`."""
-    from ..errors import UsageError
+    from smnet_cli.errors import UsageError
 
     if (model is None) == (mech is None):
         raise UsageError("give exactly one of --mech NAME and --model FILE.onnx")
     if mech is not None:
-        from .shipped import resolve_shipped
+        from smnet_cli.runtime.shipped import resolve_shipped
 
         model = resolve_shipped(mech)
     return Predictor.load(model, threads=threads)

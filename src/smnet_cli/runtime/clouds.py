@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from smnet_cli.errors import InputError
 
 MAX_REST_POINTS = 2048  # stored in the metadata (JSON): enough for ICP and the extent checks
 
@@ -72,7 +72,7 @@ def reference(
 def from_trainset(
     path: Path, ckpt: dict[str, Any], n_clouds: int, seed: int, n_stats: int
 ) -> Reference:
-    from ..io.trainset import TrainSet
+    from smnet_cli.io.datasets.trainset import TrainSet
 
     want = int(ckpt.get("n_actuators") or len(ckpt["device_spec"]["actuators"]))
     with TrainSet(path) as ts:
@@ -99,8 +99,8 @@ def from_trainset(
 
 def synthetic(ckpt: dict[str, Any], n: int, seed: int) -> Reference:
     """Clouds made from the device's rest shape, prepared like scans (no training set needed)."""
-    from ..devices.base import Device
-    from ..preprocess import prepare_scan
+    from smnet_cli.devices.base import Device
+    from smnet_cli.preprocess.cloud import prepare_scan
 
     record = ckpt.get("preprocess") or {}
     device = Device.from_dict(ckpt["device_spec"])
@@ -119,9 +119,9 @@ def synthetic(ckpt: dict[str, Any], n: int, seed: int) -> Reference:
 
 def _forward_shapes(device, record: dict[str, Any], n: int, rng: np.random.Generator):
     """Deformed surfaces (canonical frame) from the shipped forward model, or (None, None, "")."""
-    from ..devices import load_forward
-    from ..errors import SmnetError
-    from ..geometry.frame import apply_frame
+    from smnet_cli.errors import SmnetError
+    from smnet_cli.geometry.frame import apply_frame
+    from smnet_cli.solver.bases import load_forward
 
     if "frame" not in record:
         return None, None, ""

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, SmnetError
-from .predict import Predictor
-from .scan import prepare
-from .tables import CommandWriter
+from smnet_cli.errors import InputError, SmnetError
+from smnet_cli.io.commands.writer import CommandWriter
+from smnet_cli.runtime.predict import Predictor
+from smnet_cli.runtime.scan import prepare
 
 
 @dataclass
@@ -80,7 +80,7 @@ def invert_scans(
     warn: Callable[[str], None] = lambda msg: None,
 ) -> list[dict[str, Any]]:
     """Invert every scan; returns one summary per scan (points, time, clipped, warnings, ...)."""
-    from ..io.scans import read_scan
+    from smnet_cli.io.scans import read_scan
 
     o = opts or Options()
     check_model_usable(pred)
@@ -88,11 +88,11 @@ def invert_scans(
         raise SmnetError(f"--method {o.method!r}: use network or optimize")
     forward = loop = None
     if o.reproduce is not None or o.closed_loop:
-        from .reproduce import load_forward_for
+        from smnet_cli.runtime.reproduce import load_forward_for
 
         forward = load_forward_for(pred.meta, o.forward, warn)
     if o.closed_loop:
-        from .closed_loop import ClosedLoop
+        from smnet_cli.solver.closed_loop import ClosedLoop
 
         loop = ClosedLoop(forward, pred.meta)
     if o.reproduce is not None:
@@ -174,8 +174,8 @@ def invert_scans(
 def _reproduce(
     forward, commands: np.ndarray, prep, pred: Predictor, paths: tuple[Path, Path], o: Options
 ) -> dict[str, Any]:
-    from ..io.scans import write_ply
-    from .reproduce import compare, reproduced_cloud
+    from smnet_cli.io.scans import write_ply
+    from smnet_cli.runtime.reproduce import compare, reproduced_cloud
 
     cloud = reproduced_cloud(forward, commands, pred.meta, seed=o.seed)  # (N, 3)
     metrics = compare(prep, cloud, str(pred.meta.device_spec.get("kind", "cube")))
@@ -187,7 +187,7 @@ def _reproduce(
 def _write_metrics(path: Path, rows: list[dict[str, Any]], force: bool) -> None:
     import csv
 
-    from ..atomic import atomic_open
+    from smnet_cli.atomic import atomic_open
 
     cols = ["scan", "chamfer", "std_ab", "hausdorff", "complexity_scan", "complexity_reproduced"]
     with atomic_open(path, "w", force=force, newline="") as f:
@@ -201,7 +201,7 @@ def _write_metrics(path: Path, rows: list[dict[str, Any]], force: bool) -> None:
 
 def check_outputs(opts: Options, sources: Sequence[str]) -> None:
     """Refuse existing reproduce outputs before any work (unless --force)."""
-    from ..atomic import check_output
+    from smnet_cli.atomic import check_output
 
     if opts.reproduce is None:
         return

@@ -1,6 +1,6 @@
 """The metadata an exported model carries: `metadata_props["smnet"]`, one JSON document.
 
-Written by `smnet_cli.export` and read here, so the runtime needs nothing but the `.onnx` file to
+Written by `smnet_cli.training.export` and read here, so the runtime needs nothing but the `.onnx` file to
 prepare a scan the way the training set was prepared, compute the model's structure, and name and
 clip the outputs. Fields (schema `smnet-onnx`, version 1):
 
@@ -25,7 +25,7 @@ import os
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from ..errors import InputError
+from smnet_cli.errors import InputError
 
 METADATA_KEY = "smnet"
 SCHEMA = "smnet-onnx"
@@ -66,7 +66,7 @@ class ModelMeta:
 
     def device(self):
         """The `Device` the model was trained for (from the stored actuator table)."""
-        from ..devices.base import Device
+        from smnet_cli.devices.base import Device
 
         return Device.from_dict(self.device_spec)
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from .metadata import ModelMeta, read_metadata
-from .session import create_session
+from smnet_cli.errors import InputError
+from smnet_cli.runtime.metadata import ModelMeta, read_metadata
+from smnet_cli.runtime.session import create_session
 
 _ORT_DTYPES = {
     "tensor(float)": np.float32,
@@ -55,7 +55,7 @@ class Predictor:
 
     def structure(self, points: np.ndarray) -> dict[str, np.ndarray]:
         """The model's inputs for one prepared cloud (N, 3)."""
-        from .. import structure
+        from smnet_cli import structure
 
         return structure.compute(
             self.meta.model_name, self.meta.config, points, self.meta.device_spec
@@ -92,7 +92,7 @@ class Predictor:
 
     def run(self, items: Sequence[dict[str, np.ndarray]]) -> np.ndarray:
         """Collate per-cloud structures, one session call -> (B, A) raw commands, checked."""
-        from .. import structure
+        from smnet_cli import structure
 
         out = self(structure.collate(self.meta.model_name, list(items)))
         if out.ndim != 2 or out.shape != (len(items), self.n_actuators):

@@ -14,14 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from .metadata import ModelMeta
-from .scan import PreparedScan
+from smnet_cli.errors import InputError
+from smnet_cli.runtime.metadata import ModelMeta
+from smnet_cli.runtime.scan import PreparedScan
 
 
 def load_forward_for(meta: ModelMeta, forward: str | None = None, warn=lambda msg: None):
     """The forward model for the model's device (or `forward`: a .npz or a device name)."""
-    from ..devices import checking_forward, load_forward
+    from smnet_cli.solver.bases import checking_forward, load_forward
 
     if forward is not None:
         fm = load_forward(forward)
@@ -40,8 +40,8 @@ def load_forward_for(meta: ModelMeta, forward: str | None = None, warn=lambda ms
 
 def reproduced_cloud(fm, commands: np.ndarray, meta: ModelMeta, seed: int = 0) -> np.ndarray:
     """The device's shape at `commands` (A,), in the model's normalised frame: (N, 3) float32."""
-    from ..geometry.frame import apply_frame
-    from ..preprocess import prepare_scan
+    from smnet_cli.geometry.frame import apply_frame
+    from smnet_cli.preprocess.cloud import prepare_scan
 
     shape = fm.shape(np.asarray(commands, dtype=np.float64))  # (n_nodes, 3) device rest frame
     frame = meta.preprocess.get("frame")
@@ -51,8 +51,8 @@ def reproduced_cloud(fm, commands: np.ndarray, meta: ModelMeta, seed: int = 0) -
 
 def compare(prep: PreparedScan, reproduced: np.ndarray, kind: str) -> dict[str, Any]:
     """Metrics of the reproduced cloud against the prepared scan, and both complexities."""
-    from ..geometry.complexity import shape_complexity
-    from ..geometry.metrics import compare_clouds
+    from smnet_cli.geometry.complexity import shape_complexity
+    from smnet_cli.geometry.metrics import compare_clouds
 
     m = compare_clouds(prep.points, reproduced)
     out: dict[str, Any] = {k: m[k] for k in ("chamfer", "std_ab", "hausdorff")}

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from .metadata import ModelMeta
+from smnet_cli.errors import InputError
+from smnet_cli.runtime.metadata import ModelMeta
 
 EXTENT_WARN, EXTENT_ERROR = 0.10, 0.35  # fractions of the rest shape's largest extent
 COPLANAR = 0.02  # smallest / largest principal spread below which a cube scan is flat
@@ -56,7 +56,7 @@ def prepare(
     name: str = "<scan>",
 ) -> PreparedScan:
     """Apply the model's recorded preprocessing to one scan (M, 3) and check it."""
-    from ..preprocess import prepare_scan
+    from smnet_cli.preprocess.cloud import prepare_scan
 
     p = np.asarray(points, dtype=np.float64)
     n_model = int(meta.preprocess.get("points") or 0)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..errors import InputError, MissingDependencyError, UsageError
+from smnet_cli.errors import InputError, MissingDependencyError, UsageError
 
 
 def create_session(path: str | os.PathLike, threads: int = 1, providers: list[str] | None = None):

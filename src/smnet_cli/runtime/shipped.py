@@ -12,26 +12,18 @@ would otherwise give plausible-looking wrong commands).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError, UsageError
+from smnet_cli.errors import InputError, UsageError
+from smnet_cli.io.digest import sha256_file
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "assets" / "models"
 MANIFEST_SCHEMA = "smnet-models"
 MECHANISMS = ("thermal", "pneumatic", "ionic3d", "ionic2d")
-
-
-def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(chunk), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def load_manifest(models_dir: str | os.PathLike = MODELS_DIR) -> dict[str, dict[str, Any]]:
@@ -105,9 +97,9 @@ def add_to_manifest(
     The digest and the model's own metadata (device, model, scores) are filled in here so that
     the manifest cannot disagree with the file.
     """
-    from ..atomic import atomic_open
-    from .metadata import read_metadata
-    from .session import create_session
+    from smnet_cli.atomic import atomic_open
+    from smnet_cli.runtime.metadata import read_metadata
+    from smnet_cli.runtime.session import create_session
 
     d, p = Path(models_dir), Path(onnx_path)
     if p.resolve().parent != d.resolve():

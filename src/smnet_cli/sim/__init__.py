@@ -1,6 +1,9 @@
-"""FEA that builds the built-in devices' forward models (needs the `sim` extra: scikit-fem).
+"""Simulation: commands in, device surfaces out, and the FEA behind the built-in devices.
 
-`BUILDERS` maps a device name to "module:function"; each builder returns
+`simulator` (`smnet simulate` / `smnet reproduce`: sampled commands, a `Simulator` over a linear
+basis or the nonlinear thermal FEA, the raw dataset it writes) needs only the core. The FEA
+modules (`thermal`, `thermal_nl`, `pneumatic`, `ionic`, with `mesh`, `elastic`, `ndsolve`) need
+the `sim` extra (scikit-fem), imported inside functions. `BUILDERS` maps a device name to "module:function"; each builder returns
 `(ForwardModel, info)` where info describes the mesh, element, solver and convergence check.
 `save_basis` writes the shipped `.npz` and updates `assets/bases/manifest.json`.
 """
@@ -15,11 +18,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..atomic import atomic_path
-from ..devices.forward import ForwardModel
-from ..errors import UsageError, require
-
-BASES_DIR = Path(__file__).resolve().parents[1] / "assets" / "bases"
+from smnet_cli.atomic import atomic_path
+from smnet_cli.errors import UsageError, require
+from smnet_cli.solver.bases import BASES_DIR
+from smnet_cli.solver.forward import ForwardModel
 
 # device name -> builder; each module registers its own line here.
 BUILDERS: dict[str, str] = {
@@ -50,7 +52,7 @@ def save_basis(
     name: str, model: ForwardModel, info: dict[str, Any], folder: Path | None = None
 ) -> Path:
     """Write `<folder>/<name>.npz` and its manifest entry (sha256, info, date), atomically."""
-    from ..io.hdf5 import sha256_file
+    from smnet_cli.io.digest import sha256_file
 
     folder = Path(folder or BASES_DIR)
     folder.mkdir(parents=True, exist_ok=True)

@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 import skfem
 
-from .ndsolve import NDCholesky, nested_dissection
+from smnet_cli.sim.ndsolve import NDCholesky, nested_dissection
 
 # 3x3x3 Gauss points (exact for the stiffness of box-shaped HexS2 elements); 2x2x2 for the
 # volumetric term only (see stiffness); 2x2x2 for everything would admit hourglass modes.

@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 import skfem
 
-from ..devices.catalog import EDGE, FACE_AXES, FACE_NORMALS, FACES, PITCH, N, pixel_centre
-from ..devices.forward import ForwardModel
-from . import elastic
-from . import mesh as M
+from smnet_cli.devices.catalog import EDGE, FACE_AXES, FACE_NORMALS, FACES, PITCH, N, pixel_centre
+from smnet_cli.sim import elastic
+from smnet_cli.sim import mesh as M
+from smnet_cli.solver.forward import ForwardModel
 
 T_PPY, T_PVDF = 20e-6, 110e-6
 THICK = 2 * T_PPY + T_PVDF  # 150 um

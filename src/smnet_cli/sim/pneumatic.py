@@ -41,10 +41,10 @@ from typing import Any
 import numpy as np
 import skfem
 
-from ..devices.catalog import EDGE, PITCH, N, surface_cells
-from ..devices.forward import ForwardModel
-from . import elastic
-from . import mesh as M
+from smnet_cli.devices.catalog import EDGE, PITCH, N, surface_cells
+from smnet_cli.sim import elastic
+from smnet_cli.sim import mesh as M
+from smnet_cli.solver.forward import ForwardModel
 
 E, NU = 2.0e6, 0.48  # Sylgard 184, Pa
 WALL = 1.5e-3  # wall thickness at each face of a cell (m)

@@ -23,9 +23,9 @@ import skfem
 from skfem.helpers import sym_grad, trace
 from skfem.models.elasticity import lame_parameters, linear_elasticity
 
-from ..devices.catalog import EDGE, N, surface_cells
-from ..devices.forward import ForwardModel
-from . import mesh as M
+from smnet_cli.devices.catalog import EDGE, N, surface_cells
+from smnet_cli.sim import mesh as M
+from smnet_cli.solver.forward import ForwardModel
 
 ALPHA = 0.4  # expansion strain per unit command
 NU = 0.3

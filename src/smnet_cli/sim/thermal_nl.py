@@ -28,10 +28,10 @@ import scipy.sparse.linalg as spla
 import skfem
 from skfem.models.elasticity import lame_parameters
 
-from ..devices.catalog import EDGE, N, surface_cells
-from ..errors import SmnetError
-from . import mesh as M
-from . import thermal as TH
+from smnet_cli.devices.catalog import EDGE, N, surface_cells
+from smnet_cli.errors import SmnetError
+from smnet_cli.sim import mesh as M
+from smnet_cli.sim import thermal as TH
 
 
 class _Stalled(Exception):

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import UsageError
+from smnet_cli.errors import UsageError
 
 # model name -> module implementing compute/collate/input_names
 STRUCTURES: dict[str, str] = {

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, SmnetError
-from ..geometry.neighbors import knn
+from smnet_cli.errors import InputError, SmnetError
+from smnet_cli.geometry.neighbors import knn
 
 
 def input_names(config: dict[str, Any]) -> list[str]:

@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry.neighbors import SupportIndex
-from ..geometry.sampling import voxel_mean
+from smnet_cli.errors import InputError
+from smnet_cli.geometry.neighbors import SupportIndex
+from smnet_cli.geometry.sampling import voxel_mean
 
 DEFAULTS = {"grid": 0.02, "max_neighbors": 25, "search_factor": 2.5}
 # Five levels, fixed: every preset keeps the paper's topology, and the models' forward() names each

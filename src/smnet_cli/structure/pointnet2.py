@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import UsageError
-from ..geometry.neighbors import SupportIndex
-from ..geometry.sampling import farthest_point_sampling
-from . import kpconv
+from smnet_cli.errors import UsageError
+from smnet_cli.geometry.neighbors import SupportIndex
+from smnet_cli.geometry.sampling import farthest_point_sampling
+from smnet_cli.structure import kpconv
 
 DEFAULTS = {"centroids": [2048, 1024, 512], "radii": [0.2, 0.4, 0.8], "samples": [64, 32, 16]}
 LEVELS = 3  # set abstraction levels, fixed like the KPConv levels (forward() names each array)

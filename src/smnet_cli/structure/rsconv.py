@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, UsageError
-from ..geometry.neighbors import SupportIndex
-from ..geometry.sampling import farthest_point_sampling
+from smnet_cli.errors import InputError, UsageError
+from smnet_cli.geometry.neighbors import SupportIndex
+from smnet_cli.geometry.sampling import farthest_point_sampling
 
 NAMES = ["rs_center1", "rs_group1", "rs_center2", "rs_group2"]
 

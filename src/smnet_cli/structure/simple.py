@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, SmnetError
+from smnet_cli.errors import InputError, SmnetError
 
 
 def _check(points: np.ndarray, name: str) -> np.ndarray:

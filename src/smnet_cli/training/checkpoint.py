@@ -17,8 +17,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..atomic import atomic_path
-from ..errors import InputError
+from smnet_cli.atomic import atomic_path
+from smnet_cli.errors import InputError
 
 FORMAT = "smnet-checkpoint"
 FORMAT_VERSION = 1
@@ -29,7 +29,7 @@ def versions() -> dict[str, str]:
     import numpy
     import torch
 
-    from .. import __version__
+    from smnet_cli import __version__
 
     # str(): torch.__version__ is a TorchVersion, which weights_only loading refuses
     return {"smnet_cli": __version__, "torch": str(torch.__version__), "numpy": numpy.__version__}
@@ -127,7 +127,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> dict[
 
 def build_from_checkpoint(ckpt: dict[str, Any]):
     """The model of a loaded checkpoint, weights restored, in eval mode."""
-    from ..models.registry import build_model
+    from smnet_cli.models.registry import build_model
 
     model = build_model(
         ckpt["model_name"], ckpt["config"], int(ckpt["n_actuators"]), ckpt.get("device_spec")

@@ -33,14 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from .. import structure
-from ..cli.common import info, warn
-from ..errors import InputError, SmnetError, UsageError
-from . import distributed, optim, plots, runs
-from .checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from .data import Collate, Samples, TrainData, ensure_cache
-from .evaluate import TorchPredictor, predict
-from .metrics import Accumulator, scores
+from smnet_cli import structure
+from smnet_cli.cli.common import info, warn
+from smnet_cli.errors import InputError, SmnetError, UsageError
+from smnet_cli.evaluation import plots
+from smnet_cli.evaluation.evaluate import TorchPredictor, predict
+from smnet_cli.evaluation.metrics import Accumulator, scores
+from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache
+from smnet_cli.training import distributed, optim, runs
+from smnet_cli.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 
 
 @dataclass
@@ -163,7 +164,7 @@ def _run(
 ) -> dict[str, Any]:
     import torch
 
-    from ..models.registry import resolve_config
+    from smnet_cli.models.registry import resolve_config
 
     dist = distributed.from_env()
     device = resolve_device(o.device, dist)
@@ -261,7 +262,7 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
     import torch
     from torch.utils.data import DataLoader
 
-    from ..models.registry import build_model
+    from smnet_cli.models.registry import build_model
 
     torch.manual_seed(seed)
     model = build_model(o.model, cfg, data.n_actuators, data.device_spec).to(device)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..errors import UsageError
+from smnet_cli.errors import UsageError
 
 PAPER = {
     "optimizer": "sgd",

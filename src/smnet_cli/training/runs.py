@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ..atomic import atomic_open
-from ..cli.common import progress
+from smnet_cli.atomic import atomic_open
+from smnet_cli.cli.common import progress
 
 COLUMNS = [
     "epoch",

@@ -1,0 +1,261 @@
+"""`smnet compare` as a library: pairs of clouds -> the paper's metrics; clouds -> complexity;
+a dataset -> its largest complexity (the device's "programmability"); the per-point error plot.
+
+Files are read with `io.scans.read_scan`; metrics come from `geometry.metrics`, complexity from
+`geometry.complexity`. Torch-free.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smnet_cli.errors import InputError, UsageError
+from smnet_cli.geometry.complexity import shape_complexity
+from smnet_cli.geometry.metrics import compare_clouds, nn_distances
+from smnet_cli.io.scans import read_scan
+
+METRIC_COLUMNS = (
+    "chamfer",
+    "chamfer_ab",
+    "chamfer_ba",
+    "std_ab",
+    "std_ba",
+    "hausdorff",
+    "hausdorff_ab",
+    "hausdorff_ba",
+    "n_a",
+    "n_b",
+)
+
+
+def normalise(points: np.ndarray, how: str) -> np.ndarray:
+    """`how`: none, sphere (centroid, largest norm 1) or box (bbox middle, longest side 1)."""
+    if how == "none":
+        return points
+    from smnet_cli.preprocess.cloud import cloud_transform
+
+    if how not in ("sphere", "box"):
+        raise UsageError(f"--normalize {how!r}: choose none, sphere or box")
+    c, s = cloud_transform(points, how)
+    return (points - c) / s
+
+
+def read_manifest(path: str | os.PathLike) -> list[tuple[str, str]]:
+    """Pairs from a CSV of two columns (A, B); a header row, blank and `#` lines are skipped.
+
+    Relative paths are taken relative to the manifest's folder.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("no such file", p, hint="check the --manifest path")
+    pairs: list[tuple[str, str]] = []
+    with open(p, newline="") as fh:
+        for lineno, row in enumerate(csv.reader(fh), 1):
+            cells = [c.strip() for c in row]
+            if not any(cells) or cells[0].startswith("#"):
+                continue
+            if len(cells) < 2 or not cells[1]:
+                raise InputError("expected two columns: cloud A, cloud B", p, lineno)
+            if not pairs and cells[0].lower() in ("a", "target", "reference", "cloud_a"):
+                continue  # header
+            a, b = (str(x if Path(x).is_absolute() else p.parent / x) for x in cells[:2])
+            pairs.append((a, b))
+    if not pairs:
+        raise InputError("no pairs in the manifest", p)
+    return pairs
+
+
+def compare_pair(
+    a: str,
+    b: str,
+    *,
+    normalize: str = "none",
+    fmt: str | None = None,
+    seed: int = 0,
+    mesh_points: int = 20000,
+) -> dict[str, Any]:
+    """Read two clouds and compute every metric: {"a", "b", chamfer, ...}."""
+    pa = normalise(read_scan(a, fmt, seed=seed, mesh_points=mesh_points), normalize)
+    pb = normalise(read_scan(b, fmt, seed=seed, mesh_points=mesh_points), normalize)
+    return {"a": str(a), "b": str(b), **compare_clouds(pa, pb)}
+
+
+def complexity_of(
+    path: str,
+    *,
+    surface: bool = False,
+    grid: int = 30,
+    fmt: str | None = None,
+    seed: int = 0,
+    smoothing: float = 0.0,
+) -> dict[str, Any]:
+    """Complexity of one cloud: a cube (per face, mean) or, with `surface`, a height field."""
+    pts = read_scan(path, fmt, seed=seed)
+    try:
+        res = shape_complexity(pts, "surface" if surface else "cube", grid, smoothing)
+    except ValueError as exc:
+        raise InputError(str(exc), path, hint="use --surface for a height-field surface") from None
+    kind = "surface" if surface else "cube"
+    return {"path": str(path), "kind": kind, "grid": grid, "smoothing": smoothing, **res}
+
+
+# -- a dataset's largest complexity ---------------------------------------------------------------
+
+
+def _complexity_chunk(args) -> list[float]:
+    path, kind, idx, shape, grid, surf, smoothing = args
+    if kind == "train":
+        from smnet_cli.io.datasets.trainset import TrainSet
+
+        with TrainSet(path) as ts:
+            clouds = ts.points(np.asarray(idx))
+    else:
+        from smnet_cli.io.datasets.raw import RawDataset
+
+        with RawDataset(path) as ds:
+            clouds = ds.rest[surf][None] + ds.displacement(np.asarray(idx))[:, surf]
+    return [float(shape_complexity(c, shape, grid, smoothing)["complexity"]) for c in clouds]
+
+
+def dataset_max_complexity(
+    path: str | os.PathLike,
+    *,
+    surface: bool | None = None,
+    grid: int = 30,
+    sample: int | None = None,
+    seed: int = 0,
+    jobs: int = 1,
+    chunk: int = 32,
+    smoothing: float = 0.0,
+    progress: Callable | None = None,
+) -> dict[str, Any]:
+    """Complexity of every shape in a raw dataset or training set (or a seeded `sample` of them).
+
+    The shape kind comes from the device (`cube`, or `plate` -> height field) unless `surface`
+    forces it. Returns max (with its trial id), mean, median, count.
+    """
+    from smnet_cli.io.datasets.raw import RawDataset
+    from smnet_cli.io.datasets.trainset import TrainSet, is_trainset
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("no such file", p, hint="give a raw dataset or a training set")
+    kind = "train" if is_trainset(p) else "raw"
+    opener = TrainSet if kind == "train" else RawDataset
+    with opener(p) as d:
+        spec = d.meta.device_spec or {}
+        ids = d.trial_ids
+        n = len(ids)
+        surf = None
+        if kind == "raw":
+            from smnet_cli.geometry.surface import surface_nodes
+
+            surf = np.arange(d.n_nodes) if d.meta.surface_only else surface_nodes(d.rest)[0]
+    if surface is None:  # from the device: plates are height fields, the rest cubes
+        shape = "surface" if spec.get("kind") == "plate" else "cube"
+    else:
+        shape = "surface" if surface else "cube"
+    idx = np.arange(n)
+    if sample is not None and sample < n:
+        idx = np.sort(np.random.default_rng(seed).choice(n, int(sample), replace=False))
+    tasks = [
+        (str(p), kind, idx[s : s + chunk], shape, grid, surf, smoothing)
+        for s in range(0, len(idx), chunk)
+    ]
+    values: list[float] = []
+    prog = progress or (lambda *a: _Null())
+    with prog("Complexity", len(idx)) as advance:
+        if jobs <= 1:
+            for t in tasks:
+                values += _complexity_chunk(t)
+                advance(len(t[2]))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                for t, v in zip(tasks, pool.map(_complexity_chunk, tasks), strict=True):
+                    values += v
+                    advance(len(t[2]))
+    v = np.asarray(values)
+    if not len(v):
+        raise InputError("the dataset has no shapes", p)
+    best = int(np.argmax(v))
+    return {
+        "path": str(p),
+        "dataset": kind,
+        "kind": shape,
+        "grid": grid,
+        "smoothing": smoothing,
+        "count": len(v),
+        "max": float(v[best]),
+        "max_trial": ids[int(idx[best])],
+        "mean": float(v.mean()),
+        "median": float(np.median(v)),
+        "min": float(v.min()),
+    }
+
+
+class _Null:
+    def __enter__(self):
+        return lambda n=1: None
+
+    def __exit__(self, *exc):
+        return False
+
+
+# -- plot ---------------------------------------------------------------------------------------------
+
+
+def plot_errors(
+    a: np.ndarray,
+    b: np.ndarray,
+    out: str | os.PathLike,
+    *,
+    force: bool = False,
+    title: str = "",
+    unit: str = "",
+) -> dict[str, float]:
+    """Per-point error of B against A (distance of each B point to A), drawn on B from two
+    opposite corners (like the paper's Fig. 3g), with a colour bar. Writes a PNG atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from smnet_cli.atomic import atomic_path
+
+    err = nn_distances(b, a)  # (N_b,)
+    fig = plt.figure(figsize=(10, 4.6))
+    vmax = float(err.max()) or 1.0
+    sc = None
+    for k, (elev, azim) in enumerate(((28, 45), (-28, 225))):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        sc = ax.scatter(
+            b[:, 0], b[:, 1], b[:, 2], c=err, cmap="viridis", vmin=0, vmax=vmax, s=4, linewidths=0
+        )
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_box_aspect(np.ptp(b, axis=0) + 1e-12)
+        ax.set_axis_off()
+        ax.set_title("front" if k == 0 else "back (opposite corner)", fontsize=9)
+    cb = fig.colorbar(sc, ax=fig.axes, shrink=0.75, pad=0.02)
+    cb.set_label(f"distance to A{f' ({unit})' if unit else ''}")
+    fig.suptitle(title or "per-point error of B against A")
+    with atomic_path(out, force) as tmp:
+        fig.savefig(tmp, format="png", dpi=130)
+    plt.close(fig)
+    return {"mean": float(err.mean()), "max": vmax}
+
+
+def parse_pairs(clouds: Sequence[str]) -> list[tuple[str, str]]:
+    """`A1 B1 A2 B2 ...` -> [(A1, B1), (A2, B2)]."""
+    if len(clouds) % 2:
+        raise UsageError(
+            f"{len(clouds)} clouds given: compare needs pairs (A1 B1 A2 B2 ...)",
+            hint="or use --manifest pairs.csv, or --complexity for single clouds",
+        )
+    return [(clouds[i], clouds[i + 1]) for i in range(0, len(clouds), 2)]

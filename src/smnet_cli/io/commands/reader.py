@@ -1,0 +1,184 @@
+"""Read a table of actuator commands (what `smnet reproduce` takes and `smnet invert` writes).
+
+Accepted layouts, one row per command vector (blank lines and `#` comments skipped):
+
+- no header, exactly n_actuators numbers per row;
+- no header, an id column first (non-numeric) then n_actuators numbers;
+- a header: if it names every actuator of the device, those columns are taken in the device's
+  order (other columns, such as `scan` or `trial`, are ignored; the first of them gives row ids);
+  otherwise n_actuators columns, or an id column plus n_actuators columns;
+- the long layout `smnet invert` writes by default: a header with `name` and `value` columns
+  (and `scan`), one row per scan and actuator; each scan becomes one command vector.
+
+Every fault names the file and the line: wrong width, a non-number, NaN/inf, a value outside the
+command range (unless `clip`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from smnet_cli.errors import InputError
+
+
+def _num(s: str) -> float | None:
+    try:
+        return float(s)
+    except ValueError:
+        return None
+
+
+def _long_to_wide(rows: list, names: Sequence[str], label: str) -> list:
+    """`smnet invert`'s long layout (a header with `name` and `value`, optionally `scan`: one row
+    per scan and actuator) -> the wide layout, one row per scan in order of appearance."""
+    header = rows[0][1]
+    if "name" not in header or "value" not in header:
+        return rows
+    i_name, i_value = header.index("name"), header.index("value")
+    i_scan = header.index("scan") if "scan" in header else None
+    known = set(names)
+    # consecutive rows form one vector; a new one starts when the scan changes or an actuator
+    # comes round again (the same scan inverted twice)
+    groups: list[tuple[str, int, dict[str, str]]] = []
+    for ln, r in rows[1:]:
+        if len(r) != len(header):
+            raise InputError(f"expected {len(header)} columns, found {len(r)}", label, ln)
+        key, name = (r[i_scan] if i_scan is not None else ""), r[i_name]
+        if name not in known:
+            raise InputError(
+                f"unknown actuator {name!r}",
+                label,
+                ln,
+                hint="the names of `smnet devices show DEVICE`",
+            )
+        if not groups or groups[-1][0] != key or name in groups[-1][2]:
+            groups.append((key, ln, {}))
+        groups[-1][2][name] = r[i_value]
+    wide = [(rows[0][0], ["scan", *names])]
+    for key, ln, vals in groups:
+        missing = [n for n in names if n not in vals]
+        if missing:
+            raise InputError(
+                f"{len(missing)} actuators have no value (first: {missing[0]!r})"
+                + (f" for scan {key!r}" if key else ""),
+                label,
+                ln,
+            )
+        wide.append((ln, [key or "row_0001", *(vals[n] for n in names)]))
+    return wide
+
+
+def read_commands(
+    path: str | os.PathLike,
+    names: Sequence[str],
+    command_range: tuple[float, float] | None = None,
+    clip: bool = False,
+) -> tuple[list[str], np.ndarray, int]:
+    """(row ids, commands (n, n_act) float64, number of clipped values)."""
+    label = "<stdin>" if os.fspath(path) == "-" else os.fspath(path)
+    if os.fspath(path) == "-":
+        text = sys.stdin.read()
+    else:
+        try:
+            with open(path, encoding="utf-8-sig", newline="") as f:
+                text = f.read()
+        except FileNotFoundError:
+            raise InputError("no such file", path, hint="check the path") from None
+        except UnicodeDecodeError:
+            raise InputError("not a text CSV file", path) from None
+    head = text.split("\n", 1)[0]
+    delimiter = ";" if ";" in head and "," not in head else ","
+    reader = csv.reader(io.StringIO(text), delimiter=delimiter)
+    rows = [(i + 1, [c.strip() for c in r]) for i, r in enumerate(reader)]
+    rows = [(ln, r) for ln, r in rows if r and any(r) and not r[0].startswith("#")]
+    if not rows:
+        raise InputError(
+            "no command rows", label, hint="one row per command vector, one column per actuator"
+        )
+    rows = _long_to_wide(rows, names, label)
+    n_act = len(names)
+    take: list[int] | None = None  # column indices of the actuators, in device order
+    id_col: int | None = None
+    width: int | None = None  # columns every row must have
+    first_line, first = rows[0]
+    # a header has no number after its first cell (a data row with one typo is not a header)
+    if all(_num(c) is None for c in first[1:]) and (len(first) > 1 or _num(first[0]) is None):
+        index = {c: j for j, c in enumerate(first)}
+        if all(n in index for n in names):
+            take, width = [index[n] for n in names], len(first)
+            others = [j for j in range(len(first)) if j not in set(take)]
+            id_col = others[0] if others else None
+        elif len(first) == n_act + 1:
+            id_col, take = 0, list(range(1, n_act + 1))
+        elif len(first) == n_act:
+            take = list(range(n_act))
+        else:
+            raise InputError(
+                f"header has {len(first)} columns, the device has {n_act} actuators",
+                label,
+                first_line,
+                hint="one column per actuator (optionally an id column first)",
+            )
+        rows = rows[1:]
+    ids, out = [], []
+    lo, hi = command_range if command_range else (-math.inf, math.inf)
+    clipped = 0
+    for ln, r in rows:
+        if take is None:  # no header: decide per layout from the first data row
+            if len(r) == n_act + 1 and _num(r[0]) is None:
+                id_col, take = 0, list(range(1, n_act + 1))
+            elif len(r) == n_act:
+                take = list(range(n_act))
+            else:
+                raise InputError(
+                    f"expected {n_act} commands per row, found {len(r)} columns",
+                    label,
+                    ln,
+                    hint="one column per actuator, in the device's order",
+                )
+        if width is None:
+            width = n_act + (id_col is not None)
+        if len(r) != width:
+            what = f"{n_act} commands" + (" and an id column" if id_col is not None else "")
+            raise InputError(
+                f"expected {width} columns ({what}), found {len(r)}",
+                label,
+                ln,
+                hint="one column per actuator, in the device's order",
+            )
+        vals = []
+        for j in take:
+            v = _num(r[j])
+            if v is None:
+                raise InputError(f"column {j + 1}: not a number: {r[j]!r}", label, ln)
+            if not math.isfinite(v):
+                raise InputError(
+                    f"column {j + 1}: {r[j]} is not a finite command",
+                    label,
+                    ln,
+                    hint="every actuator needs a finite command",
+                )
+            if not lo <= v <= hi:
+                if not clip:
+                    name = names[len(vals)]
+                    raise InputError(
+                        f"column {j + 1} ({name}): {v:g} is outside the command range [{lo:g}, {hi:g}]",
+                        label,
+                        ln,
+                        hint="pass --clip to clip commands into the range",
+                    )
+                clipped += 1
+                v = min(max(v, lo), hi)
+            vals.append(v)
+        ids.append(r[id_col] if id_col is not None else f"row_{len(ids) + 1:04d}")
+        out.append(vals)
+    if not out:
+        raise InputError("no command rows after the header", label)
+    return ids, np.array(out, dtype=np.float64).reshape(-1, n_act), clipped

@@ -1,0 +1,87 @@
+"""Command tables: the CSV layouts `smnet invert` writes, named from the device's actuator table.
+
+Long (default), one row per scan and actuator, easy to filter and join:
+
+    scan,actuator,name,face,row,col,value
+
+Wide (`--wide`), one row per scan, one column per actuator name (the order of the device table):
+
+    scan,<name 0>,<name 1>,...
+
+Values are written with 6 decimals (commands live in the device's range, [-1, 1] for built-ins).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from typing import Any, TextIO
+
+import numpy as np
+
+from smnet_cli.errors import InputError
+
+LONG_HEADER = ["scan", "actuator", "name", "face", "row", "col", "value"]
+
+
+def _cell(v: Any) -> str:
+    return "" if v is None else str(v)
+
+
+class CommandWriter:
+    """Streams rows for batches of scans to an open text file."""
+
+    def __init__(self, f: TextIO, device_spec: dict[str, Any], wide: bool = False):
+        self.acts = list(device_spec["actuators"])
+        self.wide = wide
+        self.w = csv.writer(f, lineterminator="\n")
+        names = [str(a["name"]) for a in self.acts]
+        if wide and len(set(names)) != len(names):
+            # duplicate names would make ambiguous columns: fall back on index-qualified ones
+            names = [f"{a['index']}:{a['name']}" for a in self.acts]
+        # the header waits for the first row: a run that fails before any scan is inverted
+        # prints nothing, so `smnet invert ... > out.csv` leaves no header-only table
+        self.header: list | None = ["scan", *names] if wide else LONG_HEADER
+
+    def write(self, scans: Sequence[str], commands: np.ndarray) -> None:
+        """scans (B,), commands (B, A)."""
+        if self.header is not None:
+            self.w.writerow(self.header)
+            self.header = None
+        commands = np.asarray(commands, dtype=np.float64).reshape(len(scans), len(self.acts))
+        for scan, row in zip(scans, commands, strict=True):
+            values = [f"{v:.6f}" for v in row]
+            if self.wide:
+                self.w.writerow([scan, *values])
+                continue
+            for a, v in zip(self.acts, values, strict=True):
+                self.w.writerow(
+                    [
+                        scan,
+                        a["index"],
+                        a["name"],
+                        _cell(a.get("face")),
+                        _cell(a.get("row")),
+                        _cell(a.get("col")),
+                        v,
+                    ]
+                )
+
+
+def read_commands(path, n_actuators: int | None = None) -> dict[str, np.ndarray]:
+    """Read back a long or wide table -> {scan: (A,) commands} (for tests and `smnet reproduce`)."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    out: dict[str, list[tuple[int, float]]] = {}
+    if header == LONG_HEADER:
+        for r in body:
+            out.setdefault(r[0], []).append((int(r[1]), float(r[6])))
+        result = {k: np.array([v for _, v in sorted(pairs)]) for k, pairs in out.items()}
+    else:
+        result = {r[0]: np.array([float(x) for x in r[1:]]) for r in body}
+    if n_actuators is not None:
+        for k, v in result.items():
+            if len(v) != n_actuators:
+                raise InputError(f"scan {k!r} has {len(v)} commands, expected {n_actuators}", path)
+    return result

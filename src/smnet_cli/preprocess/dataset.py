@@ -1,0 +1,331 @@
+"""`smnet preprocess` as a library call: raw dataset -> training set, streamed in chunks.
+
+Builds the record (surface nodes, canonical frame, rest transform, voxel size, N, split), then runs
+`preprocess.process_cloud` on every trial, in worker processes with `jobs > 1`. Each sample's
+random subset comes from `sample_rng(seed, trial_index)`, so the output does not depend on the
+chunk size or the number of jobs.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smnet_cli.atomic import check_output
+from smnet_cli.errors import InputError, UsageError
+from smnet_cli.geometry.frame import apply_frame, canonical_frame
+from smnet_cli.geometry.neighbors import SupportIndex
+from smnet_cli.geometry.sampling import random_subsample
+from smnet_cli.geometry.surface import surface_nodes
+from smnet_cli.io.datasets.raw import RawDataset
+from smnet_cli.io.datasets.trainset import SPLIT_TEST, SPLIT_TRAIN, TrainMeta, TrainSetWriter
+from smnet_cli.io.digest import sha256_file
+from smnet_cli.preprocess.cloud import (
+    NORMALIZE,
+    RECORD_SCHEMA,
+    RECORD_VERSION,
+    SCALES,
+    normalise_cloud,
+    process_cloud,
+    sample_rng,
+)
+
+
+def parse_test(text: str | float | int, n_samples: int) -> int:
+    """`--test`: a count (>= 1) or a fraction in [0, 1) of the samples."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise UsageError(
+            f"--test {text!r}: expected a count or a fraction, e.g. 100 or 0.1"
+        ) from None
+    n = int(round(v * n_samples)) if 0 <= v < 1 else int(v)
+    if v < 0 or (v >= 1 and v != int(v)) or n >= n_samples:
+        raise UsageError(
+            f"--test {text}: needs 0 <= test < {n_samples} samples (a count or a fraction < 1)"
+        )
+    return n
+
+
+def build_record(
+    ds: RawDataset,
+    *,
+    points: int | None,
+    voxel: float | str | None,
+    normalize: str,
+    scale: str,
+    percentile: float,
+    frame: str,
+    surface: str,
+    fixed_order: bool,
+    seed: int,
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
+    """The record (without N when it must be measured), surface node indices, rest points."""
+    if normalize not in NORMALIZE:
+        raise UsageError(f"--normalize {normalize!r}: choose sphere or box")
+    if scale not in SCALES:
+        raise UsageError(f"--scale {scale!r}: choose one of {', '.join(SCALES)}")
+    if not 50 < percentile <= 100:
+        raise UsageError(f"--percentile {percentile}: needs 50 < p <= 100")
+    if fixed_order and not ds.meta.fixed_node_order:
+        raise UsageError(
+            f"{ds.path}: raw data without a fixed node order cannot give --fixed-order samples",
+            hint="drop --fixed-order (the point-cloud models do not need it)",
+        )
+    rest = ds.rest
+    if ds.meta.surface_only:
+        surf, surf_info = np.arange(len(rest)), {"method": "given", "source": "raw surface_only"}
+    else:
+        try:
+            surf, surf_info = surface_nodes(rest, surface)
+        except ValueError as exc:
+            raise InputError(f"surface extraction failed: {exc}", ds.path) from None
+    surf_info["n_surface"] = int(len(surf))
+    fr = canonical_frame(rest[surf], frame)
+    rest_can = apply_frame(rest[surf], fr)  # (K, 3)
+    rec: dict[str, Any] = {
+        "schema": RECORD_SCHEMA,
+        "version": RECORD_VERSION,
+        "normalize": normalize,
+        "scale": scale,
+        "percentile": float(percentile),
+        "voxel": None,
+        "points": points,
+        "fixed_order": bool(fixed_order),
+        "surface": surf_info,
+        "frame": fr,
+        "length_unit": ds.meta.length_unit,
+        "device_kind": (ds.meta.device_spec or {}).get("kind"),
+        "seed": int(seed),
+    }
+    # The rest's own transform: per-cloud (or robust) on the rest surface, before voxel averaging.
+    own = {**rec, "scale": "robust" if scale == "robust" else "per-cloud"}
+    _, c_r, s_r = normalise_cloud(rest_can, own)
+    rec["rest_transform"] = {"centre": c_r.tolist(), "scale": s_r}
+    if fixed_order:
+        if voxel not in (None, "auto", 0, 0.0):
+            raise UsageError("--fixed-order keeps raw nodes: it cannot take --voxel")
+        n = len(surf) if points is None else int(points)
+        if not 1 <= n <= len(surf):
+            raise UsageError(f"--points {n}: the rest has {len(surf)} surface nodes")
+        sub = random_subsample(len(surf), n, np.random.default_rng([int(seed), 2]))
+        rec.update(points=n, surface_subset=sub.tolist())
+        rest_pts = process_cloud(rest_can, rec, np.random.default_rng(0))[0]
+        return rec, surf, rest_pts
+    if voxel == "auto":  # the median node spacing of the normalised rest surface
+        q = (rest_can - c_r) / s_r
+        _, d = SupportIndex(q).knn(q, 2)
+        voxel = float(f"{np.median(d[:, 1]):.4g}")
+    rec["voxel"] = float(voxel) if voxel else None
+    rest_pts, _, _ = normalise_cloud(rest_can, rec)  # every voxel mean: R points
+    return rec, surf, rest_pts.astype(np.float32)
+
+
+# -- per-chunk work (runs in worker processes) ------------------------------------------------
+_OPEN: dict[str, RawDataset] = {}
+
+
+def _raw(path: str) -> RawDataset:
+    if path not in _OPEN:
+        _OPEN[path] = RawDataset(path)
+    return _OPEN[path]
+
+
+def _canonical_chunk(path, start, stop, rec, surf) -> np.ndarray:
+    ds = _raw(path)
+    pos = ds.rest[surf][None] + ds.displacement(slice(start, stop))[:, surf]  # (b, K, 3)
+    R, t = np.asarray(rec["frame"]["R"]), np.asarray(rec["frame"]["t"])
+    return pos @ R.T + t
+
+
+def _count_chunk(args) -> list[int]:
+    path, start, stop, rec, surf = args
+    can = _canonical_chunk(path, start, stop, rec, surf)
+    return [len(normalise_cloud(c, rec)[0]) for c in can]
+
+
+def _process_chunk(args):
+    path, start, stop, rec, surf = args
+    can = _canonical_chunk(path, start, stop, rec, surf)
+    out = [process_cloud(c, rec, sample_rng(rec["seed"], start + i)) for i, c in enumerate(can)]
+    pts = np.stack([o[0] for o in out])  # (b, N, 3)
+    return start, pts, np.stack([o[1] for o in out]), np.array([o[2] for o in out])
+
+
+def _map(fn, tasks, jobs: int, advance: Callable[[int], None]):
+    """Yield fn(task) in order; each task is a chunk, `advance` counts its samples."""
+    if jobs <= 1:
+        for t in tasks:
+            r = fn(t)
+            advance(t[2] - t[1])
+            yield r
+        return
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for t, r in zip(tasks, pool.map(fn, tasks), strict=True):
+            advance(t[2] - t[1])
+            yield r
+
+
+def preprocess_dataset(
+    raw_path: str | os.PathLike,
+    out_path: str | os.PathLike,
+    *,
+    points: int | None = None,
+    voxel: float | str | None = "auto",
+    normalize: str = "sphere",
+    scale: str = "per-cloud",
+    percentile: float = 99.0,
+    frame: str = "auto",
+    surface: str = "auto",
+    fixed_order: bool = False,
+    test: str | float = 0.1,
+    seed: int = 0,
+    jobs: int = 1,
+    chunk: int = 64,
+    force: bool = False,
+    progress: Callable[[str, int], Any] | None = None,
+) -> dict[str, Any]:
+    """Write a training set from a raw dataset; returns a JSON-able summary.
+
+    `progress(description, total)` is a context manager yielding `advance(n)` (cli.common's).
+    """
+    check_output(out_path, force)
+    try:
+        return _run(
+            raw_path,
+            out_path,
+            points,
+            voxel,
+            normalize,
+            scale,
+            percentile,
+            frame,
+            surface,
+            fixed_order,
+            test,
+            seed,
+            jobs,
+            chunk,
+            force,
+            progress or _no_progress,
+        )
+    finally:
+        while _OPEN:  # files opened by the in-process (jobs=1) path
+            _OPEN.popitem()[1].close()
+
+
+def _run(
+    raw_path,
+    out_path,
+    points,
+    voxel,
+    normalize,
+    scale,
+    percentile,
+    frame,
+    surface,
+    fixed_order,
+    test,
+    seed,
+    jobs,
+    chunk,
+    force,
+    prog,
+) -> dict[str, Any]:
+    with RawDataset(raw_path) as ds:
+        n_trials = ds.n_trials
+        if n_trials < 2:
+            raise InputError(f"{n_trials} trials: need at least 2 (train and test)", ds.path)
+        n_test = parse_test(test, n_trials)
+        rec, surf, rest_pts = build_record(
+            ds,
+            points=points,
+            voxel=voxel,
+            normalize=normalize,
+            scale=scale,
+            percentile=percentile,
+            frame=frame,
+            surface=surface,
+            fixed_order=fixed_order,
+            seed=seed,
+        )
+        path = str(Path(raw_path).resolve())
+        tasks = [(path, s, min(s + chunk, n_trials), rec, surf) for s in range(0, n_trials, chunk)]
+        counts = None
+        if rec["points"] is None:  # pass 1: the smallest count after voxel averaging
+            with prog("Counting points", n_trials) as advance:
+                counts = np.concatenate([c for c in _map(_count_chunk, tasks, jobs, advance)])
+            rec["points"] = int(counts.min())
+            rec["points_from"] = {
+                "min_after_voxel": int(counts.min()),
+                "trial": int(counts.argmin()),
+            }
+        elif not fixed_order:
+            rec["points"] = int(rec["points"])
+        tasks = [(p, s, e, rec, surf) for p, s, e, _, _ in tasks]
+        split = np.full(n_trials, SPLIT_TRAIN, dtype=np.uint8)
+        split[np.random.default_rng([int(seed), 1]).choice(n_trials, n_test, replace=False)] = (
+            SPLIT_TEST
+        )
+        rec["test"] = {"requested": str(test), "count": n_test}
+        sha = sha256_file(raw_path)
+        rec["source"] = {"path": path, "sha256": sha}
+        meta = TrainMeta(
+            device=ds.meta.device,
+            n_actuators=ds.meta.n_actuators,
+            preprocess=rec,
+            seed=int(seed),
+            command_range=ds.meta.command_range,
+            device_spec=ds.meta.device_spec,
+            fixed_node_order=bool(fixed_order),
+            source_path=path,
+            source_sha256=sha,
+            extra={"raw_sources": ds.meta.sources},
+        )
+        commands, ids = ds.commands, ds.trial_ids
+        node_index = surf[np.asarray(rec["surface_subset"])] if fixed_order else None
+        n = int(rec["points"])
+        with TrainSetWriter(out_path, n_trials, n, meta, rest_pts, node_index, force=force) as w:
+            with prog("Preprocessing", n_trials) as advance:
+                for start, pts, cen, sc in _map(_process_chunk, tasks, jobs, advance):
+                    e = start + len(pts)
+                    w.write(
+                        start,
+                        pts,
+                        commands[start:e],
+                        split[start:e],
+                        np.arange(start, e),
+                        ids[start:e],
+                        cen,
+                        sc,
+                    )
+    return {
+        "output": str(out_path),
+        "samples": n_trials,
+        "train": n_trials - n_test,
+        "test": n_test,
+        "points": n,
+        "voxel": rec["voxel"],
+        "normalize": normalize,
+        "scale": scale,
+        "surface": rec["surface"],
+        "frame": rec["frame"]["mode"],
+        "fixed_order": bool(fixed_order),
+        "seed": int(seed),
+    }
+
+
+class _no_progress:
+    def __init__(self, description: str, total: int):
+        pass
+
+    def __enter__(self):
+        return lambda n=1: None
+
+    def __exit__(self, *exc):
+        return False

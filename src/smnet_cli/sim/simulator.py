@@ -1,0 +1,179 @@
+"""Commands in, surfaces out: the library behind `smnet simulate` and `smnet reproduce`.
+
+- `sample_commands(n, n_act, range, dist, seed)`: the random command table of a simulated run
+  (uniform by default; normal, sparse and binary as options), reproducible from the seed.
+- `make_simulator(device, forward=None, jobs=1, fea_mesh=2)`: a `Simulator` that turns command
+  blocks into surface displacements, either through a linear forward model (a shipped basis or a
+  `.npz` file: X = X0 + B c, no solver) or, for `thermal-nl`, by the nonlinear FEA per sample
+  (the `sim` extra).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smnet_cli.devices import Device, get_device
+from smnet_cli.errors import InputError, UsageError, require
+from smnet_cli.solver.bases import load_forward
+from smnet_cli.solver.forward import ForwardModel
+
+DISTRIBUTIONS = ("uniform", "normal", "sparse", "binary")
+
+
+def sample_commands(
+    n: int,
+    n_act: int,
+    command_range: tuple[float, float] = (-1.0, 1.0),
+    dist: str = "uniform",
+    seed: int = 0,
+    sigma: float = 0.5,
+    density: float = 0.1,
+) -> np.ndarray:
+    """(n, n_act) float64 commands inside the range.
+
+    uniform: U(lo, hi). normal: centre + sigma * half-range * N(0, 1), clipped to the range.
+    sparse: each actuator active with probability `density` (uniform in range), else at rest (0,
+    or the range centre when 0 is outside it). binary: each actuator at lo or hi, 50/50.
+    """
+    lo, hi = (float(x) for x in command_range)
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    rng = np.random.default_rng(seed)
+    if dist == "uniform":
+        return rng.uniform(lo, hi, size=(n, n_act))
+    if dist == "normal":
+        return np.clip(mid + sigma * half * rng.standard_normal((n, n_act)), lo, hi)
+    if dist == "sparse":
+        rest = 0.0 if lo <= 0.0 <= hi else mid
+        active = rng.random((n, n_act)) < density
+        return np.where(active, rng.uniform(lo, hi, size=(n, n_act)), rest)
+    if dist == "binary":
+        return np.where(rng.random((n, n_act)) < 0.5, lo, hi)
+    raise UsageError(
+        f"--dist {dist!r}: unknown distribution", hint=f"one of {', '.join(DISTRIBUTIONS)}"
+    )
+
+
+@dataclass
+class Simulator:
+    """Surfaces of one device: rest (n_nodes, 3) and displacement blocks for command blocks."""
+
+    device: Device
+    rest: np.ndarray  # (n_nodes, 3) float64 metres
+    source: dict[str, Any]  # what computes the shapes (recorded in outputs)
+    forward: ForwardModel | None = None
+    jobs: int = 1
+    fea_mesh: int = 2
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.rest.shape[0])
+
+    def blocks(self, commands: np.ndarray, block: int = 256) -> Iterator[tuple[int, np.ndarray]]:
+        """Yield (start, displacement (b, n_nodes, 3) float32) over `commands` (n, n_act)."""
+        t0 = time.perf_counter()
+        if self.forward is not None:
+            for s in range(0, len(commands), block):
+                yield s, self.forward.displacement(commands[s : s + block]).astype(np.float32)
+        else:
+            from smnet_cli.sim.thermal_nl import simulate_blocks
+
+            iters: list[int] = []
+            rescaled: dict[int, float] = {}
+            for s, d, it, applied, m in simulate_blocks(
+                commands, self.jobs, self.fea_mesh, block=min(block, 16)
+            ):
+                iters += it
+                commands[s : s + len(d)] = applied  # the commands actually solved (see below)
+                rescaled.update({s + j: 0.9**k for j, k in enumerate(m) if k})
+                yield s, d
+            if rescaled:  # unreachable draws, scaled by 0.9 until the FEA converged
+                self.stats["rescaled_trials"] = {str(i): round(f, 4) for i, f in rescaled.items()}
+            if iters:
+                self.stats["newton_iterations"] = {
+                    "mean": round(float(np.mean(iters)), 2),
+                    "max": int(np.max(iters)),
+                }
+        secs = time.perf_counter() - t0
+        self.stats["seconds"] = round(secs, 3)
+        if len(commands):
+            self.stats["seconds_per_sample"] = round(secs / len(commands), 5)
+
+    def shapes(self, commands: np.ndarray) -> np.ndarray:
+        """(n, n_nodes, 3) float64 deformed surfaces for commands (n, n_act)."""
+        out = np.empty((len(commands), self.n_nodes, 3))
+        for s, d in self.blocks(commands):
+            out[s : s + len(d)] = self.rest + d
+        return out
+
+
+def device_for_forward(forward: str | os.PathLike) -> Device:
+    """The device a forward-model file was made for (its meta `device`), else a generic one."""
+    from smnet_cli.devices import Actuator
+
+    model = ForwardModel.load(forward)
+    name = model.meta.get("device")
+    if name:
+        try:
+            dev = get_device(name)
+            if dev.n_actuators == model.n_actuators:
+                return dev
+        except UsageError:
+            pass
+    rng = tuple(float(x) for x in model.meta.get("command_range", (-1.0, 1.0)))
+    acts = [
+        Actuator(i, f"a{i}", (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)) for i in range(model.n_actuators)
+    ]
+    return Device(
+        name=str(name or Path(forward).stem),
+        actuators=acts,
+        command_range=rng,
+        description=f"from forward model {os.fspath(forward)}",
+    )
+
+
+def make_simulator(
+    device: str | os.PathLike | Device,
+    forward: str | os.PathLike | None = None,
+    jobs: int = 1,
+    fea_mesh: int = 2,
+) -> Simulator:
+    """The simulator for a device: its (or the given) linear forward model, or thermal-nl's FEA."""
+    dev = get_device(device)
+    if forward is not None:
+        model = ForwardModel.load(forward)
+        if model.n_actuators != dev.n_actuators:
+            raise InputError(
+                f"forward model has {model.n_actuators} actuators, device {dev.name!r} has "
+                f"{dev.n_actuators}",
+                forward,
+                hint="give the forward model fitted for this device",
+            )
+        from smnet_cli.io.digest import sha256_file
+
+        src = {"forward_file": os.fspath(forward), "sha256": sha256_file(forward)}
+        return Simulator(dev, model.rest.astype(np.float64), src, forward=model)
+    if dev.extra.get("simulator") == "thermal-nl":
+        require("skfem", "sim", "simulating thermal-nl")
+        from smnet_cli.sim.thermal_nl import output_rest
+
+        src = {
+            "simulator": "thermal-nl",
+            "fea_elements_per_cell": fea_mesh,
+            "element": "Hex1",
+            "model": "total-Lagrangian compressible neo-Hooke",
+        }
+        return Simulator(dev, output_rest(), src, jobs=jobs, fea_mesh=fea_mesh)
+    model = load_forward(dev)
+    src = {
+        "forward": dev.forward,
+        **{k: model.meta.get(k) for k in ("mesh", "element") if k in model.meta},
+    }
+    return Simulator(dev, model.rest.astype(np.float64), src, forward=model)

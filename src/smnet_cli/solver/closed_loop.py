@@ -1,0 +1,94 @@
+"""Closed-loop inversion inside the runtime: `invert --refine` and `invert --method optimize`.
+
+The forward model (the device's shipped basis or a lab's fitted surrogate) is mapped once into the
+training set's canonical frame; each prepared scan is then matched by `refine.refine`, whose frame
+rule is the model's own preprocessing record: the forward shape is normalised exactly as the scan
+was (`preprocess.normalise_cloud`), so the Chamfer distance compares like with like. The frame's
+derivative uses the cheaper no-voxel rule (`preprocess.cloud_transform`), in closed form
+(`refine.cloud_transform_jacobian`); only its value must be exact. numpy + scipy only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from smnet_cli.runtime.metadata import ModelMeta
+from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.refine import RefineResult, refine
+
+
+def canonical_forward(fm: ForwardModel, meta: ModelMeta) -> ForwardModel:
+    """The forward model in the training set's canonical frame (rotate the responses too)."""
+    frame = meta.preprocess.get("frame")
+    if not frame:
+        return fm
+    r = np.asarray(frame["R"], dtype=np.float64)  # canonical = raw @ R.T + t
+    t = np.asarray(frame["t"], dtype=np.float64)
+    quad = None if fm.quad is None else (fm.quad.astype(np.float64) @ r.T)
+    return ForwardModel(
+        rest=fm.rest.astype(np.float64) @ r.T + t,
+        basis=fm.basis.astype(np.float64) @ r.T,  # (A, n, 3) directions rotate, no shift
+        meta=fm.meta,
+        quad=quad,
+        quad_pairs=fm.quad_pairs,
+    )
+
+
+def record_frames(record: dict[str, Any]):
+    """(exact frame, derivative frame) functions: canonical points (n, 3) -> (centre, scale)."""
+    from smnet_cli.preprocess.cloud import cloud_transform, normalise_cloud
+
+    if record.get("scale") == "rest":
+        rt = record["rest_transform"]
+        fixed = (np.asarray(rt["centre"], dtype=np.float64), float(rt["scale"]))
+        return (lambda y: fixed), (lambda y: fixed)
+    robust = record.get("scale") == "robust"
+    pct = record.get("percentile", 99.0)
+
+    def exact(y):
+        _, c, s = normalise_cloud(y, record)
+        return c, s
+
+    def approx(y):
+        return cloud_transform(y, record["normalize"], robust, pct)
+
+    return exact, approx
+
+
+def record_frame_jacobian(record: dict[str, Any]):
+    """The derivative frame's closed form: (points (n, 3), responses (A, n, 3)) -> (d centre
+    (A, 3), d scale (A,)); zero for a fixed (rest) transform."""
+    from smnet_cli.solver.refine import cloud_transform_jacobian
+
+    if record.get("scale") == "rest":
+        return lambda y, jac: (np.zeros((len(jac), 3)), np.zeros(len(jac)))
+    robust = record.get("scale") == "robust"
+    pct = record.get("percentile", 99.0)
+    return lambda y, jac: cloud_transform_jacobian(y, jac, record["normalize"], robust, pct)
+
+
+class ClosedLoop:
+    """Refines commands for one model + forward model; reused across the scans of a run."""
+
+    def __init__(self, fm: ForwardModel, meta: ModelMeta, max_iter: int = 20):
+        self.fm = canonical_forward(fm, meta)
+        self.frame, self.grad_frame = record_frames(meta.preprocess)
+        self.frame_jac = record_frame_jacobian(meta.preprocess)
+        lo, hi = meta.command_range
+        self.bounds = (float(lo), float(hi))
+        self.max_iter = max_iter
+
+    def run(self, target: np.ndarray, start: np.ndarray | None) -> RefineResult:
+        """target: a prepared scan (N, 3) in the normalised frame; start: (A,) or None (zeros)."""
+        return refine(
+            self.fm,
+            np.asarray(target, dtype=np.float64),
+            start=start,
+            bounds=self.bounds,
+            frame=self.frame,
+            grad_frame=self.grad_frame,
+            frame_jac=self.frame_jac,
+            max_iter=self.max_iter,
+        )

@@ -1,0 +1,291 @@
+"""Closed-loop refinement: find commands whose forward-model shape matches a target cloud.
+
+Minimises the paper's Chamfer distance between the forward model's surface and the target (a
+prepared scan, in the normalised frame) over commands inside the range. Each outer iteration:
+
+1. shape Y = forward(c); its frame (centre mu, scale s) by the same rule the scan was normalised
+   with, so both clouds live in one frame: y_norm = (Y - mu) / s;
+2. nearest-neighbour correspondences both ways (target -> model nodes, model nodes -> target);
+3. a bounded Gauss-Newton step: the residuals are linear in c for a linear model (linearised for a
+   quadratic one), solved with `scipy.optimize.lsq_linear` inside the command range, with a small
+   damping row block that keeps the step near the current commands;
+until the Chamfer distance stops improving. The best iterate is returned, so the result is never
+worse than the start. A target the device cannot reach converges to the nearest reachable shape and
+the remaining distance says how far it is.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from scipy.optimize import lsq_linear
+from scipy.spatial import cKDTree
+
+from smnet_cli.solver.forward import ForwardModel
+
+FrameFn = Callable[[np.ndarray], tuple[np.ndarray, float]]
+# (points (n, 3), responses (A, n, 3)) -> (d centre / dc (A, 3), d scale / dc (A,))
+FrameJacFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def sphere_frame(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centroid and largest norm: the paper's code's normalisation (`--normalize sphere`)."""
+    mu = points.mean(axis=0)
+    return mu, float(np.linalg.norm(points - mu, axis=1).max())
+
+
+def _percentile_step(values: np.ndarray, perturbed, reach: float, pct: float, h: float):
+    """(percentile(values moved by response a) - percentile(values)) / h for every a: (A,).
+
+    The forward difference of `np.percentile(values, pct)` (linear interpolation; pct 100 is the
+    max, 0 the min), as a finite-difference frame derivative takes it: among (near-)tied values
+    (a symmetric cube at rest has 8 tied corners, a flat face hundreds of tied nodes) the order
+    after the move decides. values: (n,); perturbed(idx) -> (A, len(idx)) the moved values of
+    those points; reach: at least twice the largest move. A point further than `reach` from the
+    interpolated order statistics cannot cross them, so only the points within it are re-sorted.
+    """
+    n = len(values)
+    pos = pct / 100.0 * (n - 1)
+    lo = int(np.floor(pos))
+    hi, frac = min(lo + 1, n - 1), pos - lo
+    srt = np.sort(values)
+    base = srt[lo] + frac * (srt[hi] - srt[lo])
+    inside = (values >= srt[lo] - reach) & (values <= srt[hi] + reach)
+    below = int(np.count_nonzero(values < srt[lo] - reach))
+    moved = np.sort(perturbed(np.flatnonzero(inside)), axis=1)  # (A, C)
+    v_lo, v_hi = moved[:, lo - below], moved[:, hi - below]
+    return (v_lo + frac * (v_hi - v_lo) - base) / h
+
+
+def cloud_transform_jacobian(
+    y: np.ndarray,
+    jac: np.ndarray,
+    normalize: str = "sphere",
+    robust: bool = False,
+    percentile: float = 99.0,
+    h: float = 1e-4,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Derivative of `preprocess.cloud_transform(y + sum_a c_a jac[a])` at c = 0, vectorised.
+
+    y: (n, 3), jac: (A, n, 3) -> (d centre (A, 3), d scale (A,)). The same figures as forward
+    differences of step `h` through `cloud_transform`, one per actuator (the centroid is linear;
+    a max, min or percentile moves with the points that can become it), at a fraction of the
+    cost: A calls of the rule were ~25 ms of a ~65 ms refine iteration for the thermal cube.
+    """
+    tiny = 1e-12 * (1.0 + float(np.abs(y).max()))
+    # a bound on any coordinate's move, without (A, n, 3) temporaries (memory-bound at this size)
+    j_max = max(float(jac.max()), -float(jac.min()))
+    if normalize == "sphere":
+        # (A, 3) the centroid is linear; a batched matmul is ~10x faster than mean(axis=1) here
+        d_mu = np.full(jac.shape[1], 1.0 / jac.shape[1]) @ jac
+        v = y - y.mean(axis=0)  # (n, 3)
+        reach = 2.0 * h * np.sqrt(3.0) * (j_max + float(np.abs(d_mu).max())) + tiny
+
+        def radii(idx):  # (A, C) radii of those nodes after each response's step
+            dv = jac[:, idx] - d_mu[:, None, :]  # (A, C, 3) motion relative to the centre
+            return np.linalg.norm(v[idx][None] + h * dv, axis=-1)
+
+        r = np.linalg.norm(v, axis=1)  # (n,)
+        return d_mu, _percentile_step(r, radii, reach, percentile if robust else 100.0, h)
+    if normalize == "box":
+        lo_p, hi_p = (100.0 - percentile, percentile) if robust else (0.0, 100.0)
+        d_lo, d_hi = np.empty((len(jac), 3)), np.empty((len(jac), 3))
+        for x in range(3):
+            reach = 2.0 * h * j_max + tiny
+
+            def coords(idx, x=x):
+                return y[idx, x][None] + h * jac[:, idx, x]  # (A, C)
+
+            d_lo[:, x] = _percentile_step(y[:, x], coords, reach, lo_p, h)
+            d_hi[:, x] = _percentile_step(y[:, x], coords, reach, hi_p, h)
+        ext = np.percentile(y, hi_p, axis=0) - np.percentile(y, lo_p, axis=0)  # (3,)
+        # the longest side sets the scale: a max over (possibly tied) axes, differenced the same way
+        d_s = ((ext[None] + h * (d_hi - d_lo)).max(axis=1) - ext.max()) / h
+        return (d_lo + d_hi) / 2.0, d_s
+    raise ValueError(f"unknown normalisation {normalize!r} (sphere or box)")
+
+
+def chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean squared NN distance a->b plus b->a (the paper's definition)."""
+    da, _ = cKDTree(b).query(a)
+    db, _ = cKDTree(a).query(b)
+    return float(np.mean(da**2) + np.mean(db**2))
+
+
+@dataclass
+class RefineResult:
+    commands: np.ndarray  # (A,)
+    chamfer_before: float
+    chamfer_after: float
+    iterations: int
+    seconds: float
+    converged: bool
+    history: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {
+            "chamfer_before": self.chamfer_before,
+            "chamfer_after": self.chamfer_after,
+            "improvement": 1.0 - self.chamfer_after / self.chamfer_before
+            if self.chamfer_before > 0
+            else 0.0,
+            "iterations": self.iterations,
+            "seconds": round(self.seconds, 4),
+            "converged": self.converged,
+        }
+
+
+def _jacobian(model: ForwardModel, c: np.ndarray) -> np.ndarray:
+    """d displacement / d c at c: (A, n, 3). Equal to the basis for a linear model."""
+    if model.is_linear:
+        return model.basis
+    jac = model.basis.astype(np.float64).copy()
+    for p, (a, b) in enumerate(model.quad_pairs):
+        q = model.quad[p]  # (n, 3); term c_a c_b q
+        jac[a] += c[b] * q
+        jac[b] += c[a] * q  # for a == b this adds the second half of 2 c_a q
+    return jac
+
+
+def gauss_newton_step(
+    jn: np.ndarray,
+    y: np.ndarray,
+    target: np.ndarray,
+    j_of_i: np.ndarray,
+    i_of_j: np.ndarray,
+    c: np.ndarray,
+    bounds: tuple[float, float],
+    damping: float,
+) -> np.ndarray:
+    """The bounded, damped linearised Chamfer step: the commands (A,) minimising
+
+        1/M sum_i |y_j(i) + J_j(i) dc - t_i|^2 + 1/n sum_j |y_j + J_j dc - t_i(j)|^2 + lam^2 |dc|^2
+
+    over c + dc inside `bounds`. jn: (A, n, 3) normalised-frame Jacobian, y: (n, 3) model nodes,
+    target: (M, 3), j_of_i: (M,) nearest node of each target point, i_of_j: (n,) nearest target
+    point of each node.
+
+    Stacked, this least-squares problem has 3M + 3n + A rows (~14,000 for the thermal cube), and
+    `lsq_linear` on it costs ~0.1 s per call (an SVD inside BVLS, several calls per step). Every
+    forward row is a model node's Jacobian row repeated once per target point matched to it, so
+    the normal equations H = J^T W J need only the per-node match counts: an (A, A) Gram over 3n
+    rows. H is then Cholesky-factored, H = L L^T, and BVLS runs on the equivalent (A, A) system
+    |L^T x - L^-1 q|, which has the same minimiser inside the box.
+    """
+    a_count, n = jn.shape[0], jn.shape[1]
+    m = len(target)
+    w_f2, w_b2 = 1.0 / m, 1.0 / n  # squared row weights: the sums of squares are the Chamfer
+    jf = jn.reshape(a_count, -1).T  # (3n, A)
+    counts = np.bincount(j_of_i, minlength=n).astype(np.float64)  # (n,) targets matched per node
+    row_w = np.repeat(w_f2 * counts + w_b2, 3)  # (3n,)
+    h = jf.T @ (jf * row_w[:, None])  # (A, A) Gauss-Newton matrix J^T W J
+    res_f = target - y[j_of_i]  # (M, 3) what J dc must supply, forward rows
+    g = w_b2 * (target[i_of_j] - y)  # (n, 3)
+    for k in range(3):  # forward residuals summed onto their nodes
+        g[:, k] += w_f2 * np.bincount(j_of_i, weights=res_f[:, k], minlength=n)
+    # damping scaled to the problem: a fraction of the mean curvature per command
+    lam2 = damping * float(np.trace(h)) / a_count
+    h[np.diag_indices(a_count)] += max(lam2, 1e-300)
+    # minimise over x = c': x^T H x - 2 q^T x, with q = J^T W r + H c (r at the current c)
+    q = jf.T @ g.ravel() + h @ c  # (A,)
+    try:
+        low = cholesky(h, lower=True)
+    except np.linalg.LinAlgError:  # a degenerate model (no response at all): jitter the diagonal
+        h[np.diag_indices(a_count)] += 1e-12 * (1.0 + float(np.trace(h)) / a_count)
+        low = cholesky(h, lower=True)
+    rhs = solve_triangular(low, q, lower=True)  # L^-1 q
+    return lsq_linear(low.T, rhs, bounds=bounds, method="bvls").x
+
+
+def refine(
+    model: ForwardModel,
+    target: np.ndarray,
+    start: np.ndarray | None = None,
+    bounds: tuple[float, float] = (-1.0, 1.0),
+    frame: FrameFn = sphere_frame,
+    grad_frame: FrameFn | None = None,
+    frame_jac: FrameJacFn | None = None,
+    max_iter: int = 20,
+    tol: float = 1e-4,
+    damping: float = 1e-3,
+) -> RefineResult:
+    """Refine commands so that the normalised forward shape matches `target` (M, 3).
+
+    `frame` maps a forward shape to its (centre, scale), the rule the target was normalised with;
+    `grad_frame` (default: `frame`) is used for the frame's derivative only, so a costly exact rule
+    (voxel averaging) can be paired with a cheap smooth one. `frame_jac`, when given, is that
+    derivative in closed form (`cloud_transform_jacobian`) instead of A finite differences.
+    """
+    grad_frame = grad_frame or frame
+    t0 = time.perf_counter()
+    target = np.asarray(target, dtype=np.float64)
+    a_count = model.n_actuators
+    c = np.zeros(a_count) if start is None else np.clip(np.asarray(start, float), *bounds)
+    tree_t = cKDTree(target)
+
+    def normalised(cmd):
+        y = model.shape(cmd).astype(np.float64)  # (n, 3)
+        mu, s = frame(y)
+        return (y - mu) / s, y, mu, s
+
+    def frame_jacobian(y, jac, mu, s, h=1e-4):
+        """d mu / dc (A, 3) and d s / dc (A,) by finite differences along each response."""
+        d_mu, d_s = np.empty((a_count, 3)), np.empty(a_count)
+        for a in range(a_count):
+            mu_a, s_a = grad_frame(y + h * jac[a])
+            d_mu[a], d_s[a] = (mu_a - mu) / h, (s_a - s) / h
+        return d_mu, d_s
+
+    y, y_raw, _, s = normalised(c)
+    best_c, best = c.copy(), chamfer(y, target)
+    history = [best]
+    converged = False
+    iterations = 0
+    for it in range(1, max_iter + 1):
+        iterations = it
+        # correspondences in the current frame
+        _, j_of_i = cKDTree(y).query(target)  # target point i -> model node j(i)
+        _, i_of_j = tree_t.query(y)  # model node j -> target point i(j)
+        jac = _jacobian(model, c)  # (A, n, 3), metres per unit command
+        if frame_jac is not None:
+            d_mu, d_s = frame_jac(y_raw, jac)
+        else:
+            d_mu, d_s = frame_jacobian(y_raw, jac, *grad_frame(y_raw))
+        # y_norm = (Y - mu) / s  =>  d y_norm = (dY - dmu) / s - y_norm ds / s
+        jn = np.multiply.outer(d_s, -y)  # (A, n, 3), built in place: ~40% cheaper at this size
+        jn += jac
+        jn -= d_mu[:, None, :]
+        jn *= 1.0 / s
+        proposal = gauss_newton_step(jn, y, target, j_of_i, i_of_j, c, bounds, damping)
+        # backtracking: correspondences and the frame change with c, so a full step can overshoot
+        step, cd = 1.0, np.inf
+        for _ in range(5):
+            c_try = c + step * (proposal - c)
+            y_try, y_raw_try, _, s_try = normalised(c_try)
+            cd = chamfer(y_try, target)
+            if cd < history[-1]:
+                break
+            step *= 0.5
+        history.append(cd)
+        if cd >= history[-2]:  # no step helps: a local minimum for these correspondences
+            converged = True
+            break
+        improved = best - cd > max(tol * best, 1e-12)
+        best, best_c = cd, c_try.copy()
+        c, y, y_raw, s = c_try, y_try, y_raw_try, s_try
+        if not improved:
+            converged = True
+            break
+    return RefineResult(
+        commands=best_c,
+        chamfer_before=history[0],
+        chamfer_after=best,
+        iterations=iterations,
+        seconds=time.perf_counter() - t0,
+        converged=converged,
+        history=history,
+    )

@@ -1,0 +1,256 @@
+"""Checkpoint -> ONNX: one file, dynamic batch and point counts, metadata, parity-checked.
+
+    report = export_onnx("runs/train/exp/weights/best.pt", "model.onnx", data=None)
+
+Uses the default (dynamo) exporter with `external_data=False` (a single file) and writes the
+runtime's metadata (`runtime/metadata.py`) into `metadata_props["smnet"]`. Before the file
+appears, the graph is run in onnxruntime on held-out clouds (the test split of the training set
+the checkpoint names, or `data`; synthetic clouds from the device's rest shape when neither can be
+read) at two batch sizes and two point counts, and compared with torch: above `tolerance` the
+export fails and no file is left.
+
+Exporter pitfalls (../shared/DESIGN.md section 5) live in the models: no FPS inside the graph,
+eps >= 1e-7, no `.item()`; here: export in eval(), example batch >= 2 so no dimension is
+specialised to 0/1, and every dimension marked dynamic (`Dim.AUTO`, which keeps the ones the
+model fixes, like channel widths, static).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smnet_cli import __version__
+from smnet_cli.atomic import atomic_path, check_output
+from smnet_cli.errors import SmnetError, require
+from smnet_cli.io.digest import sha256_file
+from smnet_cli.runtime.metadata import METADATA_KEY, ModelMeta
+
+
+def software_versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"smnet": __version__}
+    for pkg in ("torch", "onnx", "onnxscript", "onnxruntime"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "absent"
+    return out
+
+
+def load_for_export(checkpoint: str | os.PathLike):
+    """(model in eval mode, checkpoint dict) from a training checkpoint."""
+    from smnet_cli.models.registry import build_model
+    from smnet_cli.training.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(checkpoint)
+    spec = ckpt["device_spec"]
+    n_act = int(ckpt.get("n_actuators") or len(spec["actuators"]))
+    model = build_model(ckpt["model_name"], ckpt["config"], n_act, spec)
+    try:
+        model.load_state_dict(ckpt["state_dict"])
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise SmnetError(
+            f"{checkpoint}: weights do not fit model {ckpt['model_name']!r} ({first})",
+            hint="the checkpoint's config and state_dict disagree",
+        ) from None
+    return model.eval(), ckpt
+
+
+def _batch(model_name: str, config: dict, clouds: list[np.ndarray], spec: dict) -> dict[str, Any]:
+    from smnet_cli import structure
+
+    return structure.collate(
+        model_name, [structure.compute(model_name, config, c, spec) for c in clouds]
+    )
+
+
+def _torch_inputs(batch: dict[str, np.ndarray], names: list[str]):
+    import torch
+
+    return {n: torch.from_numpy(np.ascontiguousarray(batch[n])) for n in names}
+
+
+@contextlib.contextmanager
+def _quiet_exporter():
+    """The exporter logs to stdout and the root logger: keep stdout for data, stderr clean."""
+    loggers = [
+        logging.getLogger(n)
+        for n in (
+            "torch.onnx",
+            "torch.export",
+            "torch._dynamo",
+            "torch.fx",
+            "onnxscript",
+            "onnx_ir",
+        )
+    ]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings(), contextlib.redirect_stdout(sys.stderr):
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+
+
+def to_onnx_program(model, example: dict[str, Any]):
+    """Run the dynamo exporter on keyword inputs `example` (ordered as model.input_names)."""
+    import torch
+    from torch.export import Dim
+
+    names = list(example)
+    dynamic = {n: {d: Dim.AUTO for d in range(example[n].dim())} for n in names}
+    with _quiet_exporter(), torch.no_grad():
+        try:
+            return torch.onnx.export(
+                model,
+                (),
+                kwargs=example,
+                dynamic_shapes=dynamic,
+                input_names=names,
+                output_names=["commands"],
+                dynamo=True,
+                external_data=False,
+                optimize=True,
+                verbose=False,
+            )
+        except Exception as exc:
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise SmnetError(
+                f"ONNX export failed: {type(exc).__name__}: {msg}",
+                hint="run with --debug for the exporter's trace",
+            ) from exc
+
+
+def parity(
+    model,
+    onnx_path: Path,
+    model_name: str,
+    config: dict,
+    spec: dict,
+    groups: list[list[np.ndarray]],
+) -> float:
+    """Max abs difference, torch vs onnxruntime, over batches of clouds."""
+    import torch
+
+    from smnet_cli.runtime.session import create_session
+
+    sess = create_session(onnx_path, threads=1)
+    feeds = [i.name for i in sess.get_inputs()]
+    worst = 0.0
+    for clouds in groups:
+        batch = _batch(model_name, config, clouds, spec)
+        with torch.inference_mode():
+            ref = model(**_torch_inputs(batch, model.input_names)).numpy()  # (B, A)
+        (got,) = sess.run(["commands"], {n: np.ascontiguousarray(batch[n]) for n in feeds})
+        if got.shape != ref.shape:
+            raise SmnetError(f"ONNX output shape {got.shape} differs from torch's {ref.shape}")
+        diff = np.abs(got.astype(np.float64) - ref)
+        if not np.isfinite(diff).all():
+            return float("inf")
+        worst = max(worst, float(diff.max()))
+    return worst
+
+
+def export_onnx(
+    checkpoint: str | os.PathLike,
+    output: str | os.PathLike,
+    *,
+    data: str | os.PathLike | None = None,
+    tolerance: float = 1e-4,
+    n_clouds: int = 4,
+    force: bool = False,
+    seed: int = 0,
+    log=lambda msg: None,
+) -> dict[str, Any]:
+    """Export, check parity, write `output` atomically; returns a report (JSON-able)."""
+    require("torch", "train", "smnet export")
+    require("onnxscript", "train", "the ONNX exporter")
+    require("onnx", "train", "the ONNX exporter")
+    from smnet_cli.runtime.clouds import reference
+
+    out = check_output(output, force)
+    t0 = time.perf_counter()
+    model, ckpt = load_for_export(checkpoint)
+    name, cfg, spec = ckpt["model_name"], ckpt["config"], ckpt["device_spec"]
+    ref = reference(ckpt, data, n_clouds=max(3, n_clouds), seed=seed)
+    clouds, source = ref.clouds, ref.source
+    log(f"parity clouds: {source['kind']} ({source['detail']})")
+
+    example = _torch_inputs(_batch(name, cfg, clouds[:2], spec), model.input_names)
+    log(f"exporting {name} ({sum(p.numel() for p in model.parameters()):,} parameters)")
+    program = to_onnx_program(model, example)
+
+    versions = software_versions()
+    meta = ModelMeta(
+        model_name=name,
+        config=cfg,
+        device_spec=spec,
+        command_range=tuple(float(x) for x in spec.get("command_range", (-1.0, 1.0))),
+        n_actuators=len(spec["actuators"]),
+        preprocess=ckpt.get("preprocess") or {},
+        input_names=list(model.input_names),
+        output_name="commands",
+        scores=ckpt.get("scores") or {},
+        versions=versions,
+        source={
+            "checkpoint": str(ckpt.get("path", checkpoint)),
+            "checkpoint_sha256": sha256_file(ckpt.get("path", checkpoint)),
+            "data": ckpt.get("data"),
+            "epoch": ckpt.get("epoch"),
+            "seed": ckpt.get("seed"),
+        },
+        geometry=ref.geometry(seed),
+    )
+    # batch sizes 1 and 3, point counts N and N - N/8: proves the dynamic axes really are dynamic
+    n = min(len(c) for c in clouds)
+    fewer = [
+        c[np.random.default_rng(seed).permutation(len(c))[: max(8, n - n // 8)]] for c in clouds
+    ]
+    groups = [clouds[:1], clouds[:3], fewer[:3], clouds[3:]]
+    groups = [g for g in groups if g]
+    with atomic_path(out, force) as tmp:
+        meta.parity = {
+            "tolerance": tolerance,
+            "clouds": source,
+            "batches": [len(g) for g in groups],
+        }
+        program.model.metadata_props[METADATA_KEY] = meta.to_json()
+        with _quiet_exporter():
+            program.save(str(tmp), external_data=False)
+        diff = parity(model, tmp, name, cfg, spec, groups)
+        log(f"parity torch vs onnxruntime: max abs difference {diff:.3g} (tolerance {tolerance:g})")
+        if not diff <= tolerance:
+            raise SmnetError(
+                f"parity check failed: max abs difference {diff:.3g} > tolerance {tolerance:g}",
+                hint="no file written; see docs/invert.md (export pitfalls), or raise --tolerance",
+            )
+        meta.parity["max_abs_diff"] = diff
+        program.model.metadata_props[METADATA_KEY] = meta.to_json()
+        with _quiet_exporter():
+            program.save(str(tmp), external_data=False)
+    return {
+        "output": str(out),
+        "bytes": out.stat().st_size,
+        "model_name": name,
+        "device": spec.get("name"),
+        "max_abs_diff": diff,
+        "tolerance": tolerance,
+        "parity_clouds": source,
+        "seconds": round(time.perf_counter() - t0, 2),
+        "versions": versions,
+    }
