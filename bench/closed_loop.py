@@ -74,7 +74,10 @@ class Bench:
 
         self.pred, self.meta, self.seed = pred, pred.meta, seed
         self.forwards = {"linear": forward, **(extra or {})}
-        self.loops = {k: ClosedLoop(fm, pred.meta) for k, fm in self.forwards.items()}
+        self.loops = {
+            k: ClosedLoop(fm, pred.meta.preprocess, pred.meta.command_range)
+            for k, fm in self.forwards.items()
+        }
 
     @property
     def methods(self) -> list[str]:
@@ -222,7 +225,10 @@ def sweep_iters(bench: Bench, shapes: np.ndarray, iters: list[int]) -> dict[str,
     from smnet_cli.solver.closed_loop import ClosedLoop
 
     fm = bench.forwards["linear"]
-    loops = {k: ClosedLoop(fm, bench.meta, max_iter=k) for k in iters}
+    loops = {
+        k: ClosedLoop(fm, bench.meta.preprocess, bench.meta.command_range, max_iter=k)
+        for k in iters
+    }
     acc: dict[int, list] = {k: [] for k in iters}
     net = []
     for shape in shapes:

@@ -83,7 +83,7 @@ def main() -> None:
         runs = [(n, n, load_model(mech=n)) for n in args.devices or shipped_names()]
     for label_, name, pred in runs:
         dev = get_device(name)
-        loop = ClosedLoop(load_forward(name), pred.meta)
+        loop = ClosedLoop(load_forward(name), pred.meta.preprocess, pred.meta.command_range)
         rng = np.random.default_rng(args.seed)
         truth = rng.uniform(*dev.command_range, (args.k, dev.n_actuators))
         t0 = time.perf_counter()

@@ -26,7 +26,7 @@ def tiny(monkeypatch):
 def trained(tmp_path_factory):
     """A toy set, its linear forward model, and two finished runs (one with 2 repeats)."""
     pytest.importorskip("torch")
-    from smnet_cli.cli.common import STATE
+    from smnet_cli.log import STATE
     from smnet_cli.training.loop import TrainOptions, train
 
     tmp = tmp_path_factory.mktemp("eval")

@@ -12,7 +12,8 @@ import pytest
 from test_runtime_kit import cube_scan, kit
 
 from smnet_cli.errors import InputError, UsageError
-from smnet_cli.io.commands.writer import LONG_HEADER, CommandWriter, read_commands
+from smnet_cli.io.commands.reader import read_commands
+from smnet_cli.io.commands.writer import LONG_HEADER, CommandWriter
 from smnet_cli.runtime.metadata import ModelMeta
 
 
@@ -158,5 +159,6 @@ def test_tables_read_back(tmp_path):
         path = tmp_path / f"c{wide}.csv"
         with open(path, "w", newline="") as f:
             CommandWriter(f, spec, wide=wide).write(["x", "y", "z"], cmds)
-        back = read_commands(path, 36)
-        np.testing.assert_allclose(np.stack([back[s] for s in "xyz"]), cmds, atol=1e-6)
+        ids, back, clipped = read_commands(path, [a["name"] for a in spec["actuators"]])
+        assert ids == ["x", "y", "z"] and clipped == 0
+        np.testing.assert_allclose(back, cmds, atol=1e-6)

@@ -63,7 +63,7 @@ def test_two_processes_equal_one_with_the_same_effective_batch(tmp_path, monkeyp
     assert (run / "last.pt").is_file() and (run / "metrics.csv").is_file()
     assert "epoch 2/2" in r.stderr and r.stderr.count("epoch 2/2") == 1  # rank 0 logs only
 
-    from smnet_cli.cli.common import STATE
+    from smnet_cli.log import STATE
     from smnet_cli.training.checkpoint import load_checkpoint
     from smnet_cli.training.loop import TrainOptions, train
 

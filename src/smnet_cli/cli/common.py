@@ -1,6 +1,7 @@
 """Conventions shared by every command: options, logging, progress, JSON output, errors -> exit codes.
 
-- stdout carries data only (CSV, JSON); logs, warnings and progress go to stderr.
+- stdout carries data only (CSV, JSON); logs, warnings and progress go to stderr through
+  `smnet_cli.log`, which `@command` configures.
 - Progress bars show only when stderr is a terminal and `--quiet` is off.
 - Errors print one line (`Error: ...`, then `  hint: ...`) and exit with the error's code
   (1 data/runtime, 2 usage, 3 missing optional dependency, 130 interrupted); `--debug` adds the
@@ -9,21 +10,20 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 
 from smnet_cli.errors import SmnetError
+from smnet_cli.log import STATE, console
 
 # ---------------------------------------------------------------------------------------------
 # Shared options: add them to a command's signature; `@command` reads quiet/debug from them.
@@ -36,71 +36,6 @@ Force = Annotated[bool, typer.Option("--force", "-f", help="Overwrite an existin
 Seed = Annotated[int, typer.Option("--seed", help="Random seed (recorded in the output).")]
 Jobs = Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")]
 RawInput = Annotated[Path, typer.Argument(help="Raw dataset (from smnet ingest or simulate).")]
-
-
-class _State:
-    quiet: bool = False
-    debug: bool = bool(os.environ.get("SMNET_DEBUG"))
-
-
-STATE = _State()
-_console: Console | None = None
-
-
-def console() -> Console:
-    """The stderr console (created lazily so tests that swap sys.stderr see their own stream)."""
-    global _console
-    if _console is None or _console.file is not sys.stderr:
-        _console = Console(file=sys.stderr, highlight=False, soft_wrap=True)
-    return _console
-
-
-def info(message: str) -> None:
-    """A log line on stderr (silenced by --quiet)."""
-    if not STATE.quiet:
-        console().print(message, markup=False)
-
-
-def warn(message: str) -> None:
-    """A warning line on stderr (silenced by --quiet; put warnings in the JSON summary too)."""
-    if not STATE.quiet:
-        console().print(f"Warning: {message}", style="yellow", markup=False)
-
-
-def progress_enabled() -> bool:
-    return not STATE.quiet and sys.stderr.isatty()
-
-
-@contextlib.contextmanager
-def progress(description: str, total: int | None) -> Iterator[Callable[[int], None]]:
-    """`with progress("Ingesting", total=n) as advance: advance(1)`; a no-op off a terminal.
-
-    `advance(1, description="...")` also replaces the text shown before the bar.
-    """
-    if not progress_enabled():
-        yield lambda n=1, description=None: None
-        return
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console(),
-        transient=True,
-    ) as bar:
-        task = bar.add_task(description, total=total)
-        # a new `description` replaces the text (e.g. a live loss); None keeps it
-        yield lambda n=1, description=None: bar.update(task, advance=n, description=description)
 
 
 def _jsonable(obj: Any) -> Any:

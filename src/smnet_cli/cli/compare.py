@@ -8,7 +8,8 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json, info
+from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json
+from smnet_cli.log import info
 
 
 def _fmt(v) -> str:
@@ -110,9 +111,9 @@ def compare(
 
     Example: smnet compare target.ply reproduced.ply --plot error.png
     """
-    from smnet_cli.cli.common import progress
     from smnet_cli.errors import UsageError
     from smnet_cli.evaluation import shapes as lib
+    from smnet_cli.log import progress
 
     clouds = list(clouds or [])
     if json_ and csv_:
@@ -129,7 +130,6 @@ def compare(
             seed=seed,
             jobs=jobs,
             smoothing=smooth,
-            progress=progress,
         )
         keys = ["path", "kind", "count", "max", "max_trial", "mean", "median", "min"]
         _emit([res], keys, out_kind, "largest shape complexity", single=True)

@@ -7,8 +7,9 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json, info
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json
 from smnet_cli.errors import UsageError
+from smnet_cli.log import info
 
 
 @command

@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import Debug, Force, Json, Quiet, RawInput, Seed, command, emit_json, info
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, RawInput, Seed, command, emit_json
+from smnet_cli.log import info
 
 
 @command

@@ -7,18 +7,8 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import (
-    Debug,
-    Force,
-    Json,
-    Quiet,
-    command,
-    emit_json,
-    info,
-    parse_shard,
-    progress,
-    warn,
-)
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json, parse_shard
+from smnet_cli.log import info, warn
 
 _EXPORTS = "Export files"
 _TABLE = "Commands"
@@ -226,7 +216,7 @@ def ingest(
         return
     if abaqus and comsol:
         raise UsageError("--abaqus and --comsol are exclusive: ingest one kind of file per run")
-    from smnet_cli.ingest import IngestOptions, shard_range
+    from smnet_cli.ingest import IngestOptions
     from smnet_cli.ingest import ingest as run
 
     opts = IngestOptions(
@@ -250,9 +240,7 @@ def ingest(
         format=format_,
         match=match,
     )
-    total = len(shard_range(len(set(files)), opts.shard)) if files else None
-    with progress("Ingesting", total=total) as advance:
-        summary = run(opts, advance=advance)
+    summary = run(opts)
     for w in summary["warnings"]:
         warn(w)
     for s in summary["skipped"]:

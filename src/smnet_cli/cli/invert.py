@@ -10,19 +10,9 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import (
-    Debug,
-    Force,
-    Json,
-    Quiet,
-    Seed,
-    command,
-    emit_json,
-    info,
-    progress,
-    warn,
-)
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, Seed, command, emit_json
 from smnet_cli.errors import InputError, UsageError
+from smnet_cli.log import info, warn
 
 _GLOB = set("*?[")
 
@@ -237,8 +227,7 @@ def invert(
 
     def run(f):
         writer = CommandWriter(f, meta.device_spec, wide=wide)
-        with progress("Inverting", total=len(sources)) as advance:
-            results = invert_scans(pred, sources, writer, opts, advance, warn)
+        results = invert_scans(pred, sources, writer, opts)
         if all("skipped" in r for r in results):  # raised inside atomic_open: no file is left
             raise InputError(
                 f"none of the {len(results)} scans could be inverted", hint="see the warnings above"

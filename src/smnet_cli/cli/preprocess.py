@@ -7,18 +7,8 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import (
-    Debug,
-    Force,
-    Jobs,
-    Json,
-    Quiet,
-    RawInput,
-    Seed,
-    command,
-    emit_json,
-    info,
-)
+from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, RawInput, Seed, command, emit_json
+from smnet_cli.log import info
 
 
 def _voxel(text: str) -> float | str | None:
@@ -119,7 +109,6 @@ def preprocess(
 
     Example: smnet preprocess raw.h5 -o train.h5 --points 2048 --test 100 --jobs 4
     """
-    from smnet_cli.cli.common import progress
     from smnet_cli.preprocess.dataset import preprocess_dataset
 
     summary = preprocess_dataset(
@@ -138,7 +127,6 @@ def preprocess(
         jobs=jobs,
         chunk=chunk,
         force=force,
-        progress=progress,
     )
     info(
         f"{summary['samples']} samples ({summary['train']} train / {summary['test']} test), "

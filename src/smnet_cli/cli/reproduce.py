@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, command, emit_json, info, warn
+from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, command, emit_json
+from smnet_cli.log import info, warn
 
 
 @command

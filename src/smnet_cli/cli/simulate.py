@@ -16,11 +16,9 @@ from smnet_cli.cli.common import (
     Seed,
     command,
     emit_json,
-    info,
     parse_shard,
-    progress,
-    warn,
 )
+from smnet_cli.log import info, progress, warn
 
 
 @command

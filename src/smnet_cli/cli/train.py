@@ -9,8 +9,9 @@ from typing import Annotated, Any
 
 import typer
 
-from smnet_cli.cli.common import Debug, Json, Quiet, Seed, command, emit_json, info
+from smnet_cli.cli.common import Debug, Json, Quiet, Seed, command, emit_json
 from smnet_cli.errors import UsageError
+from smnet_cli.log import info
 
 
 def parse_config(items: list[str] | None) -> dict[str, Any]:

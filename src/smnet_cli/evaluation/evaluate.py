@@ -96,8 +96,8 @@ def evaluate(
     jobs: int = 1,
 ) -> Evaluation:
     """Score a predictor on one split ("train", "test" or "all") of a training set."""
-    from smnet_cli.cli.common import progress
     from smnet_cli.errors import InputError
+    from smnet_cli.log import progress
 
     data = trainset if isinstance(trainset, TrainData) else TrainData.open(trainset)
     idx = data.indices(split)

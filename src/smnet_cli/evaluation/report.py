@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.atomic import atomic_open, check_output
-from smnet_cli.cli.common import info, progress, warn
 from smnet_cli.evaluation import plots
 from smnet_cli.evaluation.evaluate import Predictor, evaluate
+from smnet_cli.log import info, progress, warn
 from smnet_cli.structure.batches import TrainData
 
 FILES = {

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import csv
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ from smnet_cli.errors import InputError, UsageError
 from smnet_cli.geometry.complexity import shape_complexity
 from smnet_cli.geometry.metrics import compare_clouds, nn_distances
 from smnet_cli.io.scans import read_scan
+from smnet_cli.log import progress
 
 METRIC_COLUMNS = (
     "chamfer",
@@ -134,7 +135,6 @@ def dataset_max_complexity(
     jobs: int = 1,
     chunk: int = 32,
     smoothing: float = 0.0,
-    progress: Callable | None = None,
 ) -> dict[str, Any]:
     """Complexity of every shape in a raw dataset or training set (or a seeded `sample` of them).
 
@@ -170,8 +170,7 @@ def dataset_max_complexity(
         for s in range(0, len(idx), chunk)
     ]
     values: list[float] = []
-    prog = progress or (lambda *a: _Null())
-    with prog("Complexity", len(idx)) as advance:
+    with progress("Complexity", len(idx)) as advance:
         if jobs <= 1:
             for t in tasks:
                 values += _complexity_chunk(t)
@@ -198,14 +197,6 @@ def dataset_max_complexity(
         "median": float(np.median(v)),
         "min": float(v.min()),
     }
-
-
-class _Null:
-    def __enter__(self):
-        return lambda n=1: None
-
-    def __exit__(self, *exc):
-        return False
 
 
 # -- plot ---------------------------------------------------------------------------------------------

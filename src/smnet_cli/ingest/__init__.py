@@ -20,7 +20,6 @@ atomic: nothing appears at the output path unless every step succeeded.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +45,7 @@ from smnet_cli.ingest.trials import (
     run_files,
     trial_ids,
 )
+from smnet_cli.log import progress
 
 __all__ = [
     "REST_KEYWORDS",
@@ -66,8 +66,10 @@ __all__ = [
 ]
 
 
-def ingest(opts: IngestOptions, advance: Callable[[int], None] | None = None) -> dict[str, Any]:
-    """Run an ingest; returns the summary (also stored in the dataset's `extra` attribute)."""
+def ingest(opts: IngestOptions) -> dict[str, Any]:
+    """Run an ingest; returns the summary (also stored in the dataset's `extra` attribute).
+
+    Progress (one step per trial file) goes to `smnet_cli.log`; warnings are in the summary."""
     t0 = time.perf_counter()
     check_output(opts.output, opts.force)
     if bool(opts.files) == bool(opts.paper_csv):
@@ -83,6 +85,8 @@ def ingest(opts: IngestOptions, advance: Callable[[int], None] | None = None) ->
         raise UsageError("--jobs must be at least 1")
     device = resolve_device(opts)
     run = run_paper if opts.paper_csv else run_files
-    summary = run(opts, device, advance or (lambda n=1: None))
+    total = len(shard_range(len(set(opts.files)), opts.shard)) if opts.files else None
+    with progress("Ingesting", total=total) as advance:
+        summary = run(opts, device, advance)
     summary["seconds"] = round(time.perf_counter() - t0, 3)
     return summary

@@ -25,6 +25,7 @@ from smnet_cli.geometry.surface import surface_nodes
 from smnet_cli.io.datasets.raw import RawDataset
 from smnet_cli.io.datasets.trainset import SPLIT_TEST, SPLIT_TRAIN, TrainMeta, TrainSetWriter
 from smnet_cli.io.digest import sha256_file
+from smnet_cli.log import progress
 from smnet_cli.preprocess.cloud import (
     NORMALIZE,
     RECORD_SCHEMA,
@@ -188,12 +189,9 @@ def preprocess_dataset(
     jobs: int = 1,
     chunk: int = 64,
     force: bool = False,
-    progress: Callable[[str, int], Any] | None = None,
 ) -> dict[str, Any]:
-    """Write a training set from a raw dataset; returns a JSON-able summary.
-
-    `progress(description, total)` is a context manager yielding `advance(n)` (cli.common's).
-    """
+    """Write a training set from a raw dataset; returns a JSON-able summary (progress bars go to
+    `smnet_cli.log`)."""
     check_output(out_path, force)
     try:
         return _run(
@@ -212,7 +210,6 @@ def preprocess_dataset(
             jobs,
             chunk,
             force,
-            progress or _no_progress,
         )
     finally:
         while _OPEN:  # files opened by the in-process (jobs=1) path
@@ -235,7 +232,6 @@ def _run(
     jobs,
     chunk,
     force,
-    prog,
 ) -> dict[str, Any]:
     with RawDataset(raw_path) as ds:
         n_trials = ds.n_trials
@@ -258,7 +254,7 @@ def _run(
         tasks = [(path, s, min(s + chunk, n_trials), rec, surf) for s in range(0, n_trials, chunk)]
         counts = None
         if rec["points"] is None:  # pass 1: the smallest count after voxel averaging
-            with prog("Counting points", n_trials) as advance:
+            with progress("Counting points", n_trials) as advance:
                 counts = np.concatenate([c for c in _map(_count_chunk, tasks, jobs, advance)])
             rec["points"] = int(counts.min())
             rec["points_from"] = {
@@ -291,7 +287,7 @@ def _run(
         node_index = surf[np.asarray(rec["surface_subset"])] if fixed_order else None
         n = int(rec["points"])
         with TrainSetWriter(out_path, n_trials, n, meta, rest_pts, node_index, force=force) as w:
-            with prog("Preprocessing", n_trials) as advance:
+            with progress("Preprocessing", n_trials) as advance:
                 for start, pts, cen, sc in _map(_process_chunk, tasks, jobs, advance):
                     e = start + len(pts)
                     w.write(
@@ -318,14 +314,3 @@ def _run(
         "fixed_order": bool(fixed_order),
         "seed": int(seed),
     }
-
-
-class _no_progress:
-    def __init__(self, description: str, total: int):
-        pass
-
-    def __enter__(self):
-        return lambda n=1: None
-
-    def __exit__(self, *exc):
-        return False

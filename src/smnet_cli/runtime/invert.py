@@ -24,6 +24,7 @@ import numpy as np
 
 from smnet_cli.errors import InputError, SmnetError
 from smnet_cli.io.commands.writer import CommandWriter
+from smnet_cli.log import progress, warn
 from smnet_cli.runtime.predict import Predictor
 from smnet_cli.runtime.scan import prepare
 
@@ -76,13 +77,18 @@ def invert_scans(
     sources: Sequence[str],
     writer: CommandWriter,
     opts: Options | None = None,
-    advance: Callable[[int], None] = lambda n: None,
-    warn: Callable[[str], None] = lambda msg: None,
 ) -> list[dict[str, Any]]:
-    """Invert every scan; returns one summary per scan (points, time, clipped, warnings, ...)."""
+    """Invert every scan; returns one summary per scan (points, time, clipped, warnings, ...).
+
+    Warnings (a skipped scan, a sparse one) go to `smnet_cli.log` as well as into the summaries.
+    """
+    with progress("Inverting", total=len(sources)) as advance:
+        return _invert(pred, sources, writer, opts or Options(), advance)
+
+
+def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -> list[dict]:
     from smnet_cli.io.scans import read_scan
 
-    o = opts or Options()
     check_model_usable(pred)
     if o.method not in ("network", "optimize"):
         raise SmnetError(f"--method {o.method!r}: use network or optimize")
@@ -90,11 +96,11 @@ def invert_scans(
     if o.reproduce is not None or o.closed_loop:
         from smnet_cli.runtime.reproduce import load_forward_for
 
-        forward = load_forward_for(pred.meta, o.forward, warn)
+        forward = load_forward_for(pred.meta, o.forward)
     if o.closed_loop:
         from smnet_cli.solver.closed_loop import ClosedLoop
 
-        loop = ClosedLoop(forward, pred.meta)
+        loop = ClosedLoop(forward, pred.meta.preprocess, pred.meta.command_range)
     if o.reproduce is not None:
         plys = reproduce_paths(o.reproduce, sources)
         metrics_rows: list[dict[str, Any]] = []

@@ -15,11 +15,12 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.errors import InputError
+from smnet_cli.log import warn
 from smnet_cli.runtime.metadata import ModelMeta
 from smnet_cli.runtime.scan import PreparedScan
 
 
-def load_forward_for(meta: ModelMeta, forward: str | None = None, warn=lambda msg: None):
+def load_forward_for(meta: ModelMeta, forward: str | None = None):
     """The forward model for the model's device (or `forward`: a .npz or a device name)."""
     from smnet_cli.solver.bases import checking_forward, load_forward
 

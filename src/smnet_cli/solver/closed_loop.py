@@ -1,4 +1,4 @@
-"""Closed-loop inversion inside the runtime: `invert --refine` and `invert --method optimize`.
+"""Closed-loop inversion in a trained model's frame: `invert --refine` and `invert --method optimize`.
 
 The forward model (the device's shipped basis or a lab's fitted surrogate) is mapped once into the
 training set's canonical frame; each prepared scan is then matched by `refine.refine`, whose frame
@@ -14,14 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from smnet_cli.runtime.metadata import ModelMeta
 from smnet_cli.solver.forward import ForwardModel
 from smnet_cli.solver.refine import RefineResult, refine
 
 
-def canonical_forward(fm: ForwardModel, meta: ModelMeta) -> ForwardModel:
-    """The forward model in the training set's canonical frame (rotate the responses too)."""
-    frame = meta.preprocess.get("frame")
+def canonical_forward(fm: ForwardModel, record: dict[str, Any]) -> ForwardModel:
+    """The forward model in the training set's canonical frame (rotate the responses too);
+    `record` is the training set's preprocessing record (what a model's metadata carries)."""
+    frame = record.get("frame")
     if not frame:
         return fm
     r = np.asarray(frame["R"], dtype=np.float64)  # canonical = raw @ R.T + t
@@ -72,11 +72,19 @@ def record_frame_jacobian(record: dict[str, Any]):
 class ClosedLoop:
     """Refines commands for one model + forward model; reused across the scans of a run."""
 
-    def __init__(self, fm: ForwardModel, meta: ModelMeta, max_iter: int = 20):
-        self.fm = canonical_forward(fm, meta)
-        self.frame, self.grad_frame = record_frames(meta.preprocess)
-        self.frame_jac = record_frame_jacobian(meta.preprocess)
-        lo, hi = meta.command_range
+    def __init__(
+        self,
+        fm: ForwardModel,
+        record: dict[str, Any],
+        command_range: tuple[float, float],
+        max_iter: int = 20,
+    ):
+        """`record`: the preprocessing record the scans were prepared with (a model's
+        `meta.preprocess`); `command_range`: the bounds of every command."""
+        self.fm = canonical_forward(fm, record)
+        self.frame, self.grad_frame = record_frames(record)
+        self.frame_jac = record_frame_jacobian(record)
+        lo, hi = command_range
         self.bounds = (float(lo), float(hi))
         self.max_iter = max_iter
 

@@ -125,7 +125,7 @@ def ensure_cache(
 
     `build=False, wait_for=T` waits up to T seconds for another process (DDP rank 0) to write it.
     """
-    from smnet_cli.cli.common import info, progress
+    from smnet_cli.log import info, progress
 
     key = _cache.cache_key(model_name, config, data.identity())
     folder = Path(cache_dir) if cache_dir else _cache.default_dir(data.path)

@@ -34,11 +34,11 @@ from typing import Any
 import numpy as np
 
 from smnet_cli import structure
-from smnet_cli.cli.common import info, warn
 from smnet_cli.errors import InputError, SmnetError, UsageError
 from smnet_cli.evaluation import plots
 from smnet_cli.evaluation.evaluate import TorchPredictor, predict
 from smnet_cli.evaluation.metrics import Accumulator, scores
+from smnet_cli.log import info, warn
 from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache
 from smnet_cli.training import distributed, optim, runs
 from smnet_cli.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.atomic import atomic_open
-from smnet_cli.cli.common import progress
+from smnet_cli.log import progress
 
 COLUMNS = [
     "epoch",

@@ -19,8 +19,6 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from smnet_cli.errors import InputError
-
 LONG_HEADER = ["scan", "actuator", "name", "face", "row", "col", "value"]
 
 
@@ -66,22 +64,3 @@ class CommandWriter:
                         v,
                     ]
                 )
-
-
-def read_commands(path, n_actuators: int | None = None) -> dict[str, np.ndarray]:
-    """Read back a long or wide table -> {scan: (A,) commands} (for tests and `smnet reproduce`)."""
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    header, body = rows[0], rows[1:]
-    out: dict[str, list[tuple[int, float]]] = {}
-    if header == LONG_HEADER:
-        for r in body:
-            out.setdefault(r[0], []).append((int(r[1]), float(r[6])))
-        result = {k: np.array([v for _, v in sorted(pairs)]) for k, pairs in out.items()}
-    else:
-        result = {r[0]: np.array([float(x) for x in r[1:]]) for r in body}
-    if n_actuators is not None:
-        for k, v in result.items():
-            if len(v) != n_actuators:
-                raise InputError(f"scan {k!r} has {len(v)} commands, expected {n_actuators}", path)
-    return result
