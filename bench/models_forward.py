@@ -48,7 +48,8 @@ def bench_model(
     import torch
 
     from smnet_cli import structure
-    from smnet_cli.models.registry import build_model, resolve_config
+    from smnet_cli.models.registry import build_model
+    from smnet_cli.specs import resolve_config
 
     cfg = resolve_config(name)
     rng = np.random.default_rng(0)

@@ -87,7 +87,8 @@ def bench_ours(label, clouds, batch, steps, device) -> dict:
     import torch
 
     from smnet_cli import structure
-    from smnet_cli.models.registry import build_model, resolve_config
+    from smnet_cli.models.registry import build_model
+    from smnet_cli.specs import resolve_config
 
     name, override = OURS[label]
     info = {

@@ -17,10 +17,10 @@ FAST = {"anchored", "pointnet"}  # exported in the default suite; the others are
 
 
 def point_cloud_models() -> list[str]:
-    from smnet_cli.models.registry import DEFAULTS, MODELS
+    from smnet_cli.specs import SPECS
 
     # linear/mlp read FEA nodes in a fixed order (no scan has one): not point-cloud models
-    return sorted(n for n in MODELS if "fixed_node_order" not in DEFAULTS.get(n, {}))
+    return sorted(n for n, s in SPECS.items() if "fixed_node_order" not in s.defaults)
 
 
 PARAMS = [

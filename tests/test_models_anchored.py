@@ -10,7 +10,7 @@ import pytest
 
 from smnet_cli import structure
 from smnet_cli.errors import InputError, SmnetError
-from smnet_cli.models.registry import DEFAULTS, resolve_config
+from smnet_cli.specs import SPECS, resolve_config
 
 torch = pytest.importorskip("torch")
 from smnet_cli.models.registry import build_model  # noqa: E402
@@ -261,5 +261,5 @@ def test_prepare_config_errors():
 
 
 def test_defaults_registered():
-    assert structure.input_names("anchored", DEFAULTS["anchored"]) == ["points", "knn_idx"]
-    assert DEFAULTS["anchored"]["k"] == 48 and DEFAULTS["anchored"]["width"] == 128
+    assert structure.input_names("anchored", SPECS["anchored"].defaults) == ["points", "knn_idx"]
+    assert SPECS["anchored"].defaults["k"] == 48 and SPECS["anchored"].defaults["width"] == 128

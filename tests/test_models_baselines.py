@@ -11,7 +11,7 @@ import pytest
 
 from smnet_cli import structure
 from smnet_cli.errors import InputError, SmnetError
-from smnet_cli.models.registry import resolve_config
+from smnet_cli.specs import resolve_config
 from smnet_cli.structure.simple import splat
 
 torch = pytest.importorskip("torch")

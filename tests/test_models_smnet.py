@@ -13,7 +13,8 @@ torch = pytest.importorskip("torch")
 
 from model_kit import calibrate, cloud  # noqa: E402
 
-from smnet_cli.models.registry import DEFAULTS, build_model, resolve_config  # noqa: E402
+from smnet_cli.models.registry import build_model  # noqa: E402
+from smnet_cli.specs import SPECS, resolve_config  # noqa: E402
 
 pytestmark = pytest.mark.torch
 TINY = {
@@ -47,7 +48,7 @@ def test_full_smnet_matches_the_paper():
     assert round(n_params(model.pointnet2) / 1e6, 2) == 2.81
     assert round(n_params(model.head) / 1e6, 2) == 0.71
     assert model.input_names[0] == "points"
-    assert model.input_names == structure.input_names("smnet", DEFAULTS["smnet"])
+    assert model.input_names == structure.input_names("smnet", SPECS["smnet"].defaults)
 
 
 @pytest.mark.parametrize("name", ["smnet", "smnet-s", "smnet-xs", "kpconv", "pointnet2"])
@@ -55,7 +56,7 @@ def test_forward_signature_is_the_structure_order(name):
     # the ONNX graph's inputs follow forward()'s signature; the runtime feeds structure's names
     import inspect
 
-    cfg = resolve_config(name, {k: v for k, v in TINY.items() if k in DEFAULTS[name]})
+    cfg = resolve_config(name, {k: v for k, v in TINY.items() if k in SPECS[name].defaults})
     model = build_model(name, cfg, 3)
     assert list(inspect.signature(model.forward).parameters) == model.input_names
     assert model.input_names == structure.input_names(name, cfg)
@@ -135,7 +136,7 @@ def _export(model, example: dict[str, torch.Tensor]):
 def test_onnx_export_dynamic_batch_and_points(name, tmp_path):
     ort = pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
-    cfg = resolve_config(name, {k: v for k, v in TINY.items() if k in DEFAULTS[name]})
+    cfg = resolve_config(name, {k: v for k, v in TINY.items() if k in SPECS[name].defaults})
     torch.manual_seed(0)
     example = batch_of(name, cfg, [cloud(150, seed=1), cloud(190, seed=2)])
     model = calibrate(build_model(name, cfg, 5), example)

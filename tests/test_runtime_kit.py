@@ -139,7 +139,8 @@ def hand_checkpoint(
 
     from smnet_cli import structure
     from smnet_cli.io.datasets.trainset import TrainSet
-    from smnet_cli.models.registry import build_model, resolve_config
+    from smnet_cli.models.registry import build_model
+    from smnet_cli.specs import resolve_config
     from smnet_cli.training.checkpoint import save_checkpoint
 
     with TrainSet(trainset) as ts:

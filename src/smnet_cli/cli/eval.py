@@ -112,8 +112,8 @@ def eval_(
         predictor, data, source = onnx_predictor(ckpt_path, paths[1] if len(paths) == 2 else None)
     else:
         require("torch", "train", "smnet eval of a checkpoint")
-        from smnet_cli.evaluation.evaluate import TorchPredictor
         from smnet_cli.training.checkpoint import load_checkpoint
+        from smnet_cli.training.predictor import TorchPredictor
 
         ckpt = load_checkpoint(ckpt_path)
         data = paths[1] if len(paths) == 2 else ckpt.get("data")

@@ -121,30 +121,24 @@ def reproduce(
                 check_output(output / nm, force)
     src = f"device {dev.name}" + (f", forward {forward}" if forward else "")
     if suffix in (".h5", ".hdf5") and not to_dir:
-        from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
+        from smnet_cli.sim.dataset import write_simulated
 
-        meta = RawMeta(
-            device=dev.name,
-            n_actuators=dev.n_actuators,
-            command_range=dev.command_range,
-            device_spec=dev.to_dict(),
-            surface_only=True,
-            fixed_node_order=True,
-            extra={
-                "generator": "smnet reproduce",
-                "source": sim.source,
-                "commands": str(commands),
-                "clipped": clipped,
-            },
-        )
-        labels = np.arange(1, sim.n_nodes + 1)
+        extra = {
+            "generator": "smnet reproduce",
+            "source": sim.source,
+            "commands": str(commands),
+            "clipped": clipped,
+        }
         peak = []
-        with RawDatasetWriter(
-            output, sim.rest, [dev.name] * sim.n_nodes, labels, len(cmds), meta, force=force
-        ) as w:
-            for s, d in sim.blocks(cmds):
-                w.write(s, d, cmds[s : s + len(d)], ids[s : s + len(d)])
-                peak += np.linalg.norm(d, axis=2).max(axis=1).tolist()
+        write_simulated(
+            output,
+            sim,
+            cmds,
+            ids,
+            extra,
+            force=force,
+            on_block=lambda s, d: peak.extend(np.linalg.norm(d, axis=2).max(axis=1).tolist()),
+        )
         written = [str(output)]
     else:
         shapes = sim.shapes(cmds)  # (rows, n_nodes, 3) metres

@@ -18,7 +18,7 @@ from smnet_cli.cli.common import (
     emit_json,
     parse_shard,
 )
-from smnet_cli.log import info, progress, warn
+from smnet_cli.log import info, warn
 
 
 @command
@@ -112,8 +112,8 @@ def simulate(
 
     from smnet_cli.atomic import check_output
     from smnet_cli.errors import UsageError
-    from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta, compress_trial
     from smnet_cli.io.fea.export import TrialExporter
+    from smnet_cli.sim.dataset import write_simulated
     from smnet_cli.sim.simulator import DISTRIBUTIONS, make_simulator, sample_commands
 
     if compression not in ("gzip", "none"):
@@ -135,47 +135,31 @@ def simulate(
 
     commands = sample_commands(n, dev.n_actuators, dev.command_range, dist, seed, sigma, density)
     commands = commands[start:stop]  # (b, A): the same rows whichever shard asks
-    meta = RawMeta(
-        device=dev.name,
-        n_actuators=dev.n_actuators,
-        command_range=dev.command_range,
-        device_spec=dev.to_dict(),
-        surface_only=True,
-        fixed_node_order=True,
-        extra={
-            "generator": "smnet simulate",
-            "seed": seed,
-            "distribution": {
-                "name": dist,
-                **({"sigma": sigma} if dist == "normal" else {}),
-                **({"density": density} if dist == "sparse" else {}),
-            },
-            "n_trials_total": n,
-            "trial_range": [start, stop],
-            "source": sim.source,
-            **({"shard": f"{k + 1}/{parts}"} if part else {}),
+    extra = {
+        "generator": "smnet simulate",
+        "seed": seed,
+        "distribution": {
+            "name": dist,
+            **({"sigma": sigma} if dist == "normal" else {}),
+            **({"density": density} if dist == "sparse" else {}),
         },
-    )
+        "n_trials_total": n,
+        "trial_range": [start, stop],
+        "source": sim.source,
+        **({"shard": f"{k + 1}/{parts}"} if part else {}),
+    }
     labels = np.arange(1, sim.n_nodes + 1)
-    instance = [dev.name] * sim.n_nodes
-    comp = None if compression == "none" else compression
-    with (
-        RawDatasetWriter(
-            output, sim.rest, instance, labels, len(ids), meta, force=force, compression=comp
-        ) as w,
-        progress(f"Simulating {dev.name}", len(ids)) as advance,
-    ):
-        for s, d in sim.blocks(commands):
-            if comp == "gzip":  # zlib level 1 (RLE) per trial: ~2x faster than h5py's gzip 4
-                for j, dj in enumerate(d):
-                    w.write_chunk(s + j, compress_trial(dj), commands[s + j], ids[s + j])
-            else:
-                w.write(s, d, commands[s : s + len(d)], ids[s : s + len(d)])
-            exports.write(s, sim.rest, d, labels, dev)
-            advance(len(d))
-        exports.finish(dev, commands)
-        if "rescaled_trials" in sim.stats:  # trial index within this run -> factor applied
-            w.update_extra({"rescaled_trials": sim.stats["rescaled_trials"]})
+    write_simulated(
+        output,
+        sim,
+        commands,
+        ids,
+        extra,
+        force=force,
+        compression=None if compression == "none" else compression,
+        on_block=lambda s, d: exports.write(s, sim.rest, d, labels, dev),
+        before_commit=lambda: exports.finish(dev, commands),
+    )
     secs = sim.stats.get("seconds", 0.0)
     summary = {
         "output": str(output),

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import json
 from pathlib import Path
 from typing import Annotated, Any
@@ -31,25 +30,10 @@ def parse_config(items: list[str] | None) -> dict[str, Any]:
 
 
 def check_model(name: str, config: dict[str, Any]) -> None:
-    """Unknown model or option -> a usage error with "did you mean"."""
-    from smnet_cli.models.registry import DEFAULTS, MODELS
+    """Unknown model or option -> a usage error with "did you mean" (before any torch import)."""
+    from smnet_cli.specs import resolve_config
 
-    if name not in MODELS:
-        close = difflib.get_close_matches(name, list(MODELS), n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        raise UsageError(
-            f"unknown model {name!r}",
-            hint=f"{hint}models: {', '.join(sorted(MODELS)) or 'none registered'}",
-        )
-    known = DEFAULTS.get(name, {})
-    for key in config:
-        if key not in known:
-            close = difflib.get_close_matches(key, list(known), n=1)
-            hint = f"did you mean {close[0]!r}? " if close else ""
-            raise UsageError(
-                f"model {name!r} has no option {key!r}",
-                hint=f"{hint}options: {', '.join(sorted(known))}",
-            )
+    resolve_config(name, config)
 
 
 @command

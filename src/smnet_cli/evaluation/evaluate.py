@@ -1,14 +1,14 @@
-"""Evaluation on a training set's split, for any predictor: a torch model, or later an ONNX session.
+"""Evaluation on a training set's split, for any predictor: a torch model or an ONNX session.
 
 A predictor is a callable `batch -> (B, A) commands` with `model_name` and `config` attributes:
 `batch` is the numpy dict that `structure.collate` makes (points first, then the model's index
 arrays), so the same structure cache feeds training, torch evaluation and ONNX evaluation.
 
-    ev = evaluate(TorchPredictor.from_checkpoint(ckpt), "train.h5", split="test")
+    ev = evaluate(onnx_predictor("model.onnx"), "train.h5", split="test")   # evaluation.onnx
     ev.scores          # {"mse", "mae", "r2"}, the paper's definitions (metrics.py)
     ev.per_actuator    # (A,) mean absolute error per actuator (the error map)
 
-Only `TorchPredictor` touches torch, and only when it is built.
+A checkpoint's predictor is `training.predictor.TorchPredictor` (torch); this module imports none.
 """
 
 from __future__ import annotations
@@ -28,36 +28,6 @@ class Predictor(Protocol):
     config: dict[str, Any]
 
     def __call__(self, batch: dict[str, np.ndarray]) -> np.ndarray: ...
-
-
-class TorchPredictor:
-    """A torch model as a predictor: no_grad, eval mode, numpy in and out."""
-
-    def __init__(self, model, device, model_name: str, config: dict[str, Any]):
-        self.model, self.device = model, device
-        self.model_name, self.config = model_name, config
-        self.names = list(model.input_names)
-
-    @classmethod
-    def from_checkpoint(cls, ckpt: dict[str, Any], device: str = "cpu") -> TorchPredictor:
-        import torch
-
-        from smnet_cli.training.checkpoint import build_from_checkpoint
-
-        dev = torch.device(device)
-        return cls(build_from_checkpoint(ckpt).to(dev), dev, ckpt["model_name"], ckpt["config"])
-
-    def __call__(self, batch: dict[str, np.ndarray]) -> np.ndarray:
-        import torch
-
-        was_training = self.model.training
-        self.model.eval()
-        try:
-            with torch.no_grad():
-                x = {n: torch.as_tensor(batch[n]).to(self.device) for n in self.names}
-                return self.model(**x).float().cpu().numpy()  # (B, A)
-        finally:
-            self.model.train(was_training)
 
 
 @dataclass

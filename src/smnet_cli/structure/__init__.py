@@ -2,8 +2,8 @@
 
 A model's forward pass takes the points plus index/weight arrays that depend only on the cloud
 (neighbours, subsampled levels, anchors). They are computed here, cached during training, and
-recomputed by the runtime for a scan. Each family registers "module" in `STRUCTURES`; the module
-provides:
+recomputed by the runtime for a scan. Each model's spec (`smnet_cli.specs`) names its structure
+"module" (or "module:namespace"); the module provides:
 
     compute(config: dict, points: (N, 3) float32, device_spec: dict | None) -> dict[str, np.ndarray]
     collate(items: list[dict]) -> dict[str, np.ndarray]        # batch; pads where sizes differ
@@ -18,31 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from smnet_cli.errors import UsageError
-
-# model name -> module implementing compute/collate/input_names
-STRUCTURES: dict[str, str] = {
-    "smnet": "smnet_cli.structure.pointnet2:SMNET",
-    "smnet-s": "smnet_cli.structure.pointnet2:SMNET",
-    "smnet-xs": "smnet_cli.structure.pointnet2:SMNET",
-    "kpconv": "smnet_cli.structure.kpconv",
-    "pointnet2": "smnet_cli.structure.pointnet2",
-    "anchored": "smnet_cli.structure.anchored",
-    "pointnet": "smnet_cli.structure.simple:points",
-    "linear": "smnet_cli.structure.simple:fixed_order",
-    "mlp": "smnet_cli.structure.simple:fixed_order",
-    "cnn3d": "smnet_cli.structure.simple:voxels",
-    "rsconv": "smnet_cli.structure.rsconv",
-}
+from smnet_cli.specs import get_spec
 
 
 def _module(model_name: str):
-    if model_name not in STRUCTURES:
-        raise UsageError(
-            f"unknown model {model_name!r}", hint=f"known models: {', '.join(sorted(STRUCTURES))}"
-        )
     # "module" or "module:namespace" (several model families sharing one module, e.g. simple.py)
-    mod, _, attr = STRUCTURES[model_name].partition(":")
+    mod, _, attr = get_spec(model_name).structure.partition(":")
     m = importlib.import_module(mod)
     return getattr(m, attr) if attr else m
 

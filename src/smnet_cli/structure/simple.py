@@ -1,6 +1,6 @@
 """Structures of the baselines that need no neighbourhoods (numpy only).
 
-Three namespaces, registered as "smnet_cli.structure.simple:<name>" in `STRUCTURES`:
+Three namespaces, named "smnet_cli.structure.simple:<name>" in the model specs (`smnet_cli.specs`):
 
     points       pointnet        points (N, 3)
     fixed_order  linear, mlp     points (N, 3) in the training set's fixed node order

@@ -17,6 +17,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from smnet_cli.atomic import atomic_path
 from smnet_cli.errors import InputError
 
@@ -27,7 +29,6 @@ REQUIRED = ("model_name", "config", "state_dict", "n_actuators")
 
 def versions() -> dict[str, str]:
     import numpy
-    import torch
 
     from smnet_cli import __version__
 
@@ -36,8 +37,6 @@ def versions() -> dict[str, str]:
 
 
 def rng_state() -> dict[str, Any]:
-    import torch
-
     state = {"torch": torch.get_rng_state()}
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         state["cuda"] = torch.cuda.get_rng_state_all()
@@ -45,8 +44,6 @@ def rng_state() -> dict[str, Any]:
 
 
 def set_rng_state(state: dict[str, Any] | None) -> None:
-    import torch
-
     if not state:
         return
     torch.set_rng_state(state["torch"])
@@ -56,8 +53,6 @@ def set_rng_state(state: dict[str, Any] | None) -> None:
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
     """Write `payload` (plus format/versions) atomically; an existing file is replaced."""
-    import torch
-
     missing = [k for k in REQUIRED if k not in payload]
     if missing:
         raise ValueError(f"checkpoint payload lacks {missing}")
@@ -70,8 +65,6 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
 def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> dict[str, Any]:
     """Load a checkpoint safely (`weights_only=True`); raise InputError naming what is wrong."""
     import pickle
-
-    import torch
 
     p = Path(path)
     if p.is_dir():

@@ -17,6 +17,8 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+import torch.distributed as tdist
 
 
 @dataclass
@@ -53,15 +55,11 @@ def setup(device_type: str) -> Dist:
     The timeout is long because rank 0 may spend a while building the structure cache while the
     others wait.
     """
-    import torch.distributed as tdist
-
     d = from_env()
     if not d.enabled:
         return d
     d.backend = "nccl" if device_type == "cuda" else "gloo"
     if device_type == "cuda":
-        import torch
-
         torch.cuda.set_device(d.local_rank)  # NCCL collectives (barrier) then use this GPU
     if not tdist.is_initialized():
         tdist.init_process_group(backend=d.backend, timeout=datetime.timedelta(hours=2))
@@ -69,15 +67,11 @@ def setup(device_type: str) -> Dist:
 
 
 def cleanup(d: Dist) -> None:
-    import torch.distributed as tdist
-
     if d.enabled and tdist.is_initialized():
         tdist.destroy_process_group()
 
 
 def barrier(d: Dist) -> None:
-    import torch.distributed as tdist
-
     if d.enabled:
         tdist.barrier()
 
@@ -86,9 +80,6 @@ def all_reduce_sum(d: Dist, values: np.ndarray, device) -> np.ndarray:
     """Sum a float vector over ranks, in float64 (R2 needs sum(y^2) - sum(y)^2 / n exactly)."""
     if not d.enabled:
         return values
-    import torch
-    import torch.distributed as tdist
-
     t = torch.as_tensor(values, dtype=torch.float64, device=device)
     tdist.all_reduce(t, op=tdist.ReduceOp.SUM)
     return t.cpu().numpy()
@@ -98,9 +89,6 @@ def broadcast_array(d: Dist, values: np.ndarray, device) -> np.ndarray:
     """Rank 0's float vector on every rank (decisions taken by rank 0's clock)."""
     if not d.enabled:
         return values
-    import torch
-    import torch.distributed as tdist
-
     t = torch.as_tensor(values, dtype=torch.float64, device=device)
     tdist.broadcast(t, src=0)
     return t.cpu().numpy()
@@ -121,8 +109,6 @@ def broadcast_str(d: Dist, value: str | None) -> str:
     """Rank 0's string on every rank (e.g. the run folder it claimed)."""
     if not d.enabled:
         return value or ""
-    import torch.distributed as tdist
-
     box = [value if d.is_main else None]
     tdist.broadcast_object_list(box, src=0)
     return box[0]

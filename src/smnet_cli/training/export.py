@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from smnet_cli import __version__
 from smnet_cli.atomic import atomic_path, check_output
@@ -76,8 +77,6 @@ def _batch(model_name: str, config: dict, clouds: list[np.ndarray], spec: dict) 
 
 
 def _torch_inputs(batch: dict[str, np.ndarray], names: list[str]):
-    import torch
-
     return {n: torch.from_numpy(np.ascontiguousarray(batch[n])) for n in names}
 
 
@@ -109,7 +108,6 @@ def _quiet_exporter():
 
 def to_onnx_program(model, example: dict[str, Any]):
     """Run the dynamo exporter on keyword inputs `example` (ordered as model.input_names)."""
-    import torch
     from torch.export import Dim
 
     names = list(example)
@@ -145,8 +143,6 @@ def parity(
     groups: list[list[np.ndarray]],
 ) -> float:
     """Max abs difference, torch vs onnxruntime, over batches of clouds."""
-    import torch
-
     from smnet_cli.runtime.session import create_session
 
     sess = create_session(onnx_path, threads=1)

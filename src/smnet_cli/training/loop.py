@@ -32,16 +32,18 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+import torch
 
 from smnet_cli import structure
 from smnet_cli.errors import InputError, SmnetError, UsageError
 from smnet_cli.evaluation import plots
-from smnet_cli.evaluation.evaluate import TorchPredictor, predict
+from smnet_cli.evaluation.evaluate import predict
 from smnet_cli.evaluation.metrics import Accumulator, scores
 from smnet_cli.log import info, warn
 from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache
 from smnet_cli.training import distributed, optim, runs
 from smnet_cli.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from smnet_cli.training.predictor import TorchPredictor
 
 
 @dataclass
@@ -100,8 +102,6 @@ class TrainOptions:
 
 # ---------------------------------------------------------------------------------------------
 def resolve_device(spec: str, dist: distributed.Dist):
-    import torch
-
     if spec == "auto":
         spec = "cuda" if torch.cuda.is_available() else "cpu"
     if spec.startswith("cuda"):
@@ -162,9 +162,7 @@ def resume(
 def _run(
     o: TrainOptions, run_dir: Path | None, resuming: bool, model_config: dict | None = None
 ) -> dict[str, Any]:
-    import torch
-
-    from smnet_cli.models.registry import resolve_config
+    from smnet_cli.specs import resolve_config
 
     dist = distributed.from_env()
     device = resolve_device(o.device, dist)
@@ -259,7 +257,6 @@ def _limit(train_idx: np.ndarray, n: int | None, seed: int) -> np.ndarray:
 
 
 def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, device, ckpt):
-    import torch
     from torch.utils.data import DataLoader
 
     from smnet_cli.models.registry import build_model

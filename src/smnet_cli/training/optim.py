@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import torch
+
 from smnet_cli.errors import UsageError
 
 PAPER = {
@@ -60,8 +62,6 @@ def defaults_for(model_name: str, optimizer: str | None = None) -> dict[str, Any
 
 
 def make_optimizer(name: str, params, lr: float, momentum: float, weight_decay: float):
-    import torch
-
     if name == "sgd":
         return torch.optim.SGD(params, lr=lr, momentum=momentum, weight_decay=weight_decay)
     if name == "adamw":
@@ -73,8 +73,6 @@ def make_scheduler(name: str, optimizer, total_steps: int, progress=None):
     """Stepped once per optimiser step. `none` keeps the rate constant (the paper). `progress`
     (a callable -> [0, 1], e.g. the share of a time budget used) makes cosine decay by whichever
     of steps and progress is further along."""
-    import torch
-
     if name == "none":
         return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: 1.0)
     if name == "cosine":
