@@ -7,10 +7,9 @@ from pathlib import Path
 
 import pytest
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")  # 2-core CI: one thread per test process is faster
+from helpers.paths import FIXTURES
 
-FIXTURES = Path(__file__).parent / "fixtures"
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # 2-core CI: one thread per test process is faster
 
 
 @pytest.fixture

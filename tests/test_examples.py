@@ -11,7 +11,9 @@ from pathlib import Path
 
 import pytest
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+from helpers.paths import REPO
+
+EXAMPLES = REPO / "examples"
 
 
 def _env() -> dict[str, str]:

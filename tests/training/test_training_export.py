@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_runtime_kit import TINY, export_model, hand_checkpoint, kit, make_trainset
+
+from helpers.runtime_kit import TINY, export_model, hand_checkpoint, kit, make_trainset
 
 pytest.importorskip("torch")
 pytest.importorskip("onnxscript")

@@ -11,8 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from helpers.paths import FIXTURES
+
 torch = pytest.importorskip("torch")
-FIX = Path(__file__).parent / "fixtures" / "training"
+FIX = FIXTURES / "training"
 
 
 def _toy(tmp_path, monkeypatch):

@@ -9,19 +9,20 @@ the fast paths to the straightforward computations they replaced: the normal-equ
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
-from test_runtime_kit import kit, make_forward
 
 from smnet_cli.io.scans import write_ply
 from smnet_cli.preprocess.cloud import cloud_transform
 from smnet_cli.solver.forward import ForwardModel
 from smnet_cli.solver.refine import cloud_transform_jacobian, gauss_newton_step
 
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "closed_loop.py"
+from helpers.paths import REPO
+from helpers.runtime_kit import kit, make_forward
+
+BENCH = REPO / "bench" / "closed_loop.py"
 
 
 def _bench_module():

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import importlib.util
 import re
-from pathlib import Path
 
 import pytest
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+from helpers.paths import REPO
+
+DOCS = REPO / "docs"
 
 
 def _generator():

@@ -11,11 +11,11 @@ from smnet_cli.structure import pointnet2 as pns
 
 torch = pytest.importorskip("torch")
 
-from model_kit import calibrate, cloud, tensors  # noqa: E402
-
 from smnet_cli.models import pointnet2_layers as pl  # noqa: E402
 from smnet_cli.models.registry import build_model  # noqa: E402
 from smnet_cli.specs import resolve_config  # noqa: E402
+
+from helpers.model_kit import calibrate, cloud, tensors  # noqa: E402
 
 pytestmark = pytest.mark.torch
 TINY = {"centroids": [48, 24, 12], "samples": [8, 8, 4], "pn_width": 0.0625, "head": [16]}

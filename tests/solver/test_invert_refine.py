@@ -7,10 +7,11 @@ import json
 
 import numpy as np
 import pytest
-from test_runtime_kit import kit, make_forward
 
 from smnet_cli.io.scans import write_ply
 from smnet_cli.solver.forward import ForwardModel
+
+from helpers.runtime_kit import kit, make_forward
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_runtime_kit import cube_scan, kit, make_forward
 
 from smnet_cli.io.scans import write_ply
+
+from helpers.paths import REPO
+from helpers.runtime_kit import cube_scan, kit, make_forward
 
 
 @pytest.fixture(scope="module")
@@ -284,12 +286,12 @@ def _with_site(script: str) -> str:
     import site
 
     paths = [p for p in site.getsitepackages() if Path(p).is_dir()]
-    src = str(Path(__file__).resolve().parents[1] / "src")
+    src = str(REPO / "src")
     return f"import sys; sys.path[:0] = {[src, *paths]!r}\n" + script
 
 
 def test_models_and_data_of_another_device_are_refused(cli, setup, tmp_path):
-    from test_runtime_kit import make_trainset
+    from helpers.runtime_kit import make_trainset
 
     k, scans = setup
     plate = make_trainset(tmp_path, "ionic2d")

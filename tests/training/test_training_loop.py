@@ -9,9 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers.paths import FIXTURES
+
 torch = pytest.importorskip("torch")
 
-FIX = Path(__file__).parent / "fixtures" / "training"
+FIX = FIXTURES / "training"
 
 
 @pytest.fixture

@@ -244,7 +244,7 @@ def test_abaqus_number_style():
 
 
 def test_shared_sample_when_present():
-    from conftest import SHARED
+    from helpers.paths import SHARED
 
     sample = SHARED / "formats" / "abaqus_2025_two_instances_U_COORD.rpt"
     if not sample.exists():

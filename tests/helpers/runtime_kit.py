@@ -4,7 +4,7 @@
 device (rest surface + a smooth bump per actuator, linear in the commands), its training set
 (`preprocess_dataset`), a checkpoint of a tiny model (`save_checkpoint` of an untrained model;
 `make_checkpoint` runs the real train loop for one epoch) and its ONNX export.
-Other test modules import these helpers (`from test_runtime_kit import ...`).
+Test modules import these helpers (`from helpers.runtime_kit import ...`).
 """
 
 from __future__ import annotations
@@ -208,12 +208,3 @@ def cube_scan(rng, n: int = 3000, half: float = 0.03, noise: float = 0.0) -> np.
 
 
 # ---------------------------------------------------------------------------------------------
-
-
-def test_kit_trainset_has_a_test_split(tmp_path):
-    from smnet_cli.io.datasets.trainset import TrainSet
-
-    ts = make_trainset(tmp_path)
-    with TrainSet(ts) as t:
-        assert t.n_points == N_POINTS and len(t.indices("test")) == 12
-        assert t.meta.n_actuators == 152 and len(t.rest_points) > 100

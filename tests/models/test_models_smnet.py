@@ -11,10 +11,10 @@ from smnet_cli import structure
 
 torch = pytest.importorskip("torch")
 
-from model_kit import calibrate, cloud  # noqa: E402
-
 from smnet_cli.models.registry import build_model  # noqa: E402
 from smnet_cli.specs import SPECS, resolve_config  # noqa: E402
+
+from helpers.model_kit import calibrate, cloud  # noqa: E402
 
 pytestmark = pytest.mark.torch
 TINY = {

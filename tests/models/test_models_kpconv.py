@@ -13,11 +13,11 @@ from smnet_cli.structure import kpconv as kps
 
 torch = pytest.importorskip("torch")
 
-from model_kit import calibrate, cloud, tensors  # noqa: E402
-
 from smnet_cli.models import kpconv_layers as kl  # noqa: E402
 from smnet_cli.models.registry import build_model  # noqa: E402
 from smnet_cli.specs import resolve_config  # noqa: E402
+
+from helpers.model_kit import calibrate, cloud, tensors  # noqa: E402
 
 pytestmark = pytest.mark.torch
 TINY = {"grid": 0.05, "max_neighbors": 8, "kp_width": 4, "head": [16]}

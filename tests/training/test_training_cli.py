@@ -11,7 +11,9 @@ from pathlib import Path
 import h5py
 import pytest
 
-FIX = Path(__file__).parent / "fixtures" / "training"
+from helpers.paths import FIXTURES
+
+FIX = FIXTURES / "training"
 
 
 @pytest.fixture

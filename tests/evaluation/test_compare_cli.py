@@ -5,14 +5,15 @@ from __future__ import annotations
 import csv
 import io
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from smnet_cli.io.scans import write_ply
 
-SCAN = Path(__file__).parent / "fixtures" / "scans" / "demo1_thermal.ply"
+from helpers.paths import FIXTURES
+
+SCAN = FIXTURES / "scans" / "demo1_thermal.ply"
 
 
 @pytest.fixture
@@ -80,9 +81,9 @@ def test_complexity_of_a_scan_and_a_surface(cli, tmp_path):
 
 
 def test_max_complexity_of_a_dataset(cli, tmp_path):
-    from test_preprocess_dataset import make_raw
-
     from smnet_cli.preprocess.dataset import preprocess_dataset
+
+    from helpers.grid_raw import make_raw
 
     raw = make_raw(tmp_path / "raw.h5", trials=6)
     preprocess_dataset(raw, tmp_path / "t.h5", test=1, points=300)

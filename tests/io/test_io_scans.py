@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +10,9 @@ import pytest
 from smnet_cli.errors import InputError, MissingDependencyError, UsageError
 from smnet_cli.io.scans import detect_format, read_buffer, read_scan, validate_cloud, write_ply
 
-SCAN = Path(__file__).parent / "fixtures" / "scans" / "demo1_thermal.ply"
+from helpers.paths import FIXTURES
+
+SCAN = FIXTURES / "scans" / "demo1_thermal.ply"
 
 
 @pytest.fixture(scope="module")

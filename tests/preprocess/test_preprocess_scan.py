@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_preprocess_dataset import make_raw
 
 from smnet_cli.errors import InputError
 from smnet_cli.geometry import chamfer
@@ -13,6 +12,8 @@ from smnet_cli.io.datasets.raw import RawDataset
 from smnet_cli.io.datasets.trainset import TrainSet
 from smnet_cli.preprocess.cloud import prepare_scan
 from smnet_cli.preprocess.dataset import preprocess_dataset
+
+from helpers.grid_raw import make_raw
 
 
 def _rot(deg):

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-FIX = Path(__file__).parent / "fixtures" / "training"
+from helpers.paths import FIXTURES
+
+FIX = FIXTURES / "training"
 
 
 @pytest.fixture

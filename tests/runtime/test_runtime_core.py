@@ -9,12 +9,13 @@ import shutil
 
 import numpy as np
 import pytest
-from test_runtime_kit import cube_scan, kit
 
 from smnet_cli.errors import InputError, UsageError
 from smnet_cli.io.commands.reader import read_commands
 from smnet_cli.io.commands.writer import LONG_HEADER, CommandWriter
 from smnet_cli.runtime.metadata import ModelMeta
+
+from helpers.runtime_kit import cube_scan, kit
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,5 @@
+"""Helpers shared by the test modules: test modules never import each other, they import these.
+
+`paths` (fixtures, shared/, the repository), `runtime_kit` (a tiny trained-and-exported model
+kit), `model_kit` (torch model checks), `grid_raw` (a small raw dataset on a grid).
+"""
