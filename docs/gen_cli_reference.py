@@ -3,7 +3,7 @@
     python docs/gen_cli_reference.py           # rewrite docs/cli.md
     python docs/gen_cli_reference.py --check   # exit 1 when docs/cli.md is stale
 
-Regenerate whenever a command, an option or a help text changes; tests/test_cli_reference.py
+Regenerate whenever a command, an option or a help text changes; tests/cli/test_cli_reference.py
 fails on a stale reference. The text is click's plain help formatter at a fixed width with
 typer's rich panels switched off, so it depends neither on the terminal nor on colour support.
 """
@@ -23,7 +23,7 @@ HEADER = """\
 # CLI reference
 
 Generated from `--help` by `python docs/gen_cli_reference.py`: do not edit by hand. Rerun it
-after changing a command; `tests/test_cli_reference.py` fails while this file is stale. The same
+after changing a command; `tests/cli/test_cli_reference.py` fails while this file is stale. The same
 text, with colour and panels, is what `smnet COMMAND -h` prints.
 """
 

@@ -20,6 +20,19 @@ SRC = Path(smnet_cli.__file__).resolve().parent
 # packages that may import torch at the top; everything else must import with torch blocked
 TORCH_PACKAGES = ("smnet_cli.models", "smnet_cli.training", "smnet_cli.solver.torch")
 MAX_LOOSE = 5
+# the allowed arrows (docs/architecture.md): a package imports only packages on lower rows
+LAYERS = [
+    ["smnet_cli", "errors"],
+    ["atomic", "log", "specs"],
+    ["io", "geometry", "devices"],
+    ["preprocess", "structure", "ingest"],
+    ["solver", "models"],
+    ["sim", "runtime"],
+    ["evaluation"],
+    ["training"],
+    ["cli"],
+    ["__main__"],
+]
 
 
 def _modules() -> dict[str, Path]:
@@ -94,6 +107,22 @@ def test_no_import_circle_counting_imports_inside_functions():
         if v not in index:
             visit(v)
     assert circles == []
+
+
+def _top(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else parts[0]
+
+
+def test_packages_import_only_the_layers_below():
+    rank = {name: i for i, row in enumerate(LAYERS) for name in row}
+    up = sorted(
+        f"{m} -> {t}"
+        for m, deps in _graph().items()
+        for t in deps
+        if _top(t) != _top(m) and rank[_top(t)] >= rank[_top(m)] and _top(t) != "smnet_cli"
+    )
+    assert up == []
 
 
 def test_no_library_module_imports_the_cli():

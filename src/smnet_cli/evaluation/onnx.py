@@ -1,4 +1,4 @@
-"""`smnet eval MODEL.onnx`: an exported model as a predictor for `training.evaluate`.
+"""`smnet eval MODEL.onnx`: an exported model as a predictor for `evaluation.evaluate`.
 
 The ONNX session takes the same collated batches as the checkpoint it came from (`Predictor` is
 callable on them), so the scores of both are computed on identical inputs and must agree to the

@@ -1,1 +1,7 @@
-"""Readers and writers: one module per format, plus the HDF5 dataset API (`io.hdf5`)."""
+"""Files in and out, by family; every reader gives one-line errors naming the file and line.
+
+`fea/` (FEA exports: Abaqus reports and input decks, COMSOL, the paper's CSVs, and writers),
+`datasets/` (the raw and training-set HDF5 files), `commands/` (tables of actuator commands),
+`scans` (point clouds and meshes in, PLY out), `text` (bytes -> text for the text readers),
+`digest` (a file's sha256).
+"""

@@ -23,7 +23,7 @@ position; a scan must then be in the device's length unit, and `--align` places 
 
 The record (JSON in the training set's `preprocess` attribute) holds every parameter;
 `prepare_scan(points, record)` re-applies exactly these steps to a scan. The dataset driver lives
-in `preprocess_dataset.py`.
+in `preprocess/dataset.py`.
 """
 
 from __future__ import annotations

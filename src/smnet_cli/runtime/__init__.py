@@ -10,8 +10,10 @@ test runs it with torch blocked.
 
 Modules: `session` (onnxruntime sessions), `metadata` (the JSON the exporter writes),
 `shipped` (assets/models + manifest sha256), `predict` (structure -> run -> clip, batched),
-`scan` (a raw scan -> the model's frame, with plausibility checks), `tables` (CSV layouts),
-`clouds` (held-out or synthetic clouds for parity checks).
+`scan` (a raw scan -> the model's frame, with plausibility checks), `invert` (`smnet invert`:
+scans -> network answer -> the closed loop of `smnet_cli.solver` -> the command table),
+`reproduce` (the paper's check: the answer through the forward model, against the scan),
+`clouds` (held-out or synthetic clouds for the exporter's parity check).
 """
 
 from __future__ import annotations

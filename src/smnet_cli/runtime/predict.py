@@ -72,7 +72,7 @@ class Predictor:
     def __call__(self, batch: dict[str, np.ndarray]) -> np.ndarray:
         """A collated batch (`structure.collate`) -> (B, A) raw commands.
 
-        The predictor protocol of `training.evaluate`, so `smnet eval` scores an ONNX model on
+        The predictor protocol of `evaluation.evaluate`, so `smnet eval` scores an ONNX model on
         exactly the batches a checkpoint is scored on.
         """
         feed = {}

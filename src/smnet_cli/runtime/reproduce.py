@@ -1,6 +1,6 @@
 """What the commands will do: the forward model's shape, compared with the scan it came from.
 
-For a device with a forward model (`devices.load_forward`, or a lab's `--forward FILE.npz`), the
+For a device with a forward model (`solver.bases.load_forward`, or a lab's `--forward FILE.npz`), the
 predicted commands give the surface the device will take. That surface is mapped into the
 canonical frame of the training set and prepared exactly like the scan (`preprocess.prepare_scan`
 with the same record and seed), so both clouds sit in the same normalised frame and have the same

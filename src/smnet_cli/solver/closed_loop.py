@@ -1,11 +1,11 @@
 """Closed-loop inversion in a trained model's frame: `invert --refine` and `invert --method optimize`.
 
 The forward model (the device's shipped basis or a lab's fitted surrogate) is mapped once into the
-training set's canonical frame; each prepared scan is then matched by `refine.refine`, whose frame
+training set's canonical frame; each prepared scan is then matched by `solver.refine.refine`, whose frame
 rule is the model's own preprocessing record: the forward shape is normalised exactly as the scan
 was (`preprocess.normalise_cloud`), so the Chamfer distance compares like with like. The frame's
 derivative uses the cheaper no-voxel rule (`preprocess.cloud_transform`), in closed form
-(`refine.cloud_transform_jacobian`); only its value must be exact. numpy + scipy only.
+(`solver.refine.cloud_transform_jacobian`); only its value must be exact. numpy + scipy only.
 """
 
 from __future__ import annotations

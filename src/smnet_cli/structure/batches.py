@@ -1,6 +1,6 @@
 """Training data: a training set's split, streamed from HDF5, with each model's cached structure.
 
-    data = TrainData.open("train.h5")                    # the training set (io/trainset.py)
+    data = TrainData.open("train.h5")                    # the training set (io/datasets/trainset.py)
     cache = ensure_cache(data, "anchored", config)        # structure.compute once per cloud
     train = Samples(data, cache, data.indices("train"))   # a map-style dataset (numpy)
     for idx, batch, target in iter_batches(train, "anchored", 16): ...
@@ -28,7 +28,7 @@ from smnet_cli.structure import cache as _cache
 class TrainData:
     """A training set opened for training: small arrays in memory, points read when needed.
 
-    Reading goes through `io.trainset.TrainSet` (schema checks, clear errors); a forked DataLoader
+    Reading goes through `io.datasets.trainset.TrainSet` (schema checks, clear errors); a forked DataLoader
     worker reopens the file so that processes never share an HDF5 handle.
     """
 

@@ -1,4 +1,4 @@
-"""What the raw dataset (`io.hdf5`) and the training set (`io.trainset`) files share.
+"""What the raw dataset (`datasets.raw`) and the training set (`datasets.trainset`) files share.
 
 The atomic writer scaffolding (temporary file beside the target, renamed only when every row was
 written), the provenance attributes every file carries, string datasets, and the schema checks a

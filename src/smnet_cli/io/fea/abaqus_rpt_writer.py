@@ -1,11 +1,11 @@
 """Write Abaqus field-output reports (`.rpt`) the way Abaqus lays them out (../shared/FORMATS.md).
 
-One writer for every use: `smnet simulate --write-abaqus` (via `io.fea_export`), test fixtures and
+One writer for every use: `smnet simulate --write-abaqus` (via `io.fea.export`), test fixtures and
 benchmark batches. A block holds one or more instance sections of `Node Label`, `U.Magnitude`,
 `U.U1..3` and/or `COORD.COOR1..3` in 16-character right-aligned columns; options give the older
 two-line header, region sections, the Minimum/Maximum/Total footer, and Windows line ends. Numbers
 follow Abaqus's style: 6 significant digits, exponents in multiples of 3 (`903.152E-03`, `5.`,
-`-0.`). The reader is `io.abaqus_rpt`.
+`-0.`). The reader is `io.fea.abaqus_rpt`.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 The layouts follow ../shared/FORMATS.md (and the samples beside it), so that `smnet simulate
 --write-abaqus/--write-comsol` feeds `smnet ingest` end to end at any scale:
 
-- Abaqus (written by `io.abaqus_rpt_writer.format_block`): one block (`Field Output Report`,
+- Abaqus (written by `abaqus_rpt_writer.format_block`): one block (`Field Output Report`,
   `Source 1`, ODB/Step/Frame), one section `Field Output reported at nodes for part: <INSTANCE>`,
   columns `Node Label`, `U.Magnitude`, `U.U1..3`, `COORD.COOR1..3`, no footer, CRLF line ends.
   COORD holds the deformed coordinates (as Abaqus does), so rest = COORD - U.
