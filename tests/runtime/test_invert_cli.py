@@ -281,6 +281,36 @@ def test_invert_never_imports_torch(setup, block):
     assert rows(res.stdout)[0][0] == "scan" and len(rows(res.stdout)) == 2
 
 
+EVAL_SCRIPT = """
+import sys
+sys.modules["torch"] = None  # any `import torch` now raises ImportError
+from smnet_cli.cli.app import main
+sys.argv = ["smnet", "eval", {model!r}, {trainset!r}, "-o", {out!r}, "--json", "--no-reproduce", "-q"]
+try:
+    main()
+except SystemExit as exc:
+    assert exc.code in (0, None), exc.code
+"""
+
+
+def test_eval_of_an_onnx_model_runs_with_torch_blocked(setup, tmp_path):
+    """`smnet eval MODEL.onnx` goes through the torch-free evaluation package only."""
+    k, _ = setup
+    script = EVAL_SCRIPT.format(
+        model=str(k["onnx"]), trainset=str(k["trainset"]), out=str(tmp_path / "ev")
+    )
+    env = {**os.environ, "PYTHONNOUSERSITE": "1"}
+    res = subprocess.run(
+        [sys.executable, "-S", "-c", _with_site(script)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    assert set(json.loads(res.stdout)["scores"]) >= {"mse", "mae", "r2"}
+
+
 def _with_site(script: str) -> str:
     """Run without sitecustomize (-S), then add the venv's site-packages by hand."""
     import site
