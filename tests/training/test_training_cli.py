@@ -130,3 +130,8 @@ def test_train_without_torch_exits_3_with_an_install_hint(tmp_path):
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
     )
     assert r.returncode == 3 and "smnet-cli[train]" in r.stderr
+    export = code.replace("'eval', ", "'export', ").replace("])\n", ", '-o', 'm.onnx'])\n")
+    r = subprocess.run(
+        [sys.executable, "-c", export], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert r.returncode == 3 and "smnet export needs torch" in r.stderr, r.stderr

@@ -52,6 +52,9 @@ def export(
 
         smnet export runs/train/thermal/weights/best.pt -o thermal.onnx
     """
+    from smnet_cli.errors import require
+
+    require("torch", "train", "smnet export")  # before the torch package: its own message
     from smnet_cli.training.export import export_onnx
 
     report = export_onnx(
