@@ -268,16 +268,7 @@ if not {block}:
 @pytest.mark.parametrize("block", [False, True], ids=["not-imported", "blocked"])
 def test_invert_never_imports_torch(setup, block):
     k, scans = setup
-    env = {**os.environ, "PYTHONNOUSERSITE": "1"}
-    script = SCRIPT.format(block=block, scan=str(scans / "s0.ply"), model=str(k["onnx"]))
-    res = subprocess.run(
-        [sys.executable, "-S", "-c", _with_site(script)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
-    assert res.returncode == 0, res.stderr
+    res = _run_script(SCRIPT.format(block=block, scan=str(scans / "s0.ply"), model=str(k["onnx"])))
     assert rows(res.stdout)[0][0] == "scan" and len(rows(res.stdout)) == 2
 
 
@@ -299,16 +290,21 @@ def test_eval_of_an_onnx_model_runs_with_torch_blocked(setup, tmp_path):
     script = EVAL_SCRIPT.format(
         model=str(k["onnx"]), trainset=str(k["trainset"]), out=str(tmp_path / "ev")
     )
-    env = {**os.environ, "PYTHONNOUSERSITE": "1"}
+    res = _run_script(script)
+    assert set(json.loads(res.stdout)["scores"]) >= {"mse", "mae", "r2"}
+
+
+def _run_script(script: str) -> subprocess.CompletedProcess:
+    """Run `script` in a fresh interpreter without sitecustomize; it must exit 0."""
     res = subprocess.run(
         [sys.executable, "-S", "-c", _with_site(script)],
         capture_output=True,
         text=True,
-        env=env,
+        env={**os.environ, "PYTHONNOUSERSITE": "1"},
         timeout=120,
     )
     assert res.returncode == 0, res.stderr
-    assert set(json.loads(res.stdout)["scores"]) >= {"mse", "mae", "r2"}
+    return res
 
 
 def _with_site(script: str) -> str:
