@@ -25,6 +25,34 @@ HEADER = """\
 Generated from `--help` by `python docs/gen_cli_reference.py`: do not edit by hand. Rerun it
 after changing a command; `tests/cli/test_cli_reference.py` fails while this file is stale. The same
 text, with colour and panels, is what `smnet COMMAND -h` prints.
+
+## One meaning per option
+
+An option name or short flag means the same thing in every command that has it
+(`tests/cli/test_cli_grammar.py` checks it). The names that meant two things before:
+
+| option | means | commands | old spelling (hidden, warns; goes in the next release) |
+|---|---|---|---|
+| `--mech NAME` | the physical device: a built-in name or a device file | invert, ingest, reproduce | `--device`/`-d` (ingest, reproduce) |
+| `--device` | the torch compute device: auto, cpu, cuda | train, eval | - |
+| `-c`, `--config` | a training option `key=value` | train | - |
+| `--controls` (no short flag) | the commands table of FEA trials | ingest | `-c` (ingest) |
+| `-n`, `--trials` | a number of trials (of target shapes in targets) | simulate, targets | - |
+| `--points` (no short flag) | points per sample | preprocess | `-n` (preprocess) |
+| `-m`, `--model` | the model to train (a name); invert's `--model` runs an exported `.onnx` | train, invert | `-m` (invert) |
+| `--frame` | the canonical frame of the rest surface | preprocess | - |
+| `--abaqus-frame` | the Abaqus frame (increment) to read | ingest | `--frame` (ingest) |
+| `--surface` | how surface nodes are found in FEA meshes | preprocess | - |
+| `--height-field` | complexity of a height-field surface, not a cube | compare | `--surface` (compare) |
+| `--reproduce DIR` | a folder for the reproduced shapes | invert | - |
+| `--reproduction` / `--no-reproduction` | score the reproduction through the forward model | eval | `--reproduce`/`--no-reproduce` (eval) |
+
+The device is a positional argument where a command is about one device (`smnet simulate
+thermal`, `smnet devices show thermal`). Options shared by several commands keep one meaning as
+well: `-o/--output` (what the command writes), `--forward` (a forward model), `--test` (held-out
+trials or samples: a fraction or a count), `-b/--batch-size`, `-j/--jobs` (worker processes),
+`--threads`, `--format` (force the input reader), `--shard K/N`, `--skip-bad`, `--json`, `-q`,
+`-f/--force`, `--seed`.
 """
 
 

@@ -1,7 +1,7 @@
 """Render docs/img/readme_thermal.png: target scan, reproduction, per-point error (three panels).
 
     smnet invert examples/scans/thermal_example.ply --mech thermal --refine -o c.csv
-    smnet reproduce c.csv --device thermal -o reproduced.ply
+    smnet reproduce c.csv --mech thermal -o reproduced.ply
     python docs/make_readme_figure.py examples/scans/thermal_example.ply reproduced.ply
 
 Both clouds at full resolution in the device's frame (metres), so the third panel shows the shape

@@ -45,13 +45,13 @@ step smnet export "$run/best.pt" -o thermal.onnx
 # 6. A target the device can take: random commands (kept aside) pushed through the forward model.
 "$PYTHON" -c "import numpy as np; np.savetxt('target_commands.csv', \
 np.random.default_rng(7).uniform(-1, 1, (1, 152)), delimiter=',', fmt='%.3f')"
-step smnet reproduce target_commands.csv --device thermal -o target.ply
+step smnet reproduce target_commands.csv --mech thermal -o target.ply
 # 7. Scan -> commands (one row, one column per actuator), with the predicted shape beside it.
 step smnet invert target.ply --model thermal.onnx --wide -o commands.csv --reproduce reproduced/
 # 8. How close is the predicted shape? (both clouds in the model's normalised frame)
 step smnet compare reproduced/target.scan.ply reproduced/target.reproduced.ply --plot error.png
 # 9. The commands through the forward model in metres, against the target.
-step smnet reproduce commands.csv --device thermal -o shape.ply
+step smnet reproduce commands.csv --mech thermal -o shape.ply
 step smnet compare target.ply shape.ply --csv
 # 10. A forward surrogate fitted from the trials themselves ("how linear is my device?").
 step smnet fit-forward raw.h5 -o forward.npz

@@ -57,7 +57,8 @@ def test_end_to_end_script(tmp_path):
     assert (work / "runs" / "anchored" / "exp" / "eval_test" / "scores.json").is_file()
     with open(work / "commands.csv", newline="") as f:
         rows = list(csv.reader(f))
-    assert len(rows) == 2 and len(rows[0]) == 1 + 152  # header + one scan; scan + 152 actuators
+    assert len(rows) == 2 and len(rows[0]) == 1 + 152 + 1  # header + one scan; scan, 152, device
+    assert rows[0][-1] == "device" and rows[1][-1].startswith("thermal")
     assert "end_to_end: done" in r.stderr
 
 

@@ -22,7 +22,7 @@ TORCH_PACKAGES = ("smnet_cli.models", "smnet_cli.training", "smnet_cli.solver.to
 MAX_LOOSE = 5
 # the allowed arrows (docs/architecture.md): a package imports only packages on lower rows
 LAYERS = [
-    ["smnet_cli", "errors"],
+    ["smnet_cli", "errors", "interrupts"],
     ["atomic", "log", "specs"],
     ["io", "geometry", "devices"],
     ["preprocess", "structure", "ingest"],

@@ -1,3 +1,3 @@
-from smnet_cli.cli.app import main
+from smnet_cli.cli import main
 
 main()

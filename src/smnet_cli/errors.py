@@ -7,6 +7,7 @@ dependency, 130 interrupted.
 
 from __future__ import annotations
 
+import errno
 import os
 
 
@@ -63,6 +64,45 @@ class OutputExistsError(UsageError):
             f"{os.fspath(path)}: output exists",
             hint="pass --force to overwrite it, or choose another -o path",
         )
+
+
+class OutputError(SmnetError):
+    """An output cannot be written: no permission, a read-only, immutable or full file system."""
+
+
+# errno -> how a failed write is described ("no space left on device writing OUT")
+_WRITE_FAULTS = {
+    errno.ENOSPC: "no space left on device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EFBIG: "file too large for the file system",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted (immutable or protected)",
+}
+
+
+def describe(exc: OSError) -> str:
+    """An OSError's cause in a few words ("read-only file system")."""
+    return _WRITE_FAULTS.get(exc.errno or 0, (exc.strerror or str(exc)).lower())
+
+
+def output_error(path: str | os.PathLike, exc: OSError, *, folder: bool = False) -> OutputError:
+    """The one-line error for an OSError met while writing `path` (or, with `folder`, while
+    creating a file in its folder before the work starts)."""
+    what = describe(exc)
+    p = os.fspath(path)
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        return OutputError(
+            f"{what} writing {p}",
+            hint="free space on that file system, or choose another output path",
+        )
+    if folder:
+        parent = os.path.dirname(p) or "."
+        return OutputError(
+            f"{p}: cannot create files in folder {parent}: {what}",
+            hint="choose a writable folder for the output, or fix the folder's permissions",
+        )
+    return OutputError(f"{what} writing {p}", hint="choose another output path")
 
 
 class MissingDependencyError(SmnetError):

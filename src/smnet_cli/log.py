@@ -14,6 +14,8 @@ from collections.abc import Callable, Iterator
 
 from rich.console import Console
 
+from smnet_cli import interrupts
+
 
 class _State:
     quiet: bool = False
@@ -52,10 +54,11 @@ def progress_enabled() -> bool:
 def progress(description: str, total: int | None) -> Iterator[Callable[[int], None]]:
     """`with progress("Ingesting", total=n) as advance: advance(1)`; a no-op off a terminal.
 
-    `advance(1, description="...")` also replaces the text shown before the bar.
+    `advance(1, description="...")` also replaces the text shown before the bar. Every call is
+    a safe point where a stop signal is raised (`interrupts.check`), bar or no bar.
     """
     if not progress_enabled():
-        yield lambda n=1, description=None: None
+        yield lambda n=1, description=None: interrupts.check()
         return
     from rich.progress import (
         BarColumn,
@@ -76,5 +79,10 @@ def progress(description: str, total: int | None) -> Iterator[Callable[[int], No
         transient=True,
     ) as bar:
         task = bar.add_task(description, total=total)
-        # a new `description` replaces the text (e.g. a live loss); None keeps it
-        yield lambda n=1, description=None: bar.update(task, advance=n, description=description)
+
+        def advance(n: int = 1, description: str | None = None) -> None:
+            # a new `description` replaces the text (e.g. a live loss); None keeps it
+            bar.update(task, advance=n, description=description)
+            interrupts.check()
+
+        yield advance

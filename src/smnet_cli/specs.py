@@ -167,8 +167,57 @@ def get_spec(name: str) -> ModelSpec:
     return SPECS[name]
 
 
+_KINDS = [  # (type, singular, plural) in the order they are tested (bool before int)
+    (bool, "true or false", "true/false values"),
+    (int, "an integer", "integers"),
+    (float, "a number", "numbers"),
+    (str, "text", "texts"),
+    (dict, "a JSON object", "JSON objects"),
+]
+
+
+def _kind(default: Any) -> str:
+    """What a config value must be, from its default: "an integer", "a list of numbers"."""
+    if isinstance(default, list | tuple):
+        if not default:
+            return "a list"
+        item = next((p for t, _, p in _KINDS if isinstance(default[0], t)), "values")
+        return f"a list of {item}"
+    return next((one for t, one, _ in _KINDS if isinstance(default, t)), "a value")
+
+
+def _fits(value: Any, default: Any) -> Any:
+    """`value` in the default's type (an int where a float is expected becomes a float), or
+    raise ValueError. A None default (computed later) takes any value."""
+    if default is None or value is None:
+        return value
+    if isinstance(default, bool) or isinstance(value, bool):
+        if isinstance(default, bool) and isinstance(value, bool):
+            return value
+        raise ValueError
+    if isinstance(default, int):
+        if isinstance(value, int) or (isinstance(value, float) and value.is_integer()):
+            return int(value)
+        raise ValueError
+    if isinstance(default, float):
+        if isinstance(value, int | float):
+            return float(value)
+        raise ValueError
+    if isinstance(default, list | tuple):
+        if not isinstance(value, list | tuple):
+            raise ValueError
+        like = default[0] if len(default) else None
+        return [_fits(v, like) for v in value]
+    if isinstance(default, dict | str) and not isinstance(value, type(default)):
+        raise ValueError
+    return value
+
+
 def resolve_config(name: str, config: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The model's default config with `config`'s keys put over it; unknown keys are refused."""
+    """The model's default config with `config`'s keys put over it; unknown keys, and values of
+    another type than the default's (`width=abc` for an integer), are usage errors."""
+    import json
+
     out = dict(get_spec(name).defaults)
     for k, v in (config or {}).items():
         if k not in out:
@@ -176,5 +225,13 @@ def resolve_config(name: str, config: dict[str, Any] | None = None) -> dict[str,
                 f"model {name!r} has no option {k!r}",
                 hint=f"{_did_you_mean(k, out)}options: {', '.join(sorted(out))}",
             )
-        out[k] = v
+        try:
+            out[k] = _fits(v, out[k])
+        except ValueError:
+            default = out[k]
+            raise UsageError(
+                f"--config {k}={v if isinstance(v, str) else json.dumps(v)}: model {name!r} "
+                f"expects {_kind(default)} for {k!r}",
+                hint=f"e.g. --config {k}={json.dumps(default, separators=(',', ':'))}",
+            ) from None
     return out

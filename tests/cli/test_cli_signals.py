@@ -1,17 +1,124 @@
-"""A job stopped with SIGTERM (SLURM, kill) leaves no temporary or partial output behind."""
+"""A job stopped with SIGINT or SIGTERM (Ctrl-C, SLURM, kill) exits 130/143 and leaves nothing.
+
+Real `python -m smnet_cli` processes get the signal at random moments: during the imports, the
+counting pass, inside HDF5 writes (where a raise used to be swallowed by h5py's weakref callbacks,
+and the run went on to exit 0), inside worker pools (`preprocess -j 2`), at the commit.
+"""
 
 from __future__ import annotations
 
 import os
+import random
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
-@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("raw") / "raw.h5"
+    r = subprocess.run(
+        [sys.executable, "-m", "smnet_cli", "simulate", "thermal", "-n", "1500", "-q", "-o", path],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    return path
+
+
+def _handlers_installed(pid: int) -> bool:
+    """SIGTERM is caught: smnet's handlers are in place (Linux /proc; elsewhere assume so)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return True
+    caught = int(next(x for x in status.splitlines() if x.startswith("SigCgt:")).split()[1], 16)
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(x) for x in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def stop_at_random(args: list[str], folder: Path, sig: int, delay: float, group: bool) -> None:
+    """Run `smnet ARGS`, send `sig` `delay` seconds after its handlers are in place (to the
+    whole process group, as a terminal's Ctrl-C, when `group`), check the exit and the folder."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "smnet_cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        start_new_session=group,
+    )
+    deadline = time.monotonic() + 60
+    while not _handlers_installed(proc.pid):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    time.sleep(delay)
+    kids = _children(proc.pid)
+    assert proc.poll() is None, f"finished before the signal ({delay:.2f} s): make the run longer"
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    what = f"{' '.join(args)}: {signal.Signals(sig).name} after {delay:.2f} s"
+    assert proc.returncode == CODES[sig], f"{what}: exit {proc.returncode}\n{err}"
+    assert "Traceback" not in err and "Exception ignored" not in err, f"{what}\n{err}"
+    assert sorted(p.name for p in folder.iterdir()) == [], what  # no output, no .NAME.*.tmp
+    time.sleep(0.1)
+    assert [k for k in kids if _alive(k)] == [], f"{what}: workers outlived the command"
+
+
+def _runs(raw: Path, folder: Path, n: int, seed: int):
+    """(args, signal, delay, group) for `n` runs across both signals and both commands."""
+    rng = random.Random(seed)
+    out = str(folder / "out.h5")
+    commands = [
+        ["simulate", "thermal", "-n", "20000", "-o", out],
+        ["simulate", "thermal", "-n", "20000", "--compression", "gzip", "-o", out],
+        ["preprocess", str(raw), "-j", "2", "-o", out],
+        ["preprocess", str(raw), "-j", "2", "--points", "512", "-o", out],
+    ]
+    for i in range(n):
+        sig = (signal.SIGINT, signal.SIGTERM)[i % 2]
+        yield commands[(i // 2) % len(commands)], sig, rng.uniform(0.0, 1.2), i % 3 == 2
+
+
+def test_stop_signals_at_random_moments_leave_nothing(raw, tmp_path):
+    for args, sig, delay, group in _runs(raw, tmp_path, 12, seed=int(time.time())):
+        stop_at_random(args, tmp_path, sig, delay, group)
+
+
+@pytest.mark.slow
+def test_stop_signals_sweep(raw, tmp_path):
+    for args, sig, delay, group in _runs(raw, tmp_path, 48, seed=1):
+        stop_at_random(args, tmp_path, sig, delay, group)
+
+
 def test_sigterm_removes_the_temporary_output(tmp_path):
     out = tmp_path / "raw.h5"
     # thermal-nl solves FEA per trial: slow enough to be stopped half-way
@@ -32,7 +139,7 @@ def test_sigterm_removes_the_temporary_output(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        env=ENV,
     )
     deadline = time.monotonic() + 60
     while not any(p.name.endswith(".tmp") for p in tmp_path.iterdir()):
@@ -43,3 +150,46 @@ def test_sigterm_removes_the_temporary_output(tmp_path):
     assert proc.returncode == 143, err
     assert "Terminated" in err
     assert list(tmp_path.iterdir()) == []  # neither raw.h5 nor its temporary file
+
+
+def test_a_signal_swallowed_by_the_interpreter_is_raised_at_the_next_check():
+    """The handler's raise inside a weakref callback is lost; the record is not."""
+    import weakref
+
+    from smnet_cli import interrupts
+
+    class Box:
+        pass
+
+    previous = interrupts.install()
+    try:
+        box = Box()
+        weakref.finalize(box, os.kill, os.getpid(), signal.SIGTERM)  # raised inside a callback
+        try:
+            del box  # "Exception ignored" would be all, before
+            time.sleep(0.05)
+        except interrupts.Terminated:
+            pass  # the handler ran outside the callback this time: raised at once
+        assert interrupts.pending() == signal.SIGTERM
+        with pytest.raises(interrupts.Terminated) as e:
+            interrupts.check()
+        assert e.value.exit_code == 143
+        with interrupts.deferred(check_after=False):
+            os.kill(os.getpid(), signal.SIGINT)  # recorded only: not raised inside the block
+            time.sleep(0.05)
+    finally:
+        interrupts.restore(previous)
+
+
+def test_a_signal_after_the_commit_still_leaves_no_output(cli, tmp_path, monkeypatch):
+    """The output is renamed into place, then SIGTERM comes while the summary is printed: the
+    run says 143, so the file it committed goes too (a rerun must not find it "exists")."""
+
+    def killed(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+
+    monkeypatch.setattr("smnet_cli.cli.simulate.info", killed)
+    code, _, err = cli("simulate", "thermal", "-n", "5", "-o", tmp_path / "a.h5")
+    assert code == 143 and "Terminated" in err
+    assert list(tmp_path.iterdir()) == []

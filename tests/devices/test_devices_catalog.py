@@ -148,6 +148,44 @@ def test_cli_build_writes_basis_and_manifest(cli, tmp_path, monkeypatch):
     assert cli("devices", "build", "thermal", "-o", tmp_path, "--force", "-q")[0] == 0
 
 
+def test_cli_build_creates_its_folder_and_removes_it_when_the_build_fails(
+    cli, tmp_path, monkeypatch
+):
+    pytest.importorskip("skfem")
+    import sys
+    import types
+
+    from smnet_cli import sim
+
+    fake = types.ModuleType("fake_builder")
+    fake.build = _tiny_builder
+    monkeypatch.setitem(sys.modules, "fake_builder", fake)
+    monkeypatch.setitem(sim.BUILDERS, "thermal", "fake_builder:build")
+    out = tmp_path / "new" / "bases"
+    code, _, err = cli("devices", "build", "thermal", "-o", out, "-q")
+    assert code == 0, err
+    assert (out / "thermal.npz").is_file()
+
+    def broken():
+        raise sim.UsageError("the FEA diverged")
+
+    fake.build = broken
+    code, _, err = cli("devices", "build", "thermal", "-o", tmp_path / "other")
+    assert code == 2 and "diverged" in err and not (tmp_path / "other").exists()
+    (tmp_path / "file").write_text("x")
+    code, _, err = cli("devices", "build", "thermal", "-o", tmp_path / "file")
+    assert code == 2 and "not a folder" in err
+
+
+def test_cli_devices_list_is_a_command(cli):
+    import json
+
+    code, out, _ = cli("devices", "list", "--json")
+    assert code == 0
+    code2, out2, _ = cli("devices", "--json")
+    assert json.loads(out) == json.loads(out2)
+
+
 def test_cli_build_without_sim_extra(cli, tmp_path, monkeypatch):
     import sys
 

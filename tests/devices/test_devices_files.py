@@ -108,7 +108,7 @@ def test_user_device_with_forward_file(tmp_path, cli):
     assert model.n_actuators == 2
     (tmp_path / "c.csv").write_text("1,0.5\n")
     code, _, err = cli(
-        "reproduce", tmp_path / "c.csv", "--device", tmp_path / "bar.toml", "-o", tmp_path / "s.npy"
+        "reproduce", tmp_path / "c.csv", "--mech", tmp_path / "bar.toml", "-o", tmp_path / "s.npy"
     )
     assert code == 0, err
     s = np.load(tmp_path / "s.npy")

@@ -76,7 +76,9 @@ def test_complexity_of_a_scan_and_a_surface(cli, tmp_path):
     x = np.linspace(-1, 1, 40)
     xx, yy = np.meshgrid(x, x)
     np.save(tmp_path / "saddle.npy", np.c_[xx.ravel(), yy.ravel(), 0.5 * (xx**2 - yy**2).ravel()])
-    code, out, _ = cli("compare", "--complexity", "--surface", tmp_path / "saddle.npy", "--json")
+    code, out, _ = cli(
+        "compare", "--complexity", "--height-field", tmp_path / "saddle.npy", "--json"
+    )
     assert code == 0 and json.loads(out)[0]["complexity"] == pytest.approx(0.468, rel=0.1)
 
 
@@ -135,3 +137,30 @@ def test_stdin_with_format(cli, clouds):
     code, out, err = cli("compare", "-", clouds / "a.npy", "--format", "npy", "--json", input=data)
     assert code == 0, err
     assert json.loads(out)[0]["chamfer"] == 0.0
+
+
+def test_a_manifest_header_of_any_names_is_skipped_and_a_bad_row_is_named(cli, clouds):
+    (clouds / "m.csv").write_text("scan,reproduced\na.npy,shift.npy\n")
+    code, out, err = cli("compare", "--manifest", clouds / "m.csv", "--json")
+    assert code == 0, err
+    assert json.loads(out)[0]["chamfer"] == pytest.approx(2e-4, rel=1e-6)
+    (clouds / "m.csv").write_text("a.npy,shift.npy\nscan,reproduced\n")  # not a header here
+    code, _, err = cli("compare", "--manifest", clouds / "m.csv")
+    assert code == 1 and "m.csv:2" in err and "'scan'" in err
+    assert "unknown scan format" not in err
+
+
+def test_complexity_of_a_plane_and_of_a_surface_on_edge_say_so(cli, tmp_path):
+    g = np.linspace(-1, 1, 20)
+    x, y = (a.ravel() for a in np.meshgrid(g, g))
+    np.save(tmp_path / "plane.npy", np.stack([x, y, np.zeros_like(x)], axis=1))
+    np.save(tmp_path / "edge.npy", np.stack([x, np.zeros_like(x), y], axis=1))
+    code, _, err = cli("compare", tmp_path / "plane.npy", "--complexity")
+    assert code == 1 and "coplanar" in err and "not a cube" in err and "--height-field" in err
+    assert "line" not in err
+    code, out, _ = cli(
+        "compare", tmp_path / "plane.npy", "--complexity", "--height-field", "--json"
+    )
+    assert code == 0 and json.loads(out)[0]["complexity"] == pytest.approx(0.0, abs=1e-9)
+    code, _, err = cli("compare", tmp_path / "edge.npy", "--complexity", "--height-field")
+    assert code == 1 and "stands on edge" in err and "faces +z" in err

@@ -68,3 +68,60 @@ def test_statistical_outliers_drop_stray_points_only():
     assert not keep[-2:].any()
     assert keep[:-2].mean() > 0.97
     assert len(remove_statistical_outliers(np.vstack([p, stray]))) == keep.sum()
+
+
+def _noisy_cube(rng, n, n_stray):
+    face = rng.integers(0, 6, n)
+    p = rng.uniform(-1, 1, (n, 3))
+    p[np.arange(n), face // 2] = np.where(face % 2, 1.0, -1.0)
+    p += rng.normal(scale=2e-3, size=p.shape)
+    d = rng.normal(size=(n_stray, 3))
+    stray = 2.2 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    return np.vstack([p, stray])
+
+
+def _one_shot_outliers(p, k=20, std_ratio=2.0):
+    """The implementation before issue 14 (one kNN query for every point at once)."""
+    from smnet_cli.geometry.neighbors import SupportIndex
+
+    _, dist = SupportIndex(p).knn(p, k + 1)
+    mean_d = dist[:, 1:].mean(axis=1)
+    return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+
+
+def test_outlier_queries_are_chunked_and_normal_scans_keep_their_exact_verdicts(monkeypatch):
+    from scipy.spatial import cKDTree
+
+    from smnet_cli.geometry import outliers
+
+    p = _noisy_cube(np.random.default_rng(1), 20000, 60)
+    sizes = []
+
+    class Spy(cKDTree):
+        def query(self, x, *a, **kw):
+            sizes.append(len(x))
+            return super().query(x, *a, **kw)
+
+    monkeypatch.setattr(outliers, "cKDTree", Spy)
+    keep = outliers.statistical_outliers(p, chunk=4096)
+    assert max(sizes) == 4096 and sum(sizes) == len(p)  # never all (N, k) distances at once
+    monkeypatch.undo()
+    np.testing.assert_array_equal(keep, _one_shot_outliers(p))  # the exact per-point test
+    assert not keep[-60:].any()
+
+
+def test_huge_scans_are_judged_on_fine_voxel_means(monkeypatch):
+    from smnet_cli.geometry import outliers
+
+    p = _noisy_cube(np.random.default_rng(2), 60000, 200)
+    monkeypatch.setattr(outliers, "LARGE", 20000)  # the voxel path, on a cloud small to test
+    calls = []
+    test = outliers._mean_distance_test
+    monkeypatch.setattr(
+        outliers, "_mean_distance_test", lambda q, *a: calls.append(len(q)) or test(q, *a)
+    )
+    keep = outliers.statistical_outliers(p)
+    assert calls and calls[0] <= 20000  # the kNN ran on at most LARGE cell means
+    assert not keep[-200:].any()  # every stray point found
+    exact = _one_shot_outliers(p)
+    assert (keep == exact).mean() > 0.995 and keep[:-200].mean() > 0.99

@@ -59,7 +59,9 @@ def test_round_trip_values(cli, batch, fixtures):
     from smnet_cli.io.fea import abaqus_rpt
 
     out = batch / "raw.h5"
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", out, "-u", "mm")
+    code, _, err = cli(
+        "ingest", *_files(batch), "--controls", batch / "inputs.csv", "-o", out, "-u", "mm"
+    )
     assert code == 0, err
     nd = abaqus_rpt.read(batch / "out" / "trial_002.rpt")
     with RawDataset(out) as ds:
@@ -75,7 +77,7 @@ def test_json_summary(cli, batch):
         "ingest",
         "--abaqus",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "raw.h5",
@@ -92,7 +94,15 @@ def test_json_summary(cli, batch):
 def test_frame_selection_and_rest_frame0(cli, batch):
     out = batch / "f0.h5"
     code, out_json, err = cli(
-        "ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", out, "--frame", "0", "--json"
+        "ingest",
+        *_files(batch),
+        "--controls",
+        batch / "inputs.csv",
+        "-o",
+        out,
+        "--abaqus-frame",
+        "0",
+        "--json",
     )
     assert code == 0, err
     s = json.loads(out_json)
@@ -102,7 +112,7 @@ def test_frame_selection_and_rest_frame0(cli, batch):
     code, out_json, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "r0.h5",
@@ -120,12 +130,14 @@ def test_rest_from_inp_and_u_only(cli, batch, fixtures):
     rpt.mkdir()
     shutil.copy(fixtures / "ingest" / "abaqus_6x_two_line_u_only.rpt", rpt / "trial_1.rpt")
     (batch / "one.csv").write_text("0.5,-0.2\n")
-    code, _, err = cli("ingest", rpt / "trial_1.rpt", "-c", batch / "one.csv", "-o", batch / "a.h5")
+    code, _, err = cli(
+        "ingest", rpt / "trial_1.rpt", "--controls", batch / "one.csv", "-o", batch / "a.h5"
+    )
     assert code == 1 and "U without COORD" in err and "--rest" in err
     code, out, err = cli(
         "ingest",
         rpt / "trial_1.rpt",
-        "-c",
+        "--controls",
         batch / "one.csv",
         "-o",
         batch / "a.h5",
@@ -146,7 +158,13 @@ def test_rest_from_inp_and_u_only(cli, batch, fixtures):
 
 def test_match_by_id_column(cli, batch):
     code, out, err = cli(
-        "ingest", *_files(batch), "-c", batch / "inputs_ids.csv", "-o", batch / "raw.h5", "--json"
+        "ingest",
+        *_files(batch),
+        "--controls",
+        batch / "inputs_ids.csv",
+        "-o",
+        batch / "raw.h5",
+        "--json",
     )
     assert code == 0, err
     assert "id column" in json.loads(out)["matched"]
@@ -158,7 +176,7 @@ def test_match_by_pattern(cli, batch):
     code, out, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "raw.h5",
@@ -173,11 +191,15 @@ def test_match_by_pattern(cli, batch):
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_jobs_give_the_same_dataset(cli, batch, jobs):
     out = batch / f"j{jobs}.h5"
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", out, "-j", jobs)
+    code, _, err = cli(
+        "ingest", *_files(batch), "--controls", batch / "inputs.csv", "-o", out, "-j", jobs
+    )
     assert code == 0, err
     with RawDataset(out) as ds:
         d = ds.displacement(slice(None))
-    code, _, _ = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", batch / "ref.h5")
+    code, _, _ = cli(
+        "ingest", *_files(batch), "--controls", batch / "inputs.csv", "-o", batch / "ref.h5"
+    )
     with RawDataset(batch / "ref.h5") as ds:
         np.testing.assert_array_equal(ds.displacement(slice(None)), d)
 
@@ -187,7 +209,14 @@ def test_shards_merge_back(cli, batch):
     for k in (1, 2):
         p = batch / f"part{k}.h5"
         code, _, err = cli(
-            "ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", p, "--shard", f"{k}/2"
+            "ingest",
+            *_files(batch),
+            "--controls",
+            batch / "inputs.csv",
+            "-o",
+            p,
+            "--shard",
+            f"{k}/2",
         )
         assert code == 0, err
         parts.append(p)
@@ -203,11 +232,11 @@ def test_device_checks_width_and_range(cli, batch):
     code, _, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "raw.h5",
-        "--device",
+        "--mech",
         "thermal",
     )
     assert code == 1 and "152 actuators" in err and _nothing_written(batch)
@@ -215,7 +244,7 @@ def test_device_checks_width_and_range(cli, batch):
     code, _, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "wide.csv",
         "-o",
         batch / "raw.h5",
@@ -237,7 +266,14 @@ def test_device_checks_width_and_range(cli, batch):
         )
     )
     code, _, err = cli(
-        "ingest", *_files(batch), "-c", batch / "wide.csv", "-o", batch / "d.h5", "--device", dev
+        "ingest",
+        *_files(batch),
+        "--controls",
+        batch / "wide.csv",
+        "-o",
+        batch / "d.h5",
+        "--mech",
+        dev,
     )
     assert code == 1 and "wide.csv:2" in err and "outside the range [-1, 1]" in err
 
@@ -250,7 +286,7 @@ def _corrupt(batch, name, fn):
 @pytest.mark.parametrize(
     "name,corruption,message",
     [
-        ("truncated", lambda b: b[: len(b) * 2 // 3 - 37], "expected"),
+        ("truncated", lambda b: b[: len(b) * 2 // 3 - 37], "truncated"),
         ("empty", lambda b: b"", "empty"),
         ("binary", lambda b: bytes(range(256)) * 20, "binary"),
         ("nan", lambda b: _edit_row(b, 17, lambda t: t[:2] + [b"NaN"] + t[3:]), "NaN"),
@@ -262,7 +298,7 @@ def _corrupt(batch, name, fn):
 def test_bad_trial_is_named_and_nothing_written(cli, batch, name, corruption, message):
     _corrupt(batch, "trial_002.rpt", corruption)
     code, out, err = cli(
-        "ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", batch / "raw.h5"
+        "ingest", *_files(batch), "--controls", batch / "inputs.csv", "-o", batch / "raw.h5"
     )
     assert code == 1, err
     assert "trial_002.rpt" in err and message in err
@@ -299,7 +335,7 @@ def test_skip_bad_lists_the_trial(cli, batch):
     code, out, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "raw.h5",
@@ -324,37 +360,43 @@ def test_mismatched_node_sets_across_trials(cli, batch, fixtures):
         frame="Increment     20: Step Time =    1.000",
     )
     p.write_bytes(p.read_bytes() + extra.replace("\n", "\r\n").encode())
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", batch / "raw.h5")
+    code, _, err = cli(
+        "ingest", *_files(batch), "--controls", batch / "inputs.csv", "-o", batch / "raw.h5"
+    )
     assert code == 1 and "trial_003.rpt" in err and "2 extra (TOOL-1.1, TOOL-1.2)" in err
     assert _nothing_written(batch)
 
 
 def test_more_commands_than_trials(cli, batch):
     (batch / "more.csv").write_text("0.5,-0.2\n-0.3,0.8\n0.9,0.1\n0.2,0.2\n")
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "more.csv", "-o", batch / "raw.h5")
+    code, _, err = cli(
+        "ingest", *_files(batch), "--controls", batch / "more.csv", "-o", batch / "raw.h5"
+    )
     assert code == 1 and "4 command rows for 3 trial files" in err and _nothing_written(batch)
 
 
 def test_existing_output_is_not_clobbered(cli, batch):
     out = batch / "raw.h5"
     out.write_bytes(b"precious")
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", out)
+    code, _, err = cli("ingest", *_files(batch), "--controls", batch / "inputs.csv", "-o", out)
     assert code == 2 and "exists" in err and out.read_bytes() == b"precious"
     _corrupt(batch, "trial_003.rpt", lambda b: b[:500])
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", out, "--force")
+    code, _, err = cli(
+        "ingest", *_files(batch), "--controls", batch / "inputs.csv", "-o", out, "--force"
+    )
     assert code == 1 and out.read_bytes() == b"precious"  # a failed run leaves the old file
     assert not list(batch.glob(".*"))
 
 
 def test_usage_errors(cli, batch):
-    code, _, err = cli("ingest", "-c", batch / "inputs.csv", "-o", batch / "raw.h5")
+    code, _, err = cli("ingest", "--controls", batch / "inputs.csv", "-o", batch / "raw.h5")
     assert code == 2 and "give trial files" in err
     code, _, err = cli("ingest", *_files(batch), "-o", batch / "raw.h5")
     assert code == 2 and "--controls" in err
     code, _, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "raw.h5",
@@ -365,7 +407,7 @@ def test_usage_errors(cli, batch):
     code, _, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "raw.h5",
@@ -376,7 +418,7 @@ def test_usage_errors(cli, batch):
     code, _, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "raw.h5",
@@ -387,7 +429,7 @@ def test_usage_errors(cli, batch):
     code, _, err = cli(
         "ingest",
         *_files(batch),
-        "-c",
+        "--controls",
         batch / "inputs.csv",
         "-o",
         batch / "raw.h5",
@@ -408,7 +450,7 @@ def test_comsol_through_the_cli(cli, tmp_path, fixtures):
         "--comsol",
         tmp_path / "run1.txt",
         tmp_path / "run2.txt",
-        "-c",
+        "--controls",
         tmp_path / "c.csv",
         "-o",
         tmp_path / "c.h5",
@@ -435,14 +477,14 @@ def test_help_teaches(cli):
         "--controls",
         "--rest",
         "--length-unit",
-        "--device",
+        "--mech",
         "--jobs",
         "--shard",
         "--merge",
         "--skip-bad",
         "--strict",
         "--step",
-        "--frame",
+        "--abaqus-frame",
         "--solution",
         "--format",
         "--json",
@@ -455,7 +497,9 @@ def test_help_teaches(cli):
 def test_different_rest_geometry_is_refused(cli, batch):
     """Same labels, other mesh: COORD - U disagrees with the first trial."""
     _corrupt(batch, "trial_003.rpt", lambda b: _edit_row(b, 6, lambda t: t[:5] + [b"99."] + t[6:]))
-    code, _, err = cli("ingest", *_files(batch), "-c", batch / "inputs.csv", "-o", batch / "raw.h5")
+    code, _, err = cli(
+        "ingest", *_files(batch), "--controls", batch / "inputs.csv", "-o", batch / "raw.h5"
+    )
     assert code == 1 and "trial_003.rpt: rest positions differ from trial_001.rpt" in err
     assert "FINGER-1.6" in err and "--rest coord" in err and _nothing_written(batch)
 
@@ -468,7 +512,7 @@ def test_strict_and_forced_format(cli, batch, fixtures):
     code, out, err = cli(
         "ingest",
         reg / "t1.dat",
-        "-c",
+        "--controls",
         batch / "one.csv",
         "-o",
         batch / "r.h5",
@@ -482,7 +526,7 @@ def test_strict_and_forced_format(cli, batch, fixtures):
         "ingest",
         "--abaqus",
         reg / "t1.dat",
-        "-c",
+        "--controls",
         batch / "one.csv",
         "-o",
         batch / "s.h5",

@@ -178,7 +178,7 @@ def _edit_row(text: str, label: int, fn) -> str:
 @pytest.mark.parametrize(
     "edit,message",
     [
-        (lambda t: t[: len(t) * 2 // 3 - 40], r"expected 8 values .* found \d"),
+        (lambda t: t[: len(t) * 2 // 3 - 40], r"the last row is cut short .* truncated"),
         (lambda t: _edit_row(t, 4, lambda r: r[:-1]), r":\d+: expected 8 values"),
         (lambda t: _edit_row(t, 4, lambda r: r + ["1."]), r":\d+: expected 8 values"),
         (

@@ -74,7 +74,7 @@ def _spreadsheet(ing) -> str:
     [
         (lambda t: t.rsplit("\n", 4)[0] + "\n", "the header says 21 nodes, found 18 rows"),
         (lambda t: t.replace("2.5E-06", "NaN", 1), None),  # NaN in an unused solution: fine
-        (lambda t: _cell(t, 11, 7, "NaN"), "c.txt:11: NaN or infinite value at point 2"),
+        (lambda t: _cell(t, 11, 7, "NaN"), "c.txt:11: NaN, infinite or absurd .* at point 2"),
         (lambda t: t.replace("2.5E-06", "1.2E-6-3.0E-7i", 1), "complex"),
         (
             lambda t: t.replace("2.5E-06                  ", "", 1),

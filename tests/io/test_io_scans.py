@@ -127,12 +127,71 @@ def test_degenerate_npy_and_ply(tmp_path):
     (tmp_path / "junk.ply").write_bytes(b"not a ply")
     with pytest.raises(InputError, match="not a PLY"):
         read_scan(tmp_path / "junk.ply")
-    with pytest.raises(InputError, match="no such file"):
+    with pytest.raises(InputError, match="no such scan file"):
         read_scan(tmp_path / "missing.ply")
     with pytest.raises(InputError, match="unknown scan format"):
         read_scan(tmp_path / "scan.abc")
     with pytest.raises(InputError):
         validate_cloud(np.zeros((5, 3, 1)))
+
+
+@pytest.mark.filterwarnings("error")  # no numpy RuntimeWarning (overflow) on the way
+def test_absurd_and_non_finite_coordinates_are_refused_at_the_reader_with_the_line(tmp_path):
+    f = tmp_path / "big.xyz"
+    f.write_text("# x y z\n0 0 0\n1 0 0\n0 1 0\n1e300 0 1\n")
+    with pytest.raises(InputError, match=r"big.xyz:5: point 3 has the coordinate 1e\+300"):
+        read_scan(f)
+    f.write_text("0 0 0\n1 0 0\n0 1 0\n0 -inf 1\n")
+    with pytest.raises(InputError, match=r"big.xyz:4: .*NaN or infinite"):
+        read_scan(f)
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, -1e300]])
+    (tmp_path / "a.ply").write_bytes(_ply_header("ascii", 4) + b"0 0 0\n1 0 0\n0 1 0\n0 0 -1e300\n")
+    with pytest.raises(InputError, match=r"a.ply:11: vertex 3 has the coordinate -1e\+300"):
+        read_scan(tmp_path / "a.ply")
+    write_ply(tmp_path / "b.ply", pts)
+    with pytest.raises(InputError, match=r"b.ply: point 3 \(counting from 0\) has the coord"):
+        read_scan(tmp_path / "b.ply")
+    np.save(tmp_path / "c.npy", pts * 1.0)
+    with pytest.raises(InputError, match="beyond"):
+        read_scan(tmp_path / "c.npy")
+    ok = pts.copy()
+    ok[3, 2] = -1e6  # a large but possible value (a 1 km site in mm) is kept
+    np.save(tmp_path / "d.npy", ok)
+    assert read_scan(tmp_path / "d.npy")[3, 2] == -1e6
+
+
+def test_a_ply_without_vertices_says_it_holds_no_points(tmp_path):
+    for fmt in ("ascii", "binary_little_endian"):
+        (tmp_path / "z.ply").write_bytes(_ply_header(fmt, 0))
+        with pytest.raises(InputError, match="declares 0 vertices") as e:
+            read_scan(tmp_path / "z.ply")
+        assert "expected 0" not in str(e.value)
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="no FIFOs here")
+def test_a_fifo_or_folder_is_not_called_missing(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "pipe.ply")
+    with pytest.raises(InputError, match="not a regular file") as e:
+        read_scan(tmp_path / "pipe.ply")
+    assert "- with --format" in e.value.hint
+    (tmp_path / "d.ply").mkdir()
+    with pytest.raises(InputError, match="is a folder"):
+        read_scan(tmp_path / "d.ply")
+
+
+def test_a_file_of_another_format_is_named_not_passed_to_trimesh(tmp_path, cloud):
+    write_ply(tmp_path / "s.ply", cloud[:50])
+    for fmt in ("stl", "obj", "off", "xyz"):
+        with pytest.raises(InputError, match=f"is a PLY, not {fmt.upper()}") as e:
+            read_scan(tmp_path / "s.ply", fmt)
+        assert "--format ply" in e.value.hint
+    # text that is not UTF-8 made trimesh import an optional package (charset_normalizer)
+    (tmp_path / "x.stl").write_bytes(b"solid x\n\xff\xfe facet \x80\n")
+    with pytest.raises(InputError, match="neither binary STL nor UTF-8 text") as e:
+        read_scan(tmp_path / "x.stl")
+    assert "No module" not in str(e.value)
 
 
 def test_pcd_without_open3d_says_how_to_get_it(tmp_path):

@@ -38,8 +38,9 @@ def test_long_csv_on_stdout(cli, setup):
     code, out, err = cli("invert", scans / "s0.ply", "--model", k["onnx"])
     assert code == 0, err
     r = rows(out)
-    assert r[0] == ["scan", "actuator", "name", "face", "row", "col", "value"]
+    assert r[0] == ["scan", "actuator", "name", "face", "row", "col", "value", "device"]
     assert len(r) == 1 + 152 and r[1][2] == "c000" and r[1][3] == "-x,-y,-z"
+    assert {x[7] for x in r[1:]} == {"thermal"}  # the device the commands are for
     assert all(-1.0 <= float(x[6]) <= 1.0 for x in r[1:])
 
 
@@ -56,12 +57,12 @@ def test_wide_csv_json_summary_and_batching(cli, setup, tmp_path):
     assert s0["points_read"] == 2500 and s0["points_used"] == 400 and s0["clipped"] >= 0
     assert s0["time_s"] > 0
     r = rows(out.read_text())
-    assert len(r) == 4 and r[0][0] == "scan" and len(r[0]) == 153
+    assert len(r) == 4 and r[0][0] == "scan" and len(r[0]) == 154 and r[0][-1] == "device"
     # batched through the model (2 + 1) = one by one
     for i, row in enumerate(r[1:]):
         code, one, _ = cli("invert", scans / f"s{i}.ply", "--model", k["onnx"], "--wide")
         np.testing.assert_allclose(
-            np.array(rows(one)[1][1:], float), np.array(row[1:], float), atol=2e-6
+            np.array(rows(one)[1][1:-1], float), np.array(row[1:-1], float), atol=2e-6
         )
 
 
@@ -185,6 +186,36 @@ def test_skip_bad_keeps_going_and_existing_output_is_kept(cli, setup, tmp_path):
     assert code == 2 and "output exists" in err and out.read_text() == before
 
 
+def test_skip_bad_skips_a_missing_scan_of_a_list_and_lists_it(cli, setup, tmp_path):
+    k, scans = setup
+    missing = tmp_path / "gone.ply"
+    lst = tmp_path / "list.txt"
+    lst.write_text(f"{scans / 's0.ply'}\n{missing}\n{scans / 's1.ply'}\n")
+    out = tmp_path / "c.csv"
+    code, stdout, err = cli(
+        "invert", f"@{lst}", "--model", k["onnx"], "-o", out, "--skip-bad", "--json"
+    )
+    assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary["n_scans"] == 3 and summary["n_skipped"] == 1
+    assert summary["scans"][1] == {"scan": str(missing), "skipped": f"{missing}: no such scan file"}
+    assert f"skipped 1 of 3 scans: {missing}" in " ".join(err.split())
+    assert len(rows(out.read_text())) == 1 + 2 * 152
+    code, _, err = cli("invert", missing, "--model", k["onnx"], "-o", tmp_path / "d.csv")
+    assert code == 1 and "no such scan file" in err  # without --skip-bad: stops at once
+    code, _, err = cli("invert", missing, "--model", k["onnx"], "-o", out, "--skip-bad", "--force")
+    assert code == 1 and "none of the 1 scans" in err  # nothing left: exit 1
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_fifo_is_not_a_scan_file(cli, setup, tmp_path):
+    k, _ = setup
+    fifo = tmp_path / "scan.ply"
+    os.mkfifo(fifo)
+    code, _, err = cli("invert", fifo, "--model", k["onnx"])
+    assert code == 1 and "not a regular file" in err and "no such" not in err
+
+
 def test_missing_shipped_model_names_what_is_shipped(cli, setup):
     _, scans = setup
     code, _, err = cli("invert", scans / "s0.ply", "--mech", "ionic2e")
@@ -239,7 +270,7 @@ def test_eval_scores_of_the_onnx_match_the_checkpoint(cli, setup, tmp_path):
     scores = {}
     for name, model in (("pt", k["checkpoint"]), ("onnx", k["onnx"])):
         code, out, err = cli(
-            "eval", model, k["trainset"], "-o", tmp_path / name, "--json", "--no-reproduce"
+            "eval", model, k["trainset"], "-o", tmp_path / name, "--json", "--no-reproduction"
         )
         assert code == 0, err
         scores[name] = json.loads(out)["scores"]
@@ -276,7 +307,7 @@ EVAL_SCRIPT = """
 import sys
 sys.modules["torch"] = None  # any `import torch` now raises ImportError
 from smnet_cli.cli.app import main
-sys.argv = ["smnet", "eval", {model!r}, {trainset!r}, "-o", {out!r}, "--json", "--no-reproduce", "-q"]
+sys.argv = ["smnet", "eval", {model!r}, {trainset!r}, "-o", {out!r}, "--json", "--no-reproduction", "-q"]
 try:
     main()
 except SystemExit as exc:
@@ -321,7 +352,7 @@ def test_models_and_data_of_another_device_are_refused(cli, setup, tmp_path):
 
     k, scans = setup
     plate = make_trainset(tmp_path, "ionic2d")
-    code, _, err = cli("eval", k["onnx"], plate, "-o", tmp_path / "ev", "--no-reproduce")
+    code, _, err = cli("eval", k["onnx"], plate, "-o", tmp_path / "ev", "--no-reproduction")
     assert code == 1 and "the model is for thermal (152 actuators)" in err
     fwd = make_forward(tmp_path / "plate.npz", "ionic2d")
     out = tmp_path / "c.csv"

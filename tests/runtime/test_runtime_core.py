@@ -143,10 +143,10 @@ def test_csv_layouts_name_every_actuator(name):
     rows = long.getvalue().splitlines()
     assert rows[0] == ",".join(LONG_HEADER) and len(rows) == 1 + 2 * dev.n_actuators
     header = wide.getvalue().splitlines()[0].split(",")
-    assert header == ["scan"] + [a.name for a in dev.actuators]
+    assert header == ["scan"] + [a.name for a in dev.actuators] + ["device"]
     first = rows[1].split(",")
     a0 = dev.actuators[0]
-    assert first[:3] == ["a.ply", "0", a0.name]
+    assert first[:3] == ["a.ply", "0", a0.name] and first[-1] == name
     if name == "ionic3d":  # face/row/col are filled for pixel devices
         assert first[3:6] == [a0.face, str(a0.row), str(a0.col)]
 

@@ -58,6 +58,9 @@ def test_shards_merge_to_the_full_run(cli, tmp_path):
         assert sa.n_trials == 2 and sa.meta.extra["shard"] == "1/2"
         assert m.trial_ids == f.trial_ids
         assert np.array_equal(m.commands, f.commands)
+        # exact, not approximate: `ForwardModel.displacement` takes one vector-matrix product
+        # per trial, so a trial's arithmetic does not depend on the batch it is in (a BLAS
+        # matrix product picks its kernel by the batch's shape: 4e-9 apart on some machines)
         assert np.array_equal(m.displacement(slice(None)), f.displacement(slice(None)))
 
 
@@ -148,7 +151,7 @@ def test_round_trip_through_ingest(cli, tmp_path):
         *files,
         "--controls",
         tmp_path / "rpt" / "inputs.csv",
-        "--device",
+        "--mech",
         "thermal",
         "-o",
         back,

@@ -112,7 +112,7 @@ def test_reproduce_thermal_nl(cli, tmp_path):
     code, _, err = cli(
         "reproduce",
         tmp_path / "c.csv",
-        "--device",
+        "--mech",
         "thermal-nl",
         "--fea-mesh",
         "1",

@@ -47,7 +47,7 @@ def test_one_row_to_ply(cli, tmp_path):
     c = np.zeros(152)
     c[20] = 1.0
     csv = write(tmp_path, ",".join(map(str, c)) + "\n")
-    code, _, err = cli("reproduce", csv, "--device", "thermal", "-o", tmp_path / "s.ply")
+    code, _, err = cli("reproduce", csv, "--mech", "thermal", "-o", tmp_path / "s.ply")
     assert code == 0, err
     pts = read_ply(tmp_path / "s.ply")
     assert np.allclose(pts, model.shape(c), atol=1e-7)
@@ -71,7 +71,7 @@ def test_header_with_names_and_ids_many_rows(cli, tmp_path, ionic2d_like):
     assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["s0.ply", "s1.ply", "s2.ply"]
     assert np.allclose(read_ply(tmp_path / "d" / "s1.ply"), model.shape(c[1]), atol=1e-7)
     code, _, err = cli(
-        "reproduce", csv, "--forward", path, "-d", "ionic2d", "-o", tmp_path / "s.h5"
+        "reproduce", csv, "--forward", path, "--mech", "ionic2d", "-o", tmp_path / "s.h5"
     )
     assert code == 0, err
     with RawDataset(tmp_path / "s.h5") as ds:
@@ -114,13 +114,13 @@ def test_clip_and_usage_errors(cli, tmp_path, ionic2d_like):
     code, _, err = cli("reproduce", csv, "--forward", path, "--clip", "-o", tmp_path / "s.ply")
     assert code == 2 and "one shape" in err and not (tmp_path / "s.ply").exists()
     code, _, err = cli("reproduce", csv, "-o", tmp_path / "t.npy")
-    assert code == 2 and "--device" in err
+    assert code == 2 and "--mech" in err
     code, _, err = cli("reproduce", csv, "--forward", path, "-o", tmp_path / "s.npy", "--clip")
     assert code == 2 and "exists" in err
-    code, _, err = cli("reproduce", csv, "--device", "thermal", "-o", tmp_path / "u.npy")
+    code, _, err = cli("reproduce", csv, "--mech", "thermal", "-o", tmp_path / "u.npy")
     assert code == 1 and "expected 152 commands" in err
     code, _, err = cli(
-        "reproduce", csv, "--device", "thermal-nl", "--forward", path, "-o", tmp_path / "v.npy"
+        "reproduce", csv, "--mech", "thermal-nl", "--forward", path, "-o", tmp_path / "v.npy"
     )
     assert code == 1 and "actuators" in err
 
@@ -156,6 +156,36 @@ def test_reproduce_reads_what_invert_writes(cli, tmp_path):
     assert np.allclose(c[0], 0.5) and np.allclose(c[1], -0.25)
     (tmp_path / "short.csv").write_text("\n".join(lines[:-1]) + "\n")  # one actuator missing
     code, _, err = cli(
-        "reproduce", tmp_path / "short.csv", "--device", "ionic2d", "-o", tmp_path / "x.npy"
+        "reproduce", tmp_path / "short.csv", "--mech", "ionic2d", "-o", tmp_path / "x.npy"
     )
     assert code == 1 and "1 actuators have no value" in err and "b.ply" in err
+
+
+@pytest.mark.parametrize("wide", [False, True], ids=["long", "wide"])
+def test_reproduce_refuses_commands_inverted_for_another_device(cli, tmp_path, wide):
+    """invert records the device in a `device` column; reproduce checks it (issue 14)."""
+    import io
+
+    from smnet_cli.devices import get_device
+    from smnet_cli.io.commands.writer import CommandWriter
+
+    spec = get_device("thermal-nl").to_dict()  # the shipped thermal model's device
+    buf = io.StringIO()
+    CommandWriter(buf, spec, wide=wide).write(["a.ply"], np.full((1, 152), 0.1))
+    table = tmp_path / "c.csv"
+    table.write_text(buf.getvalue())
+    assert buf.getvalue().splitlines()[0].endswith(",device")
+    out = tmp_path / "x.npy"
+    code, _, err = cli("reproduce", table, "--mech", "pneumatic", "-o", out)
+    assert code == 1 and not out.exists()
+    assert "c.csv:2: the commands are for device 'thermal-nl'" in err and "not 'pneumatic'" in err
+    assert "--mech thermal-nl" in err
+    # the linear model of the same cube (thermal-nl is its variant) takes them
+    code, _, err = cli("reproduce", table, "--mech", "thermal", "-o", out)
+    assert code == 0, err
+    # a table without the column (older invert, hand-made) is read as before
+    lines = buf.getvalue().splitlines()
+    cut = [ln.rsplit(",", 1)[0] for ln in lines]
+    table.write_text("\n".join(cut) + "\n")
+    code, _, err = cli("reproduce", table, "--mech", "pneumatic", "-o", tmp_path / "y.npy")
+    assert code == 0, err

@@ -29,7 +29,8 @@ def setup(tmp_path_factory):
 
 def _commands(path) -> np.ndarray:
     rows = list(csv.reader(path.read_text().splitlines()))
-    return np.array([[float(x) for x in r[1:]] for r in rows[1:]])
+    assert rows[0][-1] == "device"  # wide: scan, one column per actuator, device
+    return np.array([[float(x) for x in r[1:-1]] for r in rows[1:]])
 
 
 def test_refine_lowers_the_chamfer_distance_and_approaches_the_truth(cli, setup, tmp_path):
@@ -95,3 +96,20 @@ def test_bad_method_and_stray_forward_are_usage_errors(cli, setup, tmp_path):
     assert code == 2 and "--method" in err
     code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--forward", fwd)
     assert code == 2 and "--forward only applies" in err
+
+
+@pytest.mark.parametrize("case", ["object", "strings", "meta"])
+def test_a_forward_npz_of_objects_or_junk_is_refused_clearly(cli, setup, tmp_path, case):
+    k, d, _, _ = setup
+    bad = tmp_path / "bad.npz"
+    rest, basis = np.zeros((4, 3)), np.zeros((2, 4, 3))
+    if case == "object":  # loading it would unpickle: refused, never loaded
+        np.savez(bad, rest=np.array([[{"a": 1}, 2, 3]] * 4, dtype=object), basis=basis)
+    elif case == "strings":
+        np.savez(bad, rest=np.full((4, 3), "x"), basis=basis)
+    else:
+        np.savez(bad, rest=rest, basis=basis, meta=np.array("not json"))
+    code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--refine", "--forward", bad)
+    assert code == 1 and "bad.npz" in err and "internal error" not in err, err
+    expected = {"object": "Python objects", "strings": "not numbers", "meta": "not a JSON"}[case]
+    assert expected in err

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
-from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.forward import BLOCK, ForwardModel
 from smnet_cli.solver.refine import chamfer, refine, sphere_frame
 from smnet_cli.solver.surrogate import fit_forward
 
@@ -64,6 +64,30 @@ def test_fit_forward_refuses_too_few_trials(tmp_path):
     _raw(tmp_path / "raw.h5", rest, cent, basis, trials=20)
     with pytest.raises(InputError, match="cannot determine"):
         fit_forward(tmp_path / "raw.h5")
+
+
+def test_fit_forward_linear_hint_does_not_propose_linear(tmp_path):
+    from smnet_cli.errors import InputError
+
+    rest, cent, basis = _toy_device(a=24)
+    _raw(tmp_path / "raw.h5", rest, cent, basis, trials=20)
+    with pytest.raises(InputError) as exc:
+        fit_forward(tmp_path / "raw.h5", method="linear")
+    assert "--method linear" not in exc.value.hint and "more trials" in exc.value.hint
+    with pytest.raises(InputError) as exc:
+        fit_forward(tmp_path / "raw.h5", method="quadratic")
+    assert "--method linear" in exc.value.hint
+
+
+@pytest.mark.parametrize("test", ["5000", "-1", "300", "2.5"])
+def test_fit_forward_refuses_a_test_count_out_of_range(tmp_path, cli, test):
+    rest, cent, basis = _toy_device()
+    _raw(tmp_path / "raw.h5", rest, cent, basis)
+    out = tmp_path / "fwd.npz"
+    code, _, err = cli("fit-forward", tmp_path / "raw.h5", "-o", out, "--test", test)
+    assert code == 2, err
+    assert f"--test {float(test):g}" in err and "300 trials" in err and "1 to 299" in err
+    assert "training trials" not in err and not out.exists()
 
 
 def test_fit_forward_cli(tmp_path, cli):
@@ -145,3 +169,41 @@ def test_surrogate_fitted_on_simulated_linear_data_equals_the_shipped_basis(tmp_
     assert np.abs(model.basis - shipped.basis).max() < 1e-4 * scale  # float32 displacements
     assert np.abs(model.rest - shipped.rest).max() < 1e-6
     assert report.r2 > 0.99999
+
+
+class _ProductSpy(np.ndarray):
+    """A basis that records the row count of every product taken with it."""
+
+    rows: list[int] = []
+
+    def __array_ufunc__(self, ufunc, method, *inputs, **kw):
+        if ufunc is np.matmul:
+            _ProductSpy.rows.append(np.atleast_2d(inputs[0]).shape[0])
+        plain = [np.asarray(x) if isinstance(x, _ProductSpy) else x for x in inputs]
+        return getattr(ufunc, method)(*plain, **kw)
+
+    def __array_function__(self, func, types, args, kwargs):
+        if func is np.dot:
+            _ProductSpy.rows.append(np.atleast_2d(args[0]).shape[0])
+        plain = [np.asarray(x) if isinstance(x, _ProductSpy) else x for x in args]
+        return func(*plain, **kwargs)
+
+
+def test_forward_displacement_takes_products_of_one_shape_so_shards_are_bit_identical():
+    # BLAS picks its kernel and summation order by the batch's shape: on some machines a
+    # 2-trial shard then differed from the same trials of the full run by 4e-9 (issue 14)
+    rest, _, basis = _toy_device(a=24)
+    rng = np.random.default_rng(3)
+    quad = rng.normal(scale=0.01, size=(5, *rest.shape))
+    pairs = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [8, 9]])
+    model = ForwardModel(rest=rest, basis=basis, quad=quad, quad_pairs=pairs)
+    c = rng.uniform(-1, 1, (40, 24))
+    model.__dict__["_flat64"] = model._flat64.view(_ProductSpy)
+    model.__dict__["_quad64"] = model._quad64.view(_ProductSpy)
+    _ProductSpy.rows = []
+    full = model.displacement(c)
+    assert _ProductSpy.rows and set(_ProductSpy.rows) == {BLOCK}  # never the batch's shape
+    for size in (1, 2, 3, 7, 16, 33):
+        parts = [model.displacement(c[s : s + size]) for s in range(0, len(c), size)]
+        assert np.array_equal(np.concatenate(parts), full)
+    assert np.array_equal(model.displacement(c[5]), full[5])

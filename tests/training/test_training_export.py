@@ -71,7 +71,11 @@ def test_metadata_round_trip(tmp_path_factory):
     meta = ModelMeta.from_json(props[METADATA_KEY])
     assert meta == ModelMeta.from_json(meta.to_json())
     assert meta.model_name == ckpt["model_name"] and meta.config == ckpt["config"]
-    assert meta.device_spec == ckpt["device_spec"] and meta.preprocess == ckpt["preprocess"]
+    assert meta.device_spec == ckpt["device_spec"]
+    # the preprocessing record as trained, but with no absolute path (the raw dataset's name)
+    pre = json.loads(json.dumps(ckpt["preprocess"]))
+    pre["source"]["path"] = Path(pre["source"]["path"]).name
+    assert meta.preprocess == pre
     assert meta.scores == ckpt["scores"] and meta.n_actuators == 152
     assert meta.command_range == (-1.0, 1.0)
     assert set(meta.versions) == {"smnet", "torch", "onnx", "onnxscript", "onnxruntime"}
@@ -143,3 +147,62 @@ def test_export_handles_different_point_counts(tmp_path_factory):
     clouds = [rng.normal(size=(n, 3)).astype(np.float32) * 0.5 for n in (300, 450, 512)]
     out = pred.predict(clouds)
     assert out.shape == (3, 152) and np.isfinite(out).all()
+
+
+def _strings(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _strings(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _strings(v)
+    elif isinstance(obj, str):
+        yield obj
+
+
+def _abs_paths(onnx_path: Path) -> list[str]:
+    """Absolute paths in the smnet metadata and in any node's metadata of an ONNX file."""
+    import re
+
+    import onnx
+
+    proto = onnx.load(str(onnx_path))
+    found = []
+    absolute = re.compile(r"(?:^|[\s'\"(=])/[\w.-]+/")  # "/work/x", "see /tmp/y", ...
+    for p in proto.metadata_props:
+        found += [s for s in _strings(json.loads(p.value)) if absolute.search(s)]
+    for node in proto.graph.node:
+        found += [p.value for p in node.metadata_props if 'File "/' in p.value]
+    return found
+
+
+def test_export_records_no_absolute_path(tmp_path_factory, tmp_path, monkeypatch):
+    from smnet_cli.runtime.metadata import ModelMeta
+    from smnet_cli.training.export import portable_path
+
+    k = kit(tmp_path_factory)  # exported from the repository: its files lie outside it
+    assert _abs_paths(k["onnx"]) == []
+    import onnx
+
+    meta = ModelMeta.from_json(onnx.load(str(k["onnx"])).metadata_props[0].value)
+    assert meta.source["checkpoint"] == k["checkpoint"].name
+    assert meta.source["data"] == k["trainset"].name
+    # run inside the folder that holds the checkpoint: paths relative to it
+    monkeypatch.chdir(k["folder"].parent)
+    out = tmp_path / "m.onnx"
+    export_model(k["checkpoint"].relative_to(k["folder"].parent), out)
+    meta = ModelMeta.from_json(onnx.load(str(out)).metadata_props[0].value)
+    assert meta.source["checkpoint"] == f"{k['folder'].name}/{k['checkpoint'].name}"
+    assert meta.source["data"] == f"{k['folder'].name}/{k['trainset'].name}"
+    assert _abs_paths(out) == []
+    assert portable_path("/elsewhere/runs/a/best.pt", "/work") == "best.pt"
+    assert portable_path("/work/runs/a/best.pt", "/work") == "runs/a/best.pt"
+
+
+def test_shipped_models_record_no_absolute_path():
+    from smnet_cli.runtime.shipped import MODELS_DIR, shipped_names
+
+    names = shipped_names()
+    assert names, "no shipped models"
+    for name in names:
+        assert _abs_paths(MODELS_DIR / f"{name}.onnx") == [], name

@@ -13,6 +13,25 @@ import typer
 
 from smnet_cli import __version__
 
+
+def _flags_take_no_value() -> None:
+    """Typer 0.29 prints a flag's type in --help (`--json <bool>`), as if it took a value (and
+    `--json true` then fails): show no type for flags (`is_flag`), like click does."""
+    from typer.core import TyperOption
+
+    if getattr(TyperOption.display_type_rich, "_smnet_flags", False):
+        return
+    shown = TyperOption.display_type_rich
+
+    def display_type_rich(self, ctx):
+        return None if self.is_flag and self.metavar is None else shown(self, ctx)
+
+    display_type_rich._smnet_flags = True
+    TyperOption.display_type_rich = display_type_rich
+
+
+_flags_take_no_value()
+
 app = typer.Typer(
     name="smnet",
     help="Shape-morphing inverse design: FEA exports in, trained models out, scans in, commands out.",
@@ -27,6 +46,7 @@ app = typer.Typer(
 # Register a command here only when it works.
 COMMANDS: list[tuple[str, str]] = [
     ("simulate", ".simulate:simulate"),
+    ("targets", ".targets:targets"),
     ("reproduce", ".reproduce:reproduce"),
     ("fit-forward", ".fit_forward:fit_forward"),
     ("train", ".train:train"),
@@ -76,4 +96,23 @@ for _name, _spec in GROUPS:
 
 
 def main() -> None:
-    app()
+    """The `smnet` entry point: stop signals are handled for the whole process, so one that
+    arrives after a command has finished its work (or before it started) still ends the run
+    with 130/143 and no output (see `smnet_cli.interrupts`)."""
+    from smnet_cli import interrupts
+    from smnet_cli.atomic import remove_committed
+
+    interrupts.install(process=True)
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    except KeyboardInterrupt:  # during option parsing, before a command's own handling
+        code = 130
+    interrupts.hold()
+    signum = interrupts.pending()
+    if signum is not None:
+        remove_committed()
+        code = 128 + signum
+    raise SystemExit(code)

@@ -4,25 +4,28 @@
   `smnet_cli.log`, which `@command` configures.
 - Progress bars show only when stderr is a terminal and `--quiet` is off.
 - Errors print one line (`Error: ...`, then `  hint: ...`) and exit with the error's code
-  (1 data/runtime, 2 usage, 3 missing optional dependency, 130 interrupted); `--debug` adds the
-  traceback.
+  (1 data/runtime, 2 usage, 3 missing optional dependency, 130 SIGINT, 143 SIGTERM); `--debug`
+  adds the traceback.
 """
 
 from __future__ import annotations
 
+import errno
 import functools
+import io
 import json
 import os
-import signal
+import stat
 import sys
-import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from smnet_cli.errors import SmnetError
+from smnet_cli import interrupts
+from smnet_cli.atomic import forget_committed, remove_committed
+from smnet_cli.errors import OutputError, SmnetError
 from smnet_cli.log import STATE, console
 
 # ---------------------------------------------------------------------------------------------
@@ -61,54 +64,108 @@ def fail(err: SmnetError) -> None:
     raise typer.Exit(err.exit_code)
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (a batch scheduler's stop, `kill`) raised as an exception so that cleanup runs."""
+# re-exported: the stop signals raised as exceptions (see smnet_cli.interrupts)
+Terminated = interrupts.Terminated
 
 
-def _on_sigterm(signum, frame):
-    raise Terminated()
+def _stdout_error(exc: OSError) -> bool:
+    """A write error that names no file: stdout's (files are written through `atomic`, whose
+    errors name the output)."""
+    return exc.filename is None and exc.errno in (errno.ENOSPC, errno.EIO, errno.EDQUOT)
+
+
+def _stdout_is_full() -> bool:
+    """stdout is /dev/full, or a file on a file system with no free block: a JSON summary would
+    fail only after all the work."""
+    try:
+        fd = sys.stdout.fileno()
+        st = os.fstat(fd)
+        if stat.S_ISCHR(st.st_mode):
+            return st.st_rdev == os.stat("/dev/full").st_rdev
+        return stat.S_ISREG(st.st_mode) and os.fstatvfs(fd).f_bavail == 0
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):  # no real descriptor
+        return False
+
+
+def _stdout_fault(exc: OSError | None = None) -> OutputError:
+    why = "no space left on device" if exc is None else (exc.strerror or str(exc)).lower()
+    return OutputError(
+        f"cannot write to stdout: {why}",
+        hint="send stdout somewhere that takes it (a file on another disk, a pipe)",
+    )
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's final flush does not fail again."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+
+
+def _stopped(exc: interrupts.Interrupted) -> typer.Exit:
+    """A stop signal ended the command: nothing it committed stays (its exit code says failed)."""
+    interrupts.hold()  # a second Ctrl-C must not cut this cleanup short
+    remove_committed()
+    console().print(exc.message, style="red")
+    return typer.Exit(exc.exit_code)
 
 
 def command(fn: Callable) -> Callable:
-    """Wrap a command: apply --quiet/--debug, map exceptions to one-line errors and exit codes."""
+    """Wrap a command: apply --quiet/--debug, map exceptions to one-line errors and exit codes.
+
+    SIGINT and SIGTERM (SLURM, `kill`) unwind like Ctrl-C, so every temporary output is removed;
+    the exit code is 130 or 143 and no output is left, whenever the signal came.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         STATE.quiet = bool(kwargs.get("quiet", False))
         STATE.debug = bool(kwargs.get("debug", False)) or bool(os.environ.get("SMNET_DEBUG"))
-        if threading.current_thread() is threading.main_thread():
-            # SLURM and `kill` stop jobs with SIGTERM: unwind like Ctrl-C, so every temporary
-            # output is removed and no half-written file is left behind
-            signal.signal(signal.SIGTERM, _on_sigterm)
+        previous = interrupts.install()
+        forget_committed()
         try:
-            return fn(*args, **kwargs)
+            if kwargs.get("json_") and _stdout_is_full():
+                raise _stdout_fault()
+            result = fn(*args, **kwargs)
+            sys.stdout.flush()  # a full or broken stdout fails here, not at the exit
+            if interrupts.STATE.process:
+                interrupts.hold()  # the rest belongs to main(), which checks once more
+            interrupts.check()  # a signal swallowed on the way (see interrupts) still counts
+            return result
         except (typer.Exit, typer.Abort, SystemExit):
             raise
+        except interrupts.Interrupted as exc:
+            raise _stopped(exc) from None
         except SmnetError as err:
             if STATE.debug:
                 console().print_exception()
             fail(err)
         except BrokenPipeError:  # `smnet ... | head`: the reader has all it wanted
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush is quiet
+            _quiet_stdout()
             raise typer.Exit(0) from None
-        except Terminated:
-            console().print("Terminated.", style="red")
-            raise typer.Exit(143) from None
-        except KeyboardInterrupt:
-            console().print("Interrupted.", style="red")
-            raise typer.Exit(130) from None
+        except OSError as exc:
+            if not _stdout_error(exc):
+                _internal(exc)
+            _quiet_stdout()
+            fail(_stdout_fault(exc))
+        except KeyboardInterrupt:  # raised by hand, or before the handlers were installed
+            raise _stopped(interrupts.Interrupted()) from None
         except Exception as exc:  # a bug, not the user's fault: say so, keep it one line
-            if STATE.debug:
-                console().print_exception()
-            fail(
-                SmnetError(
-                    f"internal error: {type(exc).__name__}: {exc}",
-                    hint="run again with --debug for the traceback, and report it",
-                )
-            )
+            _internal(exc)
+        finally:
+            interrupts.restore(previous)
 
     return wrapper
+
+
+def _internal(exc: Exception) -> None:
+    if STATE.debug:
+        console().print_exception()
+    fail(
+        SmnetError(
+            f"internal error: {type(exc).__name__}: {exc}",
+            hint="run again with --debug for the traceback, and report it",
+        )
+    )
 
 
 def parse_shard(text: str | None) -> tuple[int, int] | None:

@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json
 from smnet_cli.log import info
 
@@ -59,8 +60,10 @@ def compare(
         bool, typer.Option("--complexity", help="Shape complexity of each cloud (cube by face).")
     ] = False,
     surface: Annotated[
-        bool, typer.Option("--surface", help="Complexity of a height-field surface, not a cube.")
+        bool,
+        typer.Option("--height-field", help="Complexity of a height-field surface, not a cube."),
     ] = False,
+    surface_old: Annotated[bool | None, typer.Option("--surface", hidden=True)] = None,
     grid: Annotated[
         int, typer.Option("--grid", min=3, help="Complexity grid size n (n x n).")
     ] = 30,
@@ -105,7 +108,7 @@ def compare(
     Pairs: Chamfer distance (mean squared nearest-neighbour distance A->B plus B->A), the
     standard deviation of the A->B distances, and the Hausdorff distance, with both directed
     values. Meshes (OBJ, STL, ...) are sampled on their surface. `--complexity` gives the
-    "variance of the normal vectors" (per face of a cube, or `--surface` for a height field);
+    "variance of the normal vectors" (per face of a cube, or `--height-field` for a surface);
     `--max-complexity DATASET` the largest among a dataset's shapes: a target above it is likely
     beyond what the device can form.
 
@@ -115,6 +118,7 @@ def compare(
     from smnet_cli.evaluation import shapes as lib
     from smnet_cli.log import progress
 
+    surface = renamed(surface_old, "--surface", surface, "--height-field", default=False)
     clouds = list(clouds or [])
     if json_ and csv_:
         raise UsageError("choose one of --json and --csv")

@@ -60,13 +60,33 @@ def devices(
 ) -> None:
     """Built-in devices and device files: list them, show the actuator order, rebuild a basis.
 
-    Without a subcommand, lists the built-in devices (and the thermal-nl variant) with their
-    actuator counts. A device file (.toml/.json, see docs/devices.md) works wherever a device name does.
+    Without a subcommand (or with `list`), lists the built-in devices (and the thermal-nl
+    variant) with their actuator counts. A device file (.toml/.json, see docs/devices.md) works
+    wherever a device name does.
 
-    Example: smnet devices --json
+    Examples:
+
+        smnet devices --json
+
+        smnet devices list
     """
     if ctx.invoked_subcommand is not None:
         return
+    _print_list(json_)
+
+
+@app.command("list")
+@command
+def list_(json_: Json = False, quiet: Quiet = False, debug: Debug = False) -> None:
+    """List the built-in devices (and the thermal-nl variant): kind, actuators, range, size,
+    where their shapes come from (what `smnet devices` alone prints).
+
+    Example: smnet devices list --json
+    """
+    _print_list(json_)
+
+
+def _print_list(json_: bool) -> None:
     rows = _rows()
     if json_:
         emit_json(rows)
@@ -196,7 +216,7 @@ def build(
     compressed) with its manifest entry (sha256, mesh, element, solver, versions, date, the
     mesh-convergence check). Replacing an existing basis needs --force.
 
-    Example: smnet devices build thermal -o /tmp/bases
+    Example: smnet devices build thermal -o bases
     """
     from smnet_cli.errors import OutputExistsError, UsageError, require
     from smnet_cli.sim import BASES_DIR, BUILDERS, save_basis
@@ -207,8 +227,8 @@ def build(
             f"no FEA builder for device {name!r}", hint=f"buildable: {', '.join(sorted(BUILDERS))}"
         )
     folder = Path(out_dir) if out_dir else BASES_DIR
-    if out_dir is not None and not folder.is_dir():
-        raise UsageError(f"{folder}: folder does not exist", hint="create it first (mkdir -p)")
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"{folder}: not a folder", hint="-o names the folder for NAME.npz")
     target = folder / f"{name}.npz"
     if target.exists() and not force:
         raise OutputExistsError(target)
@@ -219,14 +239,27 @@ def build(
         except ValueError:
             raise UsageError(f"--check {check!r}: expected integers like 2,4,6") from None
     require("skfem", "sim", f"building the {name} forward model")
-    info(f"Building the {name} basis (FEA, one solve per actuator) ...")
+    created = not folder.exists()
+    try:  # before the FEA: an unwritable place fails now, not after minutes of solves
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"{folder}: cannot create the folder ({exc.strerror})") from None
     try:
-        model, meta = run_build(name, **options)
-    except TypeError as exc:
-        if options and "convergence" in str(exc):
-            raise UsageError(f"the {name} builder does not take --check") from None
+        from smnet_cli.atomic import check_output
+
+        check_output(target, force)  # a read-only or immutable folder fails now, not after the FEA
+        info(f"Building the {name} basis (FEA, one solve per actuator) ...")
+        try:
+            model, meta = run_build(name, **options)
+        except TypeError as exc:
+            if options and "convergence" in str(exc):
+                raise UsageError(f"the {name} builder does not take --check") from None
+            raise
+        path = save_basis(name, model, meta, folder)
+    except BaseException:
+        if created and not any(folder.iterdir()):  # leave no empty folder of ours behind
+            folder.rmdir()
         raise
-    path = save_basis(name, model, meta, folder)
     summary = {
         "device": name,
         "output": str(path),

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json
 from smnet_cli.errors import UsageError
 from smnet_cli.log import info
@@ -51,10 +52,13 @@ def eval_(
     reproduce: Annotated[
         bool,
         typer.Option(
-            "--reproduce/--no-reproduce",
+            "--reproduction/--no-reproduction",
             help="Reproduction error through the device's forward model, if any.",
         ),
     ] = True,
+    reproduce_old: Annotated[
+        bool | None, typer.Option("--reproduce/--no-reproduce", hidden=True)
+    ] = None,
     forward: Annotated[
         str | None,
         typer.Option(
@@ -89,6 +93,9 @@ def eval_(
         smnet eval thermal.onnx thermal.h5          # an exported model, via onnxruntime
         smnet eval --compare runs/*/
     """
+    reproduce = renamed(
+        reproduce_old, "--reproduce/--no-reproduce", reproduce, "--reproduction", default=True
+    )
     if not paths:
         raise UsageError("missing CHECKPOINT", hint="smnet eval runs/<model>/<name> [TRAIN.h5]")
     if compare:

@@ -50,10 +50,12 @@ def export(
 
     Example:
 
-        smnet export runs/train/thermal/weights/best.pt -o thermal.onnx
+        smnet export runs/anchored/exp/best.pt -o thermal.onnx
     """
+    from smnet_cli.atomic import check_output
     from smnet_cli.errors import require
 
+    check_output(output, force)  # an unwritable -o fails before seconds of torch imports
     require("torch", "train", "smnet export")  # before the torch package: its own message
     from smnet_cli.training.export import export_onnx
 

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json, parse_shard
 from smnet_cli.log import info, warn
 
@@ -19,7 +20,6 @@ _RUN = "Running"
 
 @command
 def ingest(
-    output: Annotated[Path, typer.Option("--output", "-o", help="Raw dataset (.h5) to write.")],
     files: Annotated[
         list[Path] | None,
         typer.Argument(
@@ -28,6 +28,12 @@ def ingest(
             show_default=False,
         ),
     ] = None,
+    output: Annotated[
+        Path,
+        typer.Option(
+            "--output", "-o", help="Raw dataset (.h5) to write (never overwritten without --force)."
+        ),
+    ] = Path("raw.h5"),
     abaqus: Annotated[
         bool,
         typer.Option(
@@ -72,9 +78,10 @@ def ingest(
         Path | None,
         typer.Option(
             "--controls",
-            "-c",
             help="Commands table (CSV, header optional): one row per "
-            "trial, one column per actuator, optional id column 'trial'.",
+            "trial, one column per actuator, optional id column 'trial' (default: inputs.csv, "
+            "controls.csv, commands.csv or input*.csv beside the reports, else each report's "
+            ".inp deck).",
             rich_help_panel=_TABLE,
         ),
     ] = None,
@@ -91,9 +98,8 @@ def ingest(
     device: Annotated[
         str | None,
         typer.Option(
-            "--device",
-            "-d",
-            help="Built-in device name or a device file (.toml/.json): "
+            "--mech",
+            help="The device: a built-in name or a device file (.toml/.json): "
             "fixes the actuator count and the command range that is checked.",
             rich_help_panel=_TABLE,
         ),
@@ -103,7 +109,7 @@ def ingest(
         typer.Option(
             "--actuators",
             min=1,
-            help="Actuator count when there is no --device "
+            help="Actuator count when there is no --mech "
             "(default: the table's width; stored as device 'custom').",
             rich_help_panel=_TABLE,
         ),
@@ -139,7 +145,7 @@ def ingest(
     frame: Annotated[
         str | None,
         typer.Option(
-            "--frame",
+            "--abaqus-frame",
             help="Abaqus frame: increment/mode number, first or last (default: last).",
             rich_help_panel=_PICK,
         ),
@@ -180,6 +186,11 @@ def ingest(
             rich_help_panel=_RUN,
         ),
     ] = None,
+    # old spellings, for one release (docs/cli.md): -c is --config, --device cpu/cuda, --frame
+    # the canonical frame elsewhere
+    controls_old: Annotated[Path | None, typer.Option("-c", hidden=True)] = None,
+    device_old: Annotated[str | None, typer.Option("--device", "-d", hidden=True)] = None,
+    frame_old: Annotated[str | None, typer.Option("--frame", hidden=True)] = None,
     force: Force = False,
     json_: Json = False,
     quiet: Quiet = False,
@@ -198,18 +209,27 @@ def ingest(
     id column, by --match, or by order. Lengths are stored in metres. Nothing is
     written unless every step succeeds.
 
+    Without --controls the commands come from a table beside the reports (inputs.csv,
+    controls.csv, commands.csv or the paper's input*.csv), else from each report's input deck
+    (same name, .inp: its *Parameter block, as `smnet simulate --write-abaqus-inp` writes).
+
     Examples:
+
+        smnet ingest --abaqus out/*.rpt
 
         smnet ingest --abaqus out/*.rpt --controls inputs.csv -o raw.h5
 
-        smnet ingest --comsol runs/*.txt -c inputs.csv -d thermal -j 2 -o raw.h5
+        smnet ingest --comsol runs/*.txt --controls inputs.csv --mech thermal -j 2 -o raw.h5
 
-        smnet ingest --abaqus out/*.rpt -c inputs.csv --shard 3/8 -o part3.h5
+        smnet ingest --abaqus out/*.rpt --controls inputs.csv --shard 3/8 -o part3.h5
 
         smnet ingest --merge part*.h5 -o raw.h5
     """
     from smnet_cli.errors import UsageError
 
+    controls = renamed(controls_old, "-c", controls, "--controls")
+    device = renamed(device_old, "--device/-d", device, "--mech")
+    frame = renamed(frame_old, "--frame", frame, "--abaqus-frame")
     files = list(files or [])
     if merge:
         _merge(files, output, force, json_)

@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Json, Quiet, Seed, command, emit_json
 from smnet_cli.errors import InputError, UsageError
 from smnet_cli.log import info, warn
@@ -17,9 +18,15 @@ from smnet_cli.log import info, warn
 _GLOB = set("*?[")
 
 
-def expand_sources(scans: list[str], list_file: Path | None = None) -> list[str]:
-    """Scan arguments -> paths: files, folders (their scan files), globs, @lists, and `-`."""
-    from smnet_cli.io.scans import EXTENSIONS
+def expand_sources(
+    scans: list[str], list_file: Path | None = None, skip_bad: bool = False
+) -> list[str]:
+    """Scan arguments -> paths: files, folders (their scan files), globs, @lists, and `-`.
+
+    A path that is no readable scan file stops here, unless `skip_bad`: then it is kept, so that
+    the reader skips it with the others and the summary lists it.
+    """
+    from smnet_cli.io.scans import EXTENSIONS, check_scan_path
 
     args = list(scans)
     if list_file is not None:
@@ -33,7 +40,9 @@ def expand_sources(scans: list[str], list_file: Path | None = None) -> list[str]
             if not p.is_file():
                 raise InputError("no such list file", p, hint="one scan path per line")
             lines = [ln.strip() for ln in p.read_text().splitlines()]
-            out += expand_sources([ln for ln in lines if ln and not ln.startswith("#")])
+            out += expand_sources(
+                [ln for ln in lines if ln and not ln.startswith("#")], skip_bad=skip_bad
+            )
         elif Path(a).is_dir():
             found = sorted(
                 str(f)
@@ -54,8 +63,8 @@ def expand_sources(scans: list[str], list_file: Path | None = None) -> list[str]
             if not found:
                 raise InputError("no file matches this pattern", a)
             out += found
-        elif not Path(a).is_file():
-            raise InputError("no such scan file", a, hint="check the path")
+        elif not Path(a).is_file() and not skip_bad:
+            check_scan_path(Path(a))
         else:
             out.append(a)
     if out.count("-") > 1:
@@ -75,12 +84,14 @@ def invert(
     mech: Annotated[
         str | None,
         typer.Option(
-            "--mech", help="Shipped model of a mechanism: thermal, pneumatic, ionic3d, ionic2d."
+            "--mech",
+            help="The device, whose shipped model runs: thermal, pneumatic, ionic3d, ionic2d.",
         ),
     ] = None,
     model: Annotated[
-        Path | None, typer.Option("--model", "-m", help="An .onnx model from smnet export.")
+        Path | None, typer.Option("--model", help="An .onnx model from smnet export.")
     ] = None,
+    model_old: Annotated[Path | None, typer.Option("-m", hidden=True)] = None,
     output: Annotated[
         Path | None, typer.Option("--output", "-o", help="CSV to write (default: stdout).")
     ] = None,
@@ -155,8 +166,8 @@ def invert(
         bool,
         typer.Option(
             "--skip-bad",
-            help="Warn about and skip unreadable or implausible "
-            "scans instead of stopping (they are listed in --json).",
+            help="Warn about and skip missing, unreadable or implausible scans instead of "
+            "stopping (they are listed at the end and in --json); exit 1 only if none is left.",
         ),
     ] = False,
     seed: Seed = 0,
@@ -188,9 +199,10 @@ def invert(
     from smnet_cli.runtime import load_model
     from smnet_cli.runtime.invert import Options, check_outputs, invert_scans
 
+    model = renamed(model_old, "-m", model, "--model")  # -m names a model to train (train)
     if json_ and output is None:
         raise UsageError("--json prints the summary on stdout: pass -o FILE.csv for the commands")
-    sources = expand_sources(scans or [], list_file)
+    sources = expand_sources(scans or [], list_file, skip_bad)
     if output is not None:  # a folder of scans may hold the CSV of an earlier run
         sources = [s for s in sources if s == "-" or Path(s).resolve() != output.resolve()]
     if not sources:
@@ -249,6 +261,9 @@ def invert(
         f"inverted {len(done)} scan(s) in {total:.2f} s ({total / len(done):.3f} s per scan)"
         + (f"; wrote {output}" if output else "")
     )
+    skipped = [r["scan"] for r in results if "skipped" in r]
+    if skipped:
+        warn(f"skipped {len(skipped)} of {len(results)} scans: {', '.join(skipped)}")
     if json_:
         emit_json(
             {

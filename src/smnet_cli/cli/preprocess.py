@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, RawInput, Seed, command, emit_json
 from smnet_cli.log import info
 
@@ -33,11 +34,11 @@ def preprocess(
         int | None,
         typer.Option(
             "--points",
-            "-n",
             min=1,
             help="Points per sample (default: the smallest count after voxel averaging).",
         ),
     ] = None,
+    points_old: Annotated[int | None, typer.Option("-n", min=1, hidden=True)] = None,
     voxel: Annotated[
         str,
         typer.Option(
@@ -111,6 +112,7 @@ def preprocess(
     """
     from smnet_cli.preprocess.dataset import preprocess_dataset
 
+    points = renamed(points_old, "-n", points, "--points")  # -n counts trials (simulate)
     summary = preprocess_dataset(
         raw,
         output,

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, command, emit_json
 from smnet_cli.log import info, warn
 
@@ -30,11 +31,12 @@ def reproduce(
     device: Annotated[
         str | None,
         typer.Option(
-            "--device",
-            "-d",
-            help="Device name or device file (default: the --forward model's device).",
+            "--mech",
+            help="The device: a built-in name or a device file (default: the --forward "
+            "model's device).",
         ),
     ] = None,
+    device_old: Annotated[str | None, typer.Option("--device", "-d", hidden=True)] = None,
     forward: Annotated[
         Path | None,
         typer.Option(
@@ -69,7 +71,7 @@ def reproduce(
     simulate writes), or a folder (ends with '/' or exists) for one PLY per row named by row id.
     thermal-nl runs the nonlinear FEA per row (sim extra).
 
-    Example: smnet reproduce commands.csv --device thermal -o shape.ply
+    Example: smnet reproduce commands.csv --mech thermal -o shape.ply
     """
     import numpy as np
 
@@ -79,10 +81,11 @@ def reproduce(
     from smnet_cli.io.scans import write_ply
     from smnet_cli.sim.simulator import device_for_forward, make_simulator
 
+    device = renamed(device_old, "--device/-d", device, "--mech")  # --device: cpu/cuda
     if device is None and forward is None:
         raise UsageError(
-            "give --device NAME (or --forward FILE.npz)",
-            hint="e.g. --device thermal; `smnet devices` lists the devices",
+            "give --mech NAME (or --forward FILE.npz)",
+            hint="e.g. --mech thermal; `smnet devices` lists the devices",
         )
     output = Path(output_text)  # a str option: Path() would drop the trailing '/' of a folder
     to_dir = output_text.endswith(("/", "\\")) or output.is_dir()
@@ -97,8 +100,13 @@ def reproduce(
     dev = device if device is not None else device_for_forward(forward)
     sim = make_simulator(dev, forward, jobs=jobs, fea_mesh=fea_mesh)
     dev = sim.device
+    named = device is not None or _forward_names_device(forward)
     ids, cmds, clipped = read_commands(
-        commands, [a.name for a in dev.actuators], dev.command_range, clip
+        commands,
+        [a.name for a in dev.actuators],
+        dev.command_range,
+        clip,
+        device_check=_device_check(dev, str(commands)) if named else None,
     )
     if clipped:
         warn(
@@ -173,6 +181,44 @@ def reproduce(
             f"Wrote {len(written)} file(s): {len(cmds)} shape(s) of {dev.name}, "
             f"{sim.n_nodes} surface points each"
         )
+
+
+def _family(name: str) -> str:
+    """A device and its variants (thermal-nl of thermal) share one actuator table."""
+    from smnet_cli.devices import get_device
+    from smnet_cli.errors import SmnetError
+
+    try:
+        return str(get_device(name).extra.get("variant_of") or name)
+    except SmnetError:  # not in the catalogue: only its own name matches
+        return name
+
+
+def _device_check(dev, label: str):
+    """Refuse a table whose `device` column (invert's) names another device than `dev`."""
+    from smnet_cli.errors import InputError
+
+    ok = {dev.name, _family(dev.name)}
+
+    def check(table_device: str, line: int) -> None:
+        if table_device not in ok and _family(table_device) not in ok:
+            raise InputError(
+                f"the commands are for device {table_device!r} (column device), not {dev.name!r}",
+                label,
+                line,
+                hint=f"pass --mech {table_device} (the device the commands were inverted for)",
+            )
+
+    return check
+
+
+def _forward_names_device(forward: Path | None) -> bool:
+    """Whether a --forward model (given without --device) records its device's name."""
+    if forward is None:
+        return False
+    from smnet_cli.solver.forward import ForwardModel
+
+    return bool(ForwardModel.load(forward).meta.get("device"))
 
 
 def _is_path(row_id: str) -> bool:

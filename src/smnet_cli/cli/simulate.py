@@ -34,12 +34,21 @@ def simulate(
         int, typer.Option("-n", "--trials", min=1, help="Number of random trials.")
     ] = 1000,
     dist: Annotated[
-        str, typer.Option("--dist", help="Command distribution: uniform, normal, sparse or binary.")
+        str,
+        typer.Option(
+            "--dist",
+            help="Command distribution: uniform, normal, sparse, binary, smooth (a Gaussian "
+            "random field over the actuators' positions), or a mixture by weight, e.g. "
+            "uniform:0.5,smooth:0.3,sparse:0.2.",
+        ),
     ] = "uniform",
     sigma: Annotated[
         float,
         typer.Option(
-            "--sigma", min=0.0, help="normal: standard deviation as a fraction of the half-range."
+            "--sigma",
+            min=0.0,
+            help="normal, smooth: standard deviation as a fraction of the half-range (smooth: "
+            "times a per-trial factor in [0.5, 2]).",
         ),
     ] = 0.5,
     density: Annotated[
@@ -48,6 +57,14 @@ def simulate(
             "--density", min=0.0, max=1.0, help="sparse: probability that an actuator is active."
         ),
     ] = 0.1,
+    length_scale: Annotated[
+        str,
+        typer.Option(
+            "--length-scale",
+            help="smooth: correlation lengths as fractions of the device's size, one picked per "
+            "trial (comma-separated).",
+        ),
+    ] = "0.15,0.3,0.6",
     shard: Annotated[
         str | None,
         typer.Option(
@@ -71,6 +88,22 @@ def simulate(
         typer.Option(
             "--write-comsol",
             help="Also write each trial as a COMSOL spreadsheet .txt in this folder.",
+        ),
+    ] = None,
+    write_abaqus_inp: Annotated[
+        Path | None,
+        typer.Option(
+            "--write-abaqus-inp",
+            help="Also write a runnable Abaqus input deck per trial (the device's mesh, its "
+            "commands as loads) in this folder, with mesh.inp, run_all.sh and export_report.py.",
+        ),
+    ] = None,
+    write_comsol_params: Annotated[
+        Path | None,
+        typer.Option(
+            "--write-comsol-params",
+            help="Also write the commands as a COMSOL parametric-sweep table (one row per trial, "
+            "one column per actuator) to this file, and its one-line-per-parameter list beside it.",
         ),
     ] = None,
     fea_mesh: Annotated[
@@ -106,7 +139,15 @@ def simulate(
     --write-abaqus/--write-comsol also write the trials as FEA exports plus an inputs.csv, ready
     for `smnet ingest`.
 
-    Example: smnet simulate thermal -n 20000 --seed 1 -o thermal.h5
+    --write-abaqus-inp DIR writes a runnable Abaqus deck per trial (built-in devices) with a
+    driver script, for a lab that runs the same design of experiments in Abaqus
+    (docs/abaqus-doe.md); --write-comsol-params FILE the same commands for a COMSOL sweep.
+
+    Examples:
+
+        smnet simulate thermal -n 20000 --seed 1 -o thermal.h5
+
+        smnet simulate thermal -n 100 --write-abaqus-inp decks -o thermal.h5
     """
     import numpy as np
 
@@ -114,14 +155,13 @@ def simulate(
     from smnet_cli.errors import UsageError
     from smnet_cli.io.fea.export import TrialExporter
     from smnet_cli.sim.dataset import write_simulated
-    from smnet_cli.sim.simulator import DISTRIBUTIONS, make_simulator, sample_commands
+    from smnet_cli.sim.fields import parse_mixture, parse_scales, sample
+    from smnet_cli.sim.simulator import make_simulator
 
     if compression not in ("gzip", "none"):
         raise UsageError(f"--compression {compression!r}: expected gzip or none")
-    if dist not in DISTRIBUTIONS:
-        raise UsageError(
-            f"--dist {dist!r}: unknown distribution", hint=f"one of {', '.join(DISTRIBUTIONS)}"
-        )
+    mixture = parse_mixture(dist)
+    scales = parse_scales(length_scale)
     check_output(output, force)
     sim = make_simulator(device, forward, jobs=jobs, fea_mesh=fea_mesh)
     dev = sim.device
@@ -132,23 +172,58 @@ def simulate(
     ids = [f"trial_{i + 1:0{width}d}" for i in range(start, stop)]
     suffix = f"_shard{k + 1}of{parts}" if part else ""
     exports = TrialExporter(write_abaqus, write_comsol, ids, force, suffix)  # checked before work
+    decks = None
+    if write_abaqus_inp is not None:
+        from smnet_cli.sim.decks import DeckWriter
 
-    commands = sample_commands(n, dev.n_actuators, dev.command_range, dist, seed, sigma, density)
+        decks = DeckWriter(write_abaqus_inp, dev, ids, n, seed, force)
+    if write_comsol_params is not None:
+        check_output(write_comsol_params, force)
+        check_output(_param_list_path(write_comsol_params), force)
+
+    centres = np.array([a.centre for a in dev.actuators], dtype=np.float64)  # (A, 3)
+    commands, drawn = sample(
+        n, dev.n_actuators, dev.command_range, dist, seed, sigma, density, centres, scales
+    )
     commands = commands[start:stop]  # (b, A): the same rows whichever shard asks
     extra = {
         "generator": "smnet simulate",
         "seed": seed,
         "distribution": {
             "name": dist,
-            **({"sigma": sigma} if dist == "normal" else {}),
-            **({"density": density} if dist == "sparse" else {}),
+            **({"weights": mixture, "trials": drawn} if len(mixture) > 1 else {}),
+            **({"sigma": sigma} if {"normal", "smooth"} & set(mixture) else {}),
+            **({"density": density} if "sparse" in mixture else {}),
+            **({"length_scales": list(scales)} if "smooth" in mixture else {}),
         },
         "n_trials_total": n,
         "trial_range": [start, stop],
         "source": sim.source,
         **({"shard": f"{k + 1}/{parts}"} if part else {}),
     }
-    labels = np.arange(1, sim.n_nodes + 1)
+    labels = np.arange(1, sim.n_nodes + 1)  # the decks' labels of the same surface nodes
+
+    def _on_block(s, d):
+        exports.write(s, sim.rest, d, labels, dev)
+        if decks is not None:
+            decks.write(s, commands[s : s + len(d)])
+
+    def _finish():
+        exports.finish(dev, commands)
+        if decks is not None:
+            decks.finish()
+        if write_comsol_params is not None:
+            from smnet_cli.io.fea.export import (
+                comsol_parameter_list_text,
+                comsol_sweep_text,
+                write_text,
+            )
+
+            names = [a.name for a in dev.actuators]
+            write_text(write_comsol_params, comsol_sweep_text(ids, names, commands), force)
+            lst = comsol_parameter_list_text(names, commands)
+            write_text(_param_list_path(write_comsol_params), lst, force)
+
     write_simulated(
         output,
         sim,
@@ -157,8 +232,8 @@ def simulate(
         extra,
         force=force,
         compression=None if compression == "none" else compression,
-        on_block=lambda s, d: exports.write(s, sim.rest, d, labels, dev),
-        before_commit=lambda: exports.finish(dev, commands),
+        on_block=lambda s, d: _on_block(s, d),
+        before_commit=lambda: _finish(),
     )
     secs = sim.stats.get("seconds", 0.0)
     summary = {
@@ -174,6 +249,8 @@ def simulate(
         "samples_per_second": round(len(ids) / secs, 1) if secs else None,
         **{k_: v for k_, v in sim.stats.items() if k_ not in ("seconds",)},
         **exports.summary(),
+        **({"abaqus_inp_folder": str(write_abaqus_inp)} if write_abaqus_inp else {}),
+        **({"comsol_params": str(write_comsol_params)} if write_comsol_params else {}),
     }
     if "rescaled_trials" in sim.stats:
         warn(
@@ -188,3 +265,8 @@ def simulate(
             f"Wrote {output}: {len(ids)} trials x {sim.n_nodes} nodes of {dev.name} "
             f"({dist}, seed {seed}) in {secs:.1f} s"
         )
+
+
+def _param_list_path(table: Path) -> Path:
+    """Where the one-line-per-parameter list goes, beside the table."""
+    return table.with_name(f"{table.stem}_list{table.suffix or '.txt'}")

@@ -201,6 +201,9 @@ def train(
             raise UsageError("missing --model", hint="e.g. --model anchored (smnet train -h)")
         cfg = parse_config(config)
         check_model(model, cfg)
+        from smnet_cli.atomic import check_folder
+
+        check_folder(project)  # a read-only --project fails now, not after the data is read
         opts = TrainOptions(
             data=str(trainset),
             model=model,

@@ -46,6 +46,8 @@ def check_outputs(out_dir: str | os.PathLike, force: bool) -> Path:
             check_output(out / name, force)
     elif not (out.parent if str(out.parent) else Path(".")).is_dir():
         raise UsageError(f"{out}: folder {out.parent} does not exist", hint="create it first")
+    else:  # made later: its parent must take it (read-only, immutable) before the work
+        check_output(out, force)
     return out
 
 

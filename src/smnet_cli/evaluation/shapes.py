@@ -51,12 +51,20 @@ def normalise(points: np.ndarray, how: str) -> np.ndarray:
 def read_manifest(path: str | os.PathLike) -> list[tuple[str, str]]:
     """Pairs from a CSV of two columns (A, B); a header row, blank and `#` lines are skipped.
 
-    Relative paths are taken relative to the manifest's folder.
+    Relative paths are taken relative to the manifest's folder. The first row is a header when
+    neither cell names an existing file or a scan extension (any column names will do); a data
+    row naming no scan file is an error at its line, not an "unknown format" of a column name.
     """
+    from smnet_cli.io.scans import EXTENSIONS
+
+    def scan_like(cell: str, full: str) -> bool:
+        return Path(cell).suffix.lower() in EXTENSIONS or Path(full).exists()
+
     p = Path(path)
     if not p.is_file():
         raise InputError("no such file", p, hint="check the --manifest path")
     pairs: list[tuple[str, str]] = []
+    header_seen = False
     with open(p, newline="") as fh:
         for lineno, row in enumerate(csv.reader(fh), 1):
             cells = [c.strip() for c in row]
@@ -64,9 +72,20 @@ def read_manifest(path: str | os.PathLike) -> list[tuple[str, str]]:
                 continue
             if len(cells) < 2 or not cells[1]:
                 raise InputError("expected two columns: cloud A, cloud B", p, lineno)
-            if not pairs and cells[0].lower() in ("a", "target", "reference", "cloud_a"):
-                continue  # header
             a, b = (str(x if Path(x).is_absolute() else p.parent / x) for x in cells[:2])
+            like = [scan_like(cells[0], a), scan_like(cells[1], b)]
+            if not pairs and not header_seen and not any(like):
+                header_seen = True
+                continue  # header
+            if not all(like):
+                cell = cells[0] if not like[0] else cells[1]
+                raise InputError(
+                    f"{cell!r} is neither an existing file nor a scan file name",
+                    p,
+                    lineno,
+                    hint="one pair of scan paths per line (relative to the manifest), "
+                    "after an optional header row",
+                )
             pairs.append((a, b))
     if not pairs:
         raise InputError("no pairs in the manifest", p)
@@ -102,7 +121,12 @@ def complexity_of(
     try:
         res = shape_complexity(pts, "surface" if surface else "cube", grid, smoothing)
     except ValueError as exc:
-        raise InputError(str(exc), path, hint="use --surface for a height-field surface") from None
+        hint = (
+            "turn the cloud so that the surface faces +z (heights are read along z)"
+            if surface
+            else "use --height-field to measure it as a height-field surface"
+        )
+        raise InputError(str(exc), path, hint=hint) from None
     kind = "surface" if surface else "cube"
     return {"path": str(path), "kind": kind, "grid": grid, "smoothing": smoothing, **res}
 

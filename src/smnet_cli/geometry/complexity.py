@@ -24,6 +24,7 @@ import numpy as np
 from smnet_cli.geometry.sampling import as_points
 
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
+FLAT = 0.02  # smallest / largest principal spread below which a cloud is a plane, not a cube
 
 
 def height_field_complexity(z: np.ndarray, spacing: float | None = None) -> float:
@@ -91,6 +92,10 @@ def surface_complexity(
     half = float(np.max(hi - lo)) / 2.0
     if half <= 0:
         raise ValueError("the surface has no extent in its plane")
+    if np.linalg.matrix_rank(uv - uv.mean(axis=0), tol=1e-9 * half) < 2:
+        raise ValueError(
+            f"the surface stands on edge: seen along {'xyz'[axis]}, its points lie on a line"
+        )
     uv = (uv - (lo + hi) / 2.0) / half
     return height_field_complexity(grid_height_field(uv, (h - h.mean()) / half, n, smoothing))
 
@@ -142,6 +147,10 @@ def cube_faces(
 
 def cube_complexity(points: np.ndarray, n: int = 30, smoothing: float = 0.0) -> dict[str, object]:
     """Per-face complexity of a cube-shaped cloud and their mean: {"complexity", "faces"}."""
+    p = as_points(points)
+    spread = np.linalg.svd(p - p.mean(axis=0), compute_uv=False) if len(p) >= 3 else np.zeros(3)
+    if spread[0] > 0 and spread[2] < FLAT * spread[0]:  # else faces would "lie on a line"
+        raise ValueError("the points are (nearly) coplanar: a flat surface, not a cube")
     faces = {}
     for face, (uv, h) in cube_faces(points).items():
         if len(uv) < 3:

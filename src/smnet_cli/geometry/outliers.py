@@ -3,26 +3,84 @@
 A point is an outlier when its mean distance to its k nearest neighbours exceeds the cloud's mean
 of that quantity by more than `std_ratio` standard deviations: stray points a scanner leaves in
 the air around the object.
+
+Memory and time stay bounded on huge scans: the neighbour queries run in chunks of `chunk`
+points (only distances are kept, one float per point), and a cloud of more than `LARGE` points is
+first averaged on a fine voxel grid (`FINE_CELLS` cells across its robust extent, coarsened until
+at most LARGE cells are occupied): the test runs on the cell means and each point gets its
+cell's verdict. Stray points sit alone in their cells, so they are still found; the voxel grid
+of the preprocessing that follows is far coarser than these cells. Clouds of up to LARGE points
+(every normal scan) get the exact per-point test.
 """
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
+from scipy.spatial import cKDTree
 
-from smnet_cli.geometry.neighbors import SupportIndex
-from smnet_cli.geometry.sampling import as_points
+from smnet_cli.geometry.sampling import as_points, lexicographic_order, voxel_mean
+from smnet_cli.log import progress
+
+LARGE = 500_000  # points: above this, the test runs on fine voxel means (~6 s for LARGE)
+FINE_CELLS = 1000  # voxel cells across the largest robust extent, before coarsening
+CHUNK = 65_536  # queries per kd-tree call: (CHUNK, k + 1) distances at a time
 
 
-def statistical_outliers(points: np.ndarray, k: int = 20, std_ratio: float = 2.0) -> np.ndarray:
+def statistical_outliers(
+    points: np.ndarray, k: int = 20, std_ratio: float = 2.0, chunk: int = CHUNK
+) -> np.ndarray:
     """Boolean mask (N,): True for the points to KEEP."""
     p = as_points(points)
+    if len(p) <= LARGE:
+        return _mean_distance_test(p, k, std_ratio, chunk)
+    cells, inverse = _fine_cells(p)
+    return _mean_distance_test(cells, k, std_ratio, chunk)[inverse]
+
+
+def _mean_distance_test(p: np.ndarray, k: int, std_ratio: float, chunk: int) -> np.ndarray:
     if len(p) <= 1:
         return np.ones(len(p), dtype=bool)
     k = min(k, len(p) - 1)
-    _, dist = SupportIndex(p).knn(p, k + 1)  # (N, k + 1); column 0 is the point itself
-    mean_d = dist[:, 1:].mean(axis=1)  # (N,)
+    # Distances do not depend on point order or ties: the same mean distances as through
+    # `SupportIndex`, without its (N, k) index arrays. Sorted points make neighbouring queries
+    # walk the same tree nodes (twice as fast as in scan order).
+    order = lexicographic_order(p)  # (N,)
+    q = p[order]
+    tree = cKDTree(q)
+    mean_d = np.empty(len(p))  # (N,) in sorted order
+    starts = range(0, len(p), chunk)
+    # a bar only for a long step: thousands of small scans in one invert should not flicker
+    bar = progress("Removing outliers", total=len(starts)) if len(starts) > 4 else _no_bar()
+    with bar as advance:
+        for s in starts:
+            dist, _ = tree.query(q[s : s + chunk], k=k + 1)  # (c, k + 1); column 0: the point
+            mean_d[s : s + chunk] = dist[:, 1:].mean(axis=1)
+            advance(1)
     limit = mean_d.mean() + std_ratio * mean_d.std()
-    return mean_d <= limit
+    keep = np.empty(len(p), dtype=bool)
+    keep[order] = mean_d <= limit
+    return keep
+
+
+@contextlib.contextmanager
+def _no_bar():
+    yield lambda n=1, description=None: None
+
+
+def _fine_cells(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel means of `p` on a grid fine enough to keep the surface, coarse enough for <= LARGE
+    cells: (cells (M, 3), inverse (N,): each point's cell)."""
+    lo, hi = np.percentile(p, [1, 99], axis=0)  # robust: the stray points must not set the size
+    size = float(np.max(hi - lo)) or float(np.ptp(p, axis=0).max()) or 1.0
+    voxel = size / FINE_CELLS
+    while True:
+        cells, inverse = voxel_mean(p, voxel, return_inverse=True)
+        if len(cells) <= LARGE:
+            return cells, inverse
+        # a surface's occupied cells fall with the square of the voxel size
+        voxel *= 1.1 * np.sqrt(len(cells) / LARGE)
 
 
 def remove_statistical_outliers(

@@ -45,7 +45,7 @@ from smnet_cli.ingest.trials import (
     run_files,
     trial_ids,
 )
-from smnet_cli.log import progress
+from smnet_cli.log import info, progress
 
 __all__ = [
     "REST_KEYWORDS",
@@ -83,6 +83,8 @@ def ingest(opts: IngestOptions) -> dict[str, Any]:
         )
     if opts.jobs < 1:
         raise UsageError("--jobs must be at least 1")
+    if opts.files and opts.controls is None:
+        _find_commands(opts)
     device = resolve_device(opts)
     run = run_paper if opts.paper_csv else run_files
     total = len(shard_range(len(set(opts.files)), opts.shard)) if opts.files else None
@@ -90,3 +92,24 @@ def ingest(opts: IngestOptions) -> dict[str, Any]:
         summary = run(opts, device, advance)
     summary["seconds"] = round(time.perf_counter() - t0, 3)
     return summary
+
+
+def _find_commands(opts: IngestOptions) -> None:
+    """No --controls: a table beside the reports, else the reports' input decks (logged)."""
+    from smnet_cli.ingest.sources import deck_paths, find_table, no_source, read_deck_commands
+
+    files = [Path(f) for f in opts.files]
+    table = find_table(files)
+    if table is not None:
+        opts.controls = table
+        info(f"commands from {table} (found beside the reports; --controls picks another)")
+        return
+    decks = deck_paths(files)
+    if decks is None:
+        raise no_source(files)
+    opts.decks = decks
+    named = read_deck_commands(decks[0]).meta.get("device")
+    if opts.device is None and named:
+        opts.device = named
+        info(f"device {named}, as the input decks say (--mech picks another)")
+    info(f"commands from the *Parameter block of each report's input deck ({len(decks)} .inp)")

@@ -33,6 +33,7 @@ class IngestOptions:
     family: str | None = None  # "abaqus" / "comsol" / None (by extension)
     paper_csv: Path | None = None
     controls: Path | None = None
+    decks: list[Path] | None = None  # commands from each report's input deck (sources.py)
     rest: str | None = None  # a file, or one of REST_KEYWORDS
     length_unit: str | None = None
     device: str | None = None
@@ -60,10 +61,12 @@ class Reference:
     source: str
     what: str  # how the rest positions were obtained, in words
     tol: float = 0.0
+    footer: bool = False  # its report ends in a footer, so every trial's must
 
     def __post_init__(self):
         size = max(float(np.abs(self.rest).max()), float(np.linalg.norm(np.ptp(self.rest, 0))))
-        self.tol = REST_TOL * max(size, 1e-30)
+        self.size = max(size, 1e-30)  # the model's size (m): what tolerances scale with
+        self.tol = REST_TOL * self.size
 
     def name(self, key: int) -> str:
         inst, lab = self.instances[int(key) >> LABEL_BITS], int(key) & ((1 << LABEL_BITS) - 1)
@@ -116,7 +119,7 @@ class Batch:
 
 
 def resolve_device(opts: IngestOptions) -> dict[str, Any]:
-    """From --device (catalogue name or file); else 'custom', sized by --actuators or the table."""
+    """From --mech (catalogue name or file); else 'custom', sized by --actuators or the table."""
     if not opts.device:
         return {"name": "custom", "n": opts.actuators, "range": None, "spec": None}
     from smnet_cli.devices import get_device
@@ -176,6 +179,8 @@ def write_dataset(
     for path in (opts.controls, None if opts.rest in (None, *REST_KEYWORDS) else opts.rest):
         if path is not None:
             batch.sources.insert(0, (str(path), sha256_file(path)))
+    for deck in opts.decks or []:
+        batch.sources.append((str(deck), sha256_file(deck)))
     if any("(assumed)" in u for u in batch.units):
         batch.warnings[
             "the files state no length unit: metres assumed (pass --length-unit mm "
@@ -189,6 +194,7 @@ def write_dataset(
         "length_unit": "stored in m; files: " + ", ".join(sorted(batch.units)),
         "frame": _counted(batch.frames),
         "rest": f"{ref.what} ({Path(ref.source).name})",
+        "commands": "the input decks (*Parameter)" if opts.decks else str(opts.controls),
         "device": device["name"],
         "actuators": device["n"],
         "command_range": list(device["range"]),

@@ -29,10 +29,11 @@ from smnet_cli.ingest.common import (
     shard_range,
     write_dataset,
 )
+from smnet_cli.interrupts import worker_pool
 from smnet_cli.io.datasets.raw import compress_trial
 
 # -- one trial (this part runs in worker processes) -------------------------------------------
-from smnet_cli.io.fea.base import LABEL_BITS, NodalData
+from smnet_cli.io.fea.base import LABEL_BITS, NodalData, check_values
 from smnet_cli.io.fea.registry import pick_reader, read_rest
 from smnet_cli.io.text import decode_text, read_bytes
 
@@ -47,6 +48,7 @@ class _Ctx:
 
 
 _CTX: _Ctx | None = None
+ABSURD = 1e3  # a displacement this many times the model's size is no deformation
 
 
 def _init_worker(ctx: _Ctx) -> None:
@@ -58,9 +60,12 @@ def parse_trial(path: str, ctx: _Ctx) -> tuple[NodalData, str, str]:
     """Read one file: (NodalData in metres, sha256 of its bytes, reader name)."""
     data = read_bytes(path)
     sha = hashlib.sha256(data).hexdigest()
-    text = decode_text(data, path)
-    reader = pick_reader(path, text[:4096], ctx.family, ctx.format)
-    return reader.load()(text, path, **ctx.reader_opts), sha, reader.name
+    # the head picks the reader; the reader decodes (and checks) the whole file
+    head = data[:4096].decode("ascii") if data[:4096].isascii() else decode_text(data, path)[:4096]
+    reader = pick_reader(path, head, ctx.family, ctx.format)
+    nd = reader.load()(data, path, **ctx.reader_opts)  # bytes: a reader may skip the decoding
+    check_values(nd)
+    return nd, sha, reader.name
 
 
 def align(ref: Reference, nd: NodalData) -> np.ndarray | None:
@@ -81,8 +86,13 @@ def align(ref: Reference, nd: NodalData) -> np.ndarray | None:
         if extra.size:
             names = ", ".join(nd.node_name(i) for i in extra[:5])
             parts.append(f"{extra.size} extra ({names}{', ...' if extra.size > 5 else ''})")
+        cut = (
+            f"has {keys.size} of the {ref.keys.size} nodes: a truncated report? "
+            if missing.size and not extra.size
+            else ""
+        )
         raise InputError(
-            f"node set differs from the rest geometry ({Path(ref.source).name}): "
+            f"{cut}node set differs from the rest geometry ({Path(ref.source).name}): "
             + ("; ".join(parts) or "duplicated nodes"),
             nd.path,
             hint="every trial must report the same nodes; --skip-bad leaves such trials out",
@@ -127,12 +137,28 @@ def process_trial(path: str, ctx: _Ctx) -> tuple[bytes, str, str, str, list[str]
     """Parse, align, check, compress: (chunk, sha256, frame, unit, warnings, reader name)."""
     nd, sha, reader = parse_trial(path, ctx)
     ref = ctx.ref
+    if ref.footer and not nd.footer:
+        raise InputError(
+            f"the report ends before the footer (Minimum/Maximum/Total) that "
+            f"{Path(ref.source).name} has: a truncated report",
+            path,
+            hint="export the report again; --skip-bad leaves the trial out",
+        )
     order = align(ref, nd)
     if order is not None:
         for name in ("u", "coord", "rest"):
             if getattr(nd, name) is not None:
                 setattr(nd, name, getattr(nd, name)[order])
     d, own_rest, _ = displacement(nd, ctx.mode, ref.rest)
+    far = np.abs(d).max(axis=1)  # (n,)
+    worst = int(np.argmax(far))
+    if far[worst] > ABSURD * ref.size:
+        raise InputError(
+            f"node {ref.name(ref.keys[worst])} moves {far[worst]:.3g} m, {far[worst] / ref.size:.3g} "
+            f"times the model's size: a diverged solution, or the wrong --length-unit",
+            path,
+            hint="check that trial in the solver; --skip-bad leaves it out",
+        )
     if own_rest is not None:
         dev = np.abs(own_rest - ref.rest).max(axis=1)  # (n,)
         worst = int(np.argmax(dev))
@@ -179,12 +205,19 @@ def run_files(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str,
             raise InputError("is a folder", f, hint=f"pass the files in it, e.g. {f}/*.rpt")
         if not f.is_file():
             raise InputError("no such file", f, hint="check the trial file paths")
-    if opts.controls is None:
+    if opts.decks is not None:
+        from smnet_cli.devices import get_device
+        from smnet_cli.ingest.sources import read_decks
+
+        names = [a.name for a in get_device(opts.device).actuators] if opts.device else None
+        ctl, _ = read_decks(opts.decks, names)
+    elif opts.controls is None:
         raise UsageError(
             "--controls TABLE is required: the commands of each trial",
             hint="a CSV with one row per trial, e.g. --controls inputs.csv",
         )
-    ctl = read_controls(opts.controls, device["n"])
+    else:
+        ctl = read_controls(opts.controls, device["n"])
     rows, how = match_rows(ctl, [str(f) for f in files], opts.match)
     if how.startswith("by order") and ctl.n_rows != len(files):
         raise InputError(
@@ -224,6 +257,8 @@ def run_files(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str,
             todo.append(i)
     mode = "auto" if opts.rest is None else opts.rest if opts.rest in REST_KEYWORDS else "file"
     rest_nd = read_rest(opts.rest, opts.length_unit) if mode == "file" else None
+    if rest_nd is not None:
+        check_values(rest_nd)
     ctx = _Ctx(
         opts.family,
         opts.format,
@@ -249,24 +284,45 @@ def run_files(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str,
         stage.f.close()
 
 
+# The reference is the node set most of the first few readable trials share: with one broken
+# (truncated) file first, the good files must not be blamed for differing from it.
+_REFERENCE_VOTES = 3
+
+
 def _reference(files, todo, ctx: _Ctx, rest_nd: NodalData | None, batch: Batch) -> None:
-    """The reference: --rest, or the first readable trial of the *whole* list (all shards agree)."""
+    """The reference: --rest, or the first readable trials of the *whole* list (all shards agree)."""
     wanted, first_err = set(todo), None
+    votes: list[tuple[str, NodalData]] = []
     for i in range(len(files)):
         try:
             nd, _, _ = parse_trial(str(files[i]), ctx)
-            if rest_nd is not None:
-                ctx.ref = _from_rest(rest_nd, nd, batch)
-            else:
-                _, own, what = displacement(nd, ctx.mode, None)
-                keys = (nd.inst_index.astype(np.int64) << LABEL_BITS) | nd.labels
-                ctx.ref = Reference(list(nd.instances), keys, own, str(files[i]), what)
-            return
         except SmnetError as err:
             if i in wanted and not batch.opts.skip_bad:
                 raise
             first_err = first_err or err
-    raise InputError(f"no trial could be read (the first error: {first_err})")
+            continue
+        if rest_nd is not None:
+            ctx.ref = _from_rest(rest_nd, nd, batch)
+            return
+        votes.append((str(files[i]), nd))
+        if len(votes) == _REFERENCE_VOTES:
+            break
+    if not votes:
+        raise InputError(f"no trial could be read (the first error: {first_err})")
+    path, nd = max(votes, key=lambda v: (_agreeing(v[1], votes), v[1].n_nodes, v[1].footer))
+    _, own, what = displacement(nd, ctx.mode, None)
+    keys = (nd.inst_index.astype(np.int64) << LABEL_BITS) | nd.labels
+    ctx.ref = Reference(list(nd.instances), keys, own, path, what, footer=nd.footer)
+
+
+def _agreeing(nd: NodalData, votes: list[tuple[str, NodalData]]) -> int:
+    """How many of the voting trials report exactly nd's nodes."""
+    return sum(
+        o.instances == nd.instances
+        and np.array_equal(o.labels, nd.labels)
+        and np.array_equal(o.inst_index, nd.inst_index)
+        for _, o in votes
+    )
 
 
 def _from_rest(rest: NodalData, first: NodalData, batch: Batch) -> Reference:
@@ -320,11 +376,11 @@ def _parallel(files, todo, ctx: _Ctx, batch: Batch, stage: Stage, advance, jobs:
         if threading.active_count() == 1 and "fork" in methods
         else ("forkserver" if "forkserver" in methods else "spawn")
     )
-    pool = mp.get_context(method).Pool(min(jobs, len(items)), _init_worker, (ctx,))
-    try:
-        for result in pool.imap(_work, items, chunksize=max(1, min(8, len(items) // (jobs * 16)))):
+    with worker_pool(  # a signal or a bad trial stops the workers at once
+        min(jobs, len(items)),
+        initializer=_init_worker,
+        initargs=(ctx,),
+        mp_context=mp.get_context(method),
+    ) as pool:
+        for result in pool.map(_work, items):
             take(result)
-        pool.close()
-    finally:
-        pool.terminate()
-        pool.join()

@@ -11,7 +11,9 @@ Formats (by extension, or forced with `fmt`; `-` reads stdin and needs `fmt`):
 - npy: an (M, >=3) array (`allow_pickle=False`), the first three columns.
 - pcd: through open3d, when installed (`pip install 'smnet-cli[open3d]'`).
 
-Every cloud is checked (`validate_cloud`): finite, three coordinates, enough points, not all equal.
+Every cloud is checked (`validate_cloud`): finite, within +-MAX_COORD, three coordinates, enough
+points, not all equal; the text readers (xyz, ASCII PLY) name the line of a bad value. A file whose
+content is another format than the one asked for (a PLY read with --format stl) is named as such.
 """
 
 from __future__ import annotations
@@ -43,6 +45,10 @@ EXTENSIONS = {
     ".pcd": "pcd",
 }
 FORMATS = sorted(set(EXTENSIONS.values()))
+# no scan in any length unit (m, mm, um) has a coordinate beyond 1e9; larger values are corrupt
+# data, and they overflow the extents and distances (inf, numpy RuntimeWarnings) further on
+MAX_COORD = 1e9
+_MAGIC = {b"ply": "ply", b"glTF": "glb", b"\x93NUMPY": "npy", b"OFF": "off"}
 MESH_FORMATS = ("obj", "stl", "off", "glb", "gltf")
 _PLY_TYPES = {
     "char": "i1",
@@ -98,17 +104,41 @@ def read_scan(
         data, name = sys.stdin.buffer.read(), "<stdin>"
     else:
         p = Path(path)
-        if not p.is_file():
-            raise InputError("no such file", p, hint="check the path")
+        check_scan_path(p)
         data, name = p.read_bytes(), str(p)
     pts = read_buffer(io.BytesIO(data), kind, name, mesh_points=mesh_points, seed=seed)
     return validate_cloud(pts, name, min_points)
+
+
+def check_scan_path(p: Path) -> None:
+    """A scan must be a regular file: a FIFO or a device would be read once, or block forever."""
+    if p.is_file():
+        return
+    if p.is_dir():
+        raise InputError("is a folder, not a scan file", p, hint="give the scan files in it")
+    if p.exists():
+        raise InputError(
+            "not a regular file (a pipe, socket or device), so it cannot be read as a scan",
+            p,
+            hint="save the scan to a file first, or pipe it in as - with --format",
+        )
+    raise InputError("no such scan file", p, hint="check the path")
 
 
 def read_buffer(
     f: BinaryIO, kind: str, name: str = "<buffer>", *, mesh_points: int = 20000, seed: int = 0
 ) -> np.ndarray:
     """Parse an open binary stream of format `kind` (see FORMATS)."""
+    head = f.read(8)
+    f.seek(0)
+    actual = next((k for m, k in _MAGIC.items() if head.startswith(m)), None)
+    # a PLY forced as --format stl would reach a text decoder that fails obscurely; say what it is
+    if actual is not None and actual != kind and not (actual == "glb" and kind == "gltf"):
+        raise ReadError(
+            f"the file is a {actual.upper()}, not {kind.upper()}",
+            name,
+            hint=f"pass --format {actual}, or leave --format out to go by the extension",
+        )
     if kind == "ply":
         return _read_ply(f, name, mesh_points, seed)
     if kind in MESH_FORMATS:
@@ -131,18 +161,34 @@ def validate_cloud(points: np.ndarray, name: str = "<points>", min_points: int =
             name,
             hint="a 2D file (x, y only) is not a 3D scan",
         )
-    if not np.isfinite(p).all():
-        bad = int(np.flatnonzero(~np.isfinite(p).all(axis=1))[0])
+    bad = first_bad_point(p)
+    if bad is not None:
         raise InputError(
-            f"point {bad} has a NaN or infinite coordinate",
+            f"point {bad} (counting from 0) {bad_point_text(p[bad])}",
             name,
-            hint="clean the scan (remove invalid points) first",
+            hint=_CLEAN,
         )
     if len(p) < min_points:
         raise InputError(f"{len(p)} points; at least {min_points} are needed", name)
     if float(np.ptp(p, axis=0).max()) == 0.0:
         raise InputError("all points are equal", name, hint="is this the right file?")
     return p
+
+
+_CLEAN = "clean the scan (remove invalid points) first"
+
+
+def first_bad_point(p: np.ndarray) -> int | None:
+    """Index of the first row (of (M, 3)) with a NaN, inf or |value| > MAX_COORD, else None."""
+    ok = (np.abs(p) <= MAX_COORD).all(axis=1)  # NaN compares False: caught as well
+    return None if ok.all() else int(np.flatnonzero(~ok)[0])
+
+
+def bad_point_text(row: np.ndarray) -> str:
+    if not np.isfinite(row).all():
+        return "has a NaN or infinite coordinate"
+    big = float(row[np.argmax(np.abs(row))])
+    return f"has the coordinate {big:g}, beyond +-{MAX_COORD:g} (no scan in any unit is that large)"
 
 
 # -- PLY ----------------------------------------------------------------------------------------
@@ -183,6 +229,12 @@ def _read_ply(f: BinaryIO, name: str, mesh_points: int, seed: int) -> np.ndarray
     names = [p[0] for p in props]
     if not {"x", "y", "z"} <= set(names):
         raise ReadError(f"vertex has no x, y, z properties (found {', '.join(names)})", name)
+    if count == 0:
+        raise ReadError(
+            "the PLY header declares 0 vertices: the file holds no points",
+            name,
+            hint="export the scan again (with its points)",
+        )
     if fmt == "ascii":
         text = raw[body_start:].decode("ascii", "replace").split("\n")
         rows = [ln.split() for ln in text[:count]]
@@ -192,7 +244,12 @@ def _read_ply(f: BinaryIO, name: str, mesh_points: int, seed: int) -> np.ndarray
             raise ReadError(f"vertex rows need {len(names)} numbers each", name) from None
         if arr.shape != (count, len(names)):
             raise ReadError(f"expected {count} vertex rows of {len(names)} values", name)
-        return arr[:, [names.index(a) for a in "xyz"]]
+        xyz = arr[:, [names.index(a) for a in "xyz"]]
+        bad = first_bad_point(xyz)
+        if bad is not None:  # the line in the file: the header's lines, then one per vertex
+            line = raw[:body_start].count(b"\n") + bad + 1
+            raise ReadError(f"vertex {bad} {bad_point_text(xyz[bad])}", name, line, hint=_CLEAN)
+        return xyz
     order = "<" if fmt == "binary_little_endian" else ">"
     dt = np.dtype([(p[0], order + p[1]) for p in props])
     need = count * dt.itemsize
@@ -246,6 +303,12 @@ def _read_mesh(f: BinaryIO, kind: str, name: str, mesh_points: int, seed: int) -
 
     try:
         loaded = trimesh.load(f, file_type=kind, process=False, force=None)
+    except ImportError:  # trimesh guesses a text encoding with an optional package
+        raise ReadError(
+            f"cannot read {kind.upper()}: the file is neither binary {kind.upper()} nor UTF-8 text",
+            name,
+            hint="check that the file is a complete scan of this format",
+        ) from None
     except Exception as exc:  # trimesh raises many types for bad input
         raise ReadError(f"cannot read {kind.upper()}: {exc}", name) from None
     if isinstance(loaded, trimesh.Scene):
@@ -263,6 +326,7 @@ def _read_mesh(f: BinaryIO, kind: str, name: str, mesh_points: int, seed: int) -
 
 def _read_xyz(f: BinaryIO, name: str) -> np.ndarray:
     rows: list[list[float]] = []
+    linenos: list[int] = []
     header_seen = False
     for lineno, raw in enumerate(f.read().decode("utf-8", "replace").splitlines(), 1):
         line = raw.strip()
@@ -284,7 +348,12 @@ def _read_xyz(f: BinaryIO, name: str) -> np.ndarray:
                 hint="a 2D file (x, y only) is not a 3D scan",
             )
         rows.append(vals)
-    return np.array(rows, dtype=np.float64).reshape(-1, 3)
+        linenos.append(lineno)
+    arr = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    bad = first_bad_point(arr)
+    if bad is not None:
+        raise ReadError(f"point {bad} {bad_point_text(arr[bad])}", name, linenos[bad], hint=_CLEAN)
+    return arr
 
 
 def _read_npy(f: BinaryIO, name: str) -> np.ndarray:

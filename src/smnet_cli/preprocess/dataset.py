@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +21,7 @@ from smnet_cli.geometry.frame import apply_frame, canonical_frame
 from smnet_cli.geometry.neighbors import SupportIndex
 from smnet_cli.geometry.sampling import random_subsample
 from smnet_cli.geometry.surface import surface_nodes
+from smnet_cli.interrupts import worker_pool
 from smnet_cli.io.datasets.raw import RawDataset
 from smnet_cli.io.datasets.trainset import SPLIT_TEST, SPLIT_TRAIN, TrainMeta, TrainSetWriter
 from smnet_cli.io.digest import sha256_file
@@ -140,6 +140,14 @@ def _raw(path: str) -> RawDataset:
 def _canonical_chunk(path, start, stop, rec, surf) -> np.ndarray:
     ds = _raw(path)
     pos = ds.rest[surf][None] + ds.displacement(slice(start, stop))[:, surf]  # (b, K, 3)
+    bad = np.flatnonzero(~np.isfinite(pos).all(axis=(1, 2)))
+    if bad.size:  # named here: further on it would only be "a cloud with no extent"
+        i = start + int(bad[0])
+        raise InputError(
+            f"trial {ds.trial_ids[i]} (row {i}) has NaN or infinite positions",
+            path,
+            hint="re-ingest it from its FEA export (ingest refuses such values), or drop it",
+        )
     R, t = np.asarray(rec["frame"]["R"]), np.asarray(rec["frame"]["t"])
     return pos @ R.T + t
 
@@ -166,7 +174,7 @@ def _map(fn, tasks, jobs: int, advance: Callable[[int], None]):
             advance(t[2] - t[1])
             yield r
         return
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with worker_pool(jobs) as pool:  # stopped at once by a signal or a failed chunk
         for t, r in zip(tasks, pool.map(fn, tasks), strict=True):
             advance(t[2] - t[1])
             yield r

@@ -104,7 +104,7 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     if o.reproduce is not None:
         plys = reproduce_paths(o.reproduce, sources)
         metrics_rows: list[dict[str, Any]] = []
-    results: list[dict[str, Any]] = []
+    results: list[tuple[int, dict[str, Any]]] = []
     for start in range(0, len(sources), max(1, o.batch_size)):
         chunk = list(enumerate(sources))[start : start + o.batch_size]
         preps, items, times, names = [], [], [], []
@@ -126,7 +126,7 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
                 if not o.skip_bad:
                     raise
                 warn(f"skipped {src}: {exc}")
-                results.append({"scan": src, "skipped": str(exc)})
+                results.append((i, {"scan": src, "skipped": str(exc)}))
                 advance(1)
                 continue
             for w in prep.warnings:
@@ -170,11 +170,12 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
             if o.reproduce is not None:
                 r["reproduce"] = _reproduce(forward, commands[b], prep, pred, plys[i], o)
                 metrics_rows.append({"scan": prep.name, **r["reproduce"]})
-            results.append(r)
+            results.append((i, r))
         advance(len(chunk))
     if o.reproduce is not None:
         _write_metrics(o.reproduce / "reproduce.csv", metrics_rows, o.force)
-    return results
+    # in the order the scans were given (a skipped scan is recorded before its batch's answers)
+    return [r for _, r in sorted(results, key=lambda ir: ir[0])]
 
 
 def _reproduce(

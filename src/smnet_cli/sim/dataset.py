@@ -18,6 +18,19 @@ from smnet_cli.log import progress
 from smnet_cli.sim.simulator import Simulator
 
 
+def device_meta(dev, extra: dict[str, Any]) -> RawMeta:
+    """The raw-dataset description of a built-in device's surface nodes (labels 1..n)."""
+    return RawMeta(
+        device=dev.name,
+        n_actuators=dev.n_actuators,
+        command_range=dev.command_range,
+        device_spec=dev.to_dict(),
+        surface_only=True,
+        fixed_node_order=True,
+        extra=extra,
+    )
+
+
 def write_simulated(
     path: str | os.PathLike,
     sim: Simulator,
@@ -37,15 +50,7 @@ def write_simulated(
     written (extra exports, statistics), and `before_commit()` runs last, before the file appears.
     """
     dev = sim.device
-    meta = RawMeta(
-        device=dev.name,
-        n_actuators=dev.n_actuators,
-        command_range=dev.command_range,
-        device_spec=dev.to_dict(),
-        surface_only=True,
-        fixed_node_order=True,
-        extra=extra,
-    )
+    meta = device_meta(dev, extra)
     labels = np.arange(1, sim.n_nodes + 1)
     with (
         RawDatasetWriter(

@@ -21,10 +21,11 @@ import numpy as np
 
 from smnet_cli.devices import Device, get_device
 from smnet_cli.errors import InputError, UsageError, require
+from smnet_cli.sim.fields import BASIC, LENGTH_SCALES, sample
 from smnet_cli.solver.bases import load_forward
 from smnet_cli.solver.forward import ForwardModel
 
-DISTRIBUTIONS = ("uniform", "normal", "sparse", "binary")
+DISTRIBUTIONS = BASIC
 
 
 def sample_commands(
@@ -35,29 +36,17 @@ def sample_commands(
     seed: int = 0,
     sigma: float = 0.5,
     density: float = 0.1,
+    centres: np.ndarray | None = None,
+    length_scales: tuple[float, ...] = LENGTH_SCALES,
 ) -> np.ndarray:
-    """(n, n_act) float64 commands inside the range.
+    """(n, n_act) float64 commands inside the range (`sim.fields`: the distributions).
 
     uniform: U(lo, hi). normal: centre + sigma * half-range * N(0, 1), clipped to the range.
     sparse: each actuator active with probability `density` (uniform in range), else at rest (0,
     or the range centre when 0 is outside it). binary: each actuator at lo or hi, 50/50.
+    smooth: a Gaussian random field over the actuators' `centres`. `a:w,b:w`: a mixture.
     """
-    lo, hi = (float(x) for x in command_range)
-    mid, half = (lo + hi) / 2, (hi - lo) / 2
-    rng = np.random.default_rng(seed)
-    if dist == "uniform":
-        return rng.uniform(lo, hi, size=(n, n_act))
-    if dist == "normal":
-        return np.clip(mid + sigma * half * rng.standard_normal((n, n_act)), lo, hi)
-    if dist == "sparse":
-        rest = 0.0 if lo <= 0.0 <= hi else mid
-        active = rng.random((n, n_act)) < density
-        return np.where(active, rng.uniform(lo, hi, size=(n, n_act)), rest)
-    if dist == "binary":
-        return np.where(rng.random((n, n_act)) < 0.5, lo, hi)
-    raise UsageError(
-        f"--dist {dist!r}: unknown distribution", hint=f"one of {', '.join(DISTRIBUTIONS)}"
-    )
+    return sample(n, n_act, command_range, dist, seed, sigma, density, centres, length_scales)[0]
 
 
 @dataclass

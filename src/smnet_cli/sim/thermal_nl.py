@@ -307,11 +307,11 @@ def simulate_blocks(commands: np.ndarray, jobs: int = 1, per_cell: int = 2, bloc
             yield (s, *_run_block(b))
         return
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+
+    from smnet_cli.interrupts import worker_pool
 
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    with ProcessPoolExecutor(
-        jobs, mp_context=ctx, initializer=_init_worker, initargs=(per_cell,)
-    ) as pool:
+    # a stop signal or a failed block cancels the queued blocks and joins the workers
+    with worker_pool(jobs, mp_context=ctx, initializer=_init_worker, initargs=(per_cell,)) as pool:
         for s, res in zip(starts, pool.map(_run_block, blocks), strict=True):
             yield (s, *res)

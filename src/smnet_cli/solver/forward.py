@@ -53,13 +53,16 @@ class ForwardModel:
             raise InputError(
                 f"commands have {c.shape[1]} columns, the forward model has {self.n_actuators} actuators"
             )
-        # float64 products, rounded once to float32: BLAS takes other kernels for one row and for
-        # many, and in float32 their roundings differ, so a shard's trials would not equal the
-        # same trials of the full run (`simulate --shard`); in float64 the difference is gone
-        d = c @ self._flat64  # (b, n*3)
+        # Products of one fixed shape, BLOCK rows (the last block zero-padded), never of the
+        # batch's shape: BLAS picks its kernel (and so its summation order) by the shape, and
+        # the last-bit differences flip some float32 roundings, so a `simulate --shard` trial
+        # would differ from the same trial of the full run (4e-9 m). With one shape, every row
+        # is summed the same way wherever it sits: shards are bit-identical, at gemm speed (a
+        # product per trial costs ~10x on a batch of 256).
+        d = _blocked(c, self._flat64)  # (b, n*3) float64, rounded once below
         if self.quad is not None:
             pa, pb = self.quad_pairs[:, 0], self.quad_pairs[:, 1]
-            d = d + (c[:, pa] * c[:, pb]) @ self._quad64  # (b, P) @ (P, n*3)
+            d += _blocked(c[:, pa] * c[:, pb], self._quad64)  # (b, P) @ (P, n*3)
         d = d.astype(np.float32).reshape(-1, self.n_nodes, 3)
         return d[0] if single else d
 
@@ -102,10 +105,61 @@ class ForwardModel:
                     path,
                     hint="make one with smnet fit-forward",
                 )
-            rest, basis = z["rest"], z["basis"]
-            meta = json.loads(str(z["meta"])) if "meta" in z else {}
-            quad = z["quad"] if "quad" in z else None
-            pairs = z["quad_pairs"] if "quad_pairs" in z else None
+            rest, basis, quad, pairs, meta = (_array(z, k, path) for k in _ARRAYS)
+        meta = _meta(meta, path)
+        for name, a in (("rest", rest), ("basis", basis), ("quad", quad), ("quad_pairs", pairs)):
+            if a is not None and a.dtype.kind not in "fiu":
+                raise InputError(
+                    f"array {name!r} holds {a.dtype} values, not numbers",
+                    path,
+                    hint="make the forward model with smnet fit-forward",
+                )
         if rest.ndim != 2 or rest.shape[1] != 3 or basis.shape[1:] != rest.shape:
             raise InputError(f"inconsistent shapes rest {rest.shape}, basis {basis.shape}", path)
         return cls(rest=rest, basis=basis, meta=meta, quad=quad, quad_pairs=pairs)
+
+
+_ARRAYS = ("rest", "basis", "quad", "quad_pairs", "meta")
+BLOCK = 32  # rows per product: a multiple of every BLAS micro-kernel's row count
+
+
+def _blocked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a (m, k) @ b (k, n) as products of BLOCK rows each (see ForwardModel.displacement)."""
+    out = np.empty((a.shape[0], b.shape[1]))
+    pad = np.zeros((BLOCK, a.shape[1]))
+    for s in range(0, a.shape[0], BLOCK):
+        rows = a[s : s + BLOCK]
+        if len(rows) < BLOCK:
+            pad[: len(rows)], pad[len(rows) :] = rows, 0.0
+            rows = pad
+        out[s : s + BLOCK] = (rows @ b)[: min(BLOCK, a.shape[0] - s)]
+    return out
+
+
+def _array(z, key: str, path) -> np.ndarray | None:
+    """One array of the .npz; object arrays (pickles) are refused, never loaded."""
+    if key not in z:
+        return None
+    try:
+        return z[key]
+    except ValueError:  # numpy: "Object arrays cannot be loaded when allow_pickle=False"
+        raise InputError(
+            f"array {key!r} holds Python objects (a pickle), which smnet never loads",
+            path,
+            hint="save plain numeric arrays (np.savez without dtype=object), or make the "
+            "forward model with smnet fit-forward",
+        ) from None
+
+
+def _meta(meta: np.ndarray | None, path) -> dict:
+    if meta is None:
+        return {}
+    try:
+        out = json.loads(str(meta))
+    except ValueError:
+        out = None
+    if not isinstance(out, dict):
+        raise InputError(
+            "array 'meta' is not a JSON object", path, hint="make one with smnet fit-forward"
+        )
+    return out

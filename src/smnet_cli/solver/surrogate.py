@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from smnet_cli.errors import InputError
+from smnet_cli.errors import InputError, UsageError
 from smnet_cli.io.datasets.raw import RawDataset
 from smnet_cli.solver.forward import ForwardModel
 
@@ -101,6 +101,17 @@ def _score(
     return r2, np.concatenate(errors)
 
 
+def held_out(test: float, n_trials: int) -> int:
+    """`--test`: a fraction in [0, 1) or a whole count below n_trials -> trials held out."""
+    ok = 0 <= test < 1 or (float(test).is_integer() and 1 <= test < n_trials)
+    if not ok:
+        raise UsageError(
+            f"--test {test:g}: the dataset has {n_trials} trials; give a fraction in [0, 1) "
+            f"or a whole number of trials from 1 to {n_trials - 1}"
+        )
+    return int(round(test * n_trials)) if test < 1 else int(test)
+
+
 def fit_forward(
     path,
     method: str = "linear",
@@ -120,14 +131,19 @@ def fit_forward(
                 path,
             )
         a = ds.meta.n_actuators
-        n_test = int(round(test * ds.n_trials)) if test < 1 else int(test)
+        n_test = held_out(test, ds.n_trials)
         n_train = ds.n_trials - n_test
         n_feat = 1 + a + (0 if method == "linear" else a * (neighbours + 1))
         if n_train < n_feat:
+            fixes = ["simulate or ingest more trials"]
+            if n_test:
+                fixes.append("hold out fewer with --test")
+            if method != "linear":
+                fixes.append("use --method linear")
             raise InputError(
                 f"{n_train} training trials cannot determine {n_feat} coefficients per coordinate",
                 path,
-                hint="simulate or ingest more trials, or use --method linear",
+                hint=", or ".join(fixes),
             )
         perm = np.random.default_rng(seed).permutation(ds.n_trials)
         train_rows, test_rows = perm[:n_train], perm[n_train:]

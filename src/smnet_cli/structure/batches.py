@@ -45,6 +45,13 @@ class TrainData:
         self.trial_index = np.asarray(ts.trial_index, dtype=np.int64)  # (S,)
         self.n_samples, self.n_actuators = int(ts.n_samples), int(m.n_actuators)
         self.commands = self.commands.reshape(self.n_samples, self.n_actuators)
+        if self.n_samples and not np.isfinite(self.commands).all():
+            raise InputError(
+                "has samples without command labels (NaN: a `smnet targets` set?)",
+                path,
+                hint="train and evaluate on labelled trials (smnet simulate or ingest); "
+                "targets are for `smnet invert` and bench/real_scans.py",
+            )
         self.n_points = int(ts.n_points)
         self.device = m.device
         self.device_spec: dict[str, Any] | None = m.device_spec

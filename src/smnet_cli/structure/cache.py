@@ -203,10 +203,11 @@ def _blocks(n, read_points, compute, jobs) -> Iterator[list[dict[str, np.ndarray
         for s in range(0, n, BLOCK):
             yield [compute(p) for p in read_points(s, min(n, s + BLOCK))]
         return
-    from concurrent.futures import ProcessPoolExecutor
+    from smnet_cli.interrupts import worker_pool
 
-    # Points are read here and sent to workers; results come back in order.
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    # Points are read here and sent to workers; results come back in order. A stop signal
+    # cancels the queued samples and joins the workers (no orphans, no waiting for the rest).
+    with worker_pool(jobs) as pool:
         pending = []
         for s in range(0, n, BLOCK):
             pending.append(pool.map(compute, list(read_points(s, min(n, s + BLOCK)))))

@@ -1,13 +1,15 @@
 """Checkpoint -> ONNX: one file, dynamic batch and point counts, metadata, parity-checked.
 
-    report = export_onnx("runs/train/exp/weights/best.pt", "model.onnx", data=None)
+    report = export_onnx("runs/anchored/exp/best.pt", "model.onnx", data=None)
 
 Uses the default (dynamo) exporter with `external_data=False` (a single file) and writes the
 runtime's metadata (`runtime/metadata.py`) into `metadata_props["smnet"]`. Before the file
 appears, the graph is run in onnxruntime on held-out clouds (the test split of the training set
 the checkpoint names, or `data`; synthetic clouds from the device's rest shape when neither can be
 read) at two batch sizes and two point counts, and compared with torch: above `tolerance` the
-export fails and no file is left.
+export fails and no file is left. The file records no absolute path (`portable_metadata`: paths
+relative to the working folder, else bare file names; the exporter's per-node stack traces are
+dropped), so a shipped model says nothing about the machine it was built on.
 
 Exporter pitfalls (../shared/DESIGN.md section 5) live in the models: no FPS inside the graph,
 eps >= 1e-7, no `.item()`; here: export in eval(), example batch >= 2 so no dimension is
@@ -46,6 +48,55 @@ def software_versions() -> dict[str, str]:
         except md.PackageNotFoundError:
             out[pkg] = "absent"
     return out
+
+
+def portable_path(path: str | os.PathLike | None, cwd: str | os.PathLike | None = None):
+    """A path fit to ship: relative to `cwd` (default: the working folder) when inside it, else
+    the bare file name. An absolute path names the build machine's folders, which mean nothing
+    (and say too much) wherever the model is used."""
+    if path is None:
+        return None
+    p = Path(os.path.abspath(path))
+    base = Path(os.path.abspath(cwd if cwd is not None else os.getcwd()))
+    try:
+        return p.relative_to(base).as_posix()
+    except ValueError:
+        return p.name
+
+
+def portable_metadata(meta: ModelMeta, cwd: str | os.PathLike | None = None) -> ModelMeta:
+    """`meta` with every recorded file path made `portable_path` (the checkpoint, the training
+    set, the raw dataset in the preprocessing record, the parity clouds' source)."""
+    import copy
+
+    meta = copy.deepcopy(meta)
+    for key in ("checkpoint", "data"):
+        if meta.source.get(key):
+            meta.source[key] = portable_path(meta.source[key], cwd)
+    src = (meta.preprocess or {}).get("source")
+    if isinstance(src, dict) and src.get("path"):
+        src["path"] = portable_path(src["path"], cwd)
+    clouds = (meta.parity or {}).get("clouds")
+    if isinstance(clouds, dict) and clouds.get("path"):
+        old = str(clouds["path"])
+        clouds["path"] = portable_path(old, cwd)
+        if isinstance(clouds.get("detail"), str):  # "PATH: 4 of 200 held-out clouds"
+            clouds["detail"] = clouds["detail"].replace(old, clouds["path"])
+    return meta
+
+
+STACK_TRACE = "pkg.torch.onnx.stack_trace"  # node metadata: the build machine's source paths
+
+
+def drop_stack_traces(model) -> None:
+    """Remove the exporter's per-node Python stack traces (`File "/abs/path/...", line N`) from
+    an onnx_ir model: debugging aid of the export, absolute paths in a shipped file."""
+    graph = getattr(model, "graph", None)
+    if graph is None:
+        return
+    for g in [graph, *getattr(model, "functions", {}).values()]:
+        for node in g.all_nodes():
+            node.metadata_props.pop(STACK_TRACE, None)
 
 
 def load_for_export(checkpoint: str | os.PathLike):
@@ -219,13 +270,14 @@ def export_onnx(
     ]
     groups = [clouds[:1], clouds[:3], fewer[:3], clouds[3:]]
     groups = [g for g in groups if g]
+    drop_stack_traces(program.model)
     with atomic_path(out, force) as tmp:
         meta.parity = {
             "tolerance": tolerance,
             "clouds": source,
             "batches": [len(g) for g in groups],
         }
-        program.model.metadata_props[METADATA_KEY] = meta.to_json()
+        program.model.metadata_props[METADATA_KEY] = portable_metadata(meta).to_json()
         with _quiet_exporter():
             program.save(str(tmp), external_data=False)
         diff = parity(model, tmp, name, cfg, spec, groups)
@@ -236,7 +288,7 @@ def export_onnx(
                 hint="no file written; see docs/invert.md (export pitfalls), or raise --tolerance",
             )
         meta.parity["max_abs_diff"] = diff
-        program.model.metadata_props[METADATA_KEY] = meta.to_json()
+        program.model.metadata_props[METADATA_KEY] = portable_metadata(meta).to_json()
         with _quiet_exporter():
             program.save(str(tmp), external_data=False)
     return {

@@ -167,6 +167,7 @@ def _run(
     dist = distributed.from_env()
     device = resolve_device(o.device, dist)
     dist = distributed.setup(device.type)
+    fresh: Path | None = None  # the run folder this call made (rank 0)
     try:
         if o.threads > 0:
             torch.set_num_threads(o.threads)
@@ -185,10 +186,12 @@ def _run(
                 hint="re-run smnet preprocess with --test N",
             )
         if run_dir is None:  # rank 0 claims a fresh folder; the others learn its name
+            made = runs.missing_parents(o.project, o.model)
             claimed = runs.new_run_dir(o.project, o.model, o.name) if dist.is_main else None
             run_dir = Path(
                 distributed.broadcast_str(dist, None if claimed is None else str(claimed))
             )
+            fresh = run_dir if dist.is_main else None
         if dist.is_main:
             run_dir.mkdir(parents=True, exist_ok=True)
             runs.write_json(
@@ -242,6 +245,10 @@ def _run(
         if dist.is_main:
             runs.write_json(run_dir / "summary.json", summary)
         return summary
+    except BaseException:
+        if fresh is not None:  # a failed start (bad data, Ctrl-C before an epoch) leaves none
+            runs.remove_unstarted(fresh, made)
+        raise
     finally:
         distributed.cleanup(dist)
 
@@ -262,7 +269,13 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
     from smnet_cli.models.registry import build_model
 
     torch.manual_seed(seed)
-    model = build_model(o.model, cfg, data.n_actuators, data.device_spec).to(device)
+    try:
+        model = build_model(o.model, cfg, data.n_actuators, data.device_spec).to(device)
+    except (ValueError, TypeError) as exc:  # a config value of the right type, out of range
+        raise UsageError(
+            f"--config: model {o.model!r} cannot be built with {o.config}: {exc}",
+            hint="see the model's options in docs/models.md, or drop --config",
+        ) from None
     names = list(model.input_names)
     n_params = int(sum(p.numel() for p in model.parameters()))
     net = distributed.wrap(dist, model, device)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from smnet_cli import interrupts
 from smnet_cli.atomic import atomic_open
 from smnet_cli.log import progress
 
@@ -47,6 +48,26 @@ def new_run_dir(project: str | os.PathLike, model: str, name: str) -> Path:
             return cand
         except FileExistsError:
             cand, k = base / f"{name}{k}", k + 1
+
+
+def missing_parents(project: str | os.PathLike, model: str) -> list[Path]:
+    """`<project>/<model>` and `<project>` where they do not exist yet (innermost first)."""
+    return [p for p in (Path(project) / model, Path(project)) if not p.exists()]
+
+
+def remove_unstarted(run_dir: Path, made: list[Path]) -> None:
+    """Remove a run folder whose run never finished an epoch (no last.pt), and the folders of
+    `made` (created for it) once empty: a failed start leaves nothing behind."""
+    import shutil
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir() or any(run_dir.rglob("last.pt")):
+        return
+    with interrupts.deferred(check_after=False):  # a second Ctrl-C must not leave half of it
+        shutil.rmtree(run_dir, ignore_errors=True)
+        for folder in made:
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only when empty: a run started meanwhile stays
 
 
 def write_json(path: Path, obj: Any) -> None:

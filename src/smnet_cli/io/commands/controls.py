@@ -1,7 +1,7 @@
 """The commands table: one row of actuator commands per trial, as a CSV (or whitespace) table.
 
 - Separator `,`, `;`, tab or whitespace, sniffed; `#` comment lines skipped; with `;` a decimal
-  comma is accepted.
+  comma is accepted. Leading `%` lines (COMSOL's style) are comments, the last one the header.
 - Header optional: a first row with a non-numeric field is a header. A trial-id column is one named
   trial/trial_id/id/name/file/sample/run/case/job (or pandas' unnamed index), or a first column
   holding text (with or without a header).
@@ -74,6 +74,13 @@ def _num(s: str) -> bool:
 def _rows(text: str, path) -> tuple[list[tuple[int, list[str]]], str]:
     lines = [(i, ln.strip()) for i, ln in enumerate(text.splitlines(), 1)]
     lines = [(i, ln) for i, ln in lines if ln and not ln.startswith("#")]
+    # COMSOL's convention (and `simulate --write-comsol-params`): `%` lines are comments, the
+    # last one right above the data names the columns
+    k = 0
+    while k < len(lines) and lines[k][1].startswith("%"):
+        k += 1
+    if k:
+        lines = [(lines[k - 1][0], lines[k - 1][1].lstrip("%").strip())] + lines[k:]
     if not lines:
         raise ReadError("the commands table is empty", path, hint="one row of commands per trial")
     first = lines[0][1]

@@ -12,6 +12,10 @@ Accepted layouts, one row per command vector (blank lines and `#` comments skipp
 
 Every fault names the file and the line: wrong width, a non-number, NaN/inf, a value outside the
 command range (unless `clip`).
+
+A header's `device` column (the last one `smnet invert` writes; not an actuator's name) says
+which device the commands are for: each row's value goes to `device_check(value, line)`, which
+refuses a mismatch; a table without the column is read as before.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import io
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -75,11 +79,27 @@ def _long_to_wide(rows: list, names: Sequence[str], label: str) -> list:
     return wide
 
 
+def _check_device_column(rows: list, names: Sequence[str], check, label: str) -> None:
+    """Pass every row's `device` cell (when the header has that column) to `check`."""
+    from smnet_cli.io.commands.writer import DEVICE_COLUMN
+
+    header = rows[0][1]
+    if DEVICE_COLUMN in names or DEVICE_COLUMN not in header:
+        return
+    if any(_num(c) is not None for c in header[1:]):  # a data row, not a header
+        return
+    j = header.index(DEVICE_COLUMN)
+    for ln, r in rows[1:]:
+        if j < len(r) and r[j]:
+            check(r[j], ln)
+
+
 def read_commands(
     path: str | os.PathLike,
     names: Sequence[str],
     command_range: tuple[float, float] | None = None,
     clip: bool = False,
+    device_check: Callable[[str, int], None] | None = None,
 ) -> tuple[list[str], np.ndarray, int]:
     """(row ids, commands (n, n_act) float64, number of clipped values)."""
     label = "<stdin>" if os.fspath(path) == "-" else os.fspath(path)
@@ -102,6 +122,8 @@ def read_commands(
         raise InputError(
             "no command rows", label, hint="one row per command vector, one column per actuator"
         )
+    if device_check is not None:
+        _check_device_column(rows, names, device_check, label)
     rows = _long_to_wide(rows, names, label)
     n_act = len(names)
     take: list[int] | None = None  # column indices of the actuators, in device order

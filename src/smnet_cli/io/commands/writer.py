@@ -2,13 +2,16 @@
 
 Long (default), one row per scan and actuator, easy to filter and join:
 
-    scan,actuator,name,face,row,col,value
+    scan,actuator,name,face,row,col,value,device
 
 Wide (`--wide`), one row per scan, one column per actuator name (the order of the device table):
 
-    scan,<name 0>,<name 1>,...
+    scan,<name 0>,<name 1>,...,device
 
 Values are written with 6 decimals (commands live in the device's range, [-1, 1] for built-ins).
+The last column, `device`, names the device the commands are for (the model's device), so that
+`smnet reproduce` can refuse them for another one; it is left out only when an actuator is itself
+named `device`.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-LONG_HEADER = ["scan", "actuator", "name", "face", "row", "col", "value"]
+LONG_HEADER = ["scan", "actuator", "name", "face", "row", "col", "value", "device"]
+DEVICE_COLUMN = "device"
 
 
 def _cell(v: Any) -> str:
@@ -37,9 +41,13 @@ class CommandWriter:
         if wide and len(set(names)) != len(names):
             # duplicate names would make ambiguous columns: fall back on index-qualified ones
             names = [f"{a['index']}:{a['name']}" for a in self.acts]
+        device = str(device_spec.get("name") or "")
+        # an actuator named "device" would clash with the column: then the table goes without it
+        self.device = [device] if device and DEVICE_COLUMN not in names else []
+        tail = [DEVICE_COLUMN] if self.device else []
         # the header waits for the first row: a run that fails before any scan is inverted
         # prints nothing, so `smnet invert ... > out.csv` leaves no header-only table
-        self.header: list | None = ["scan", *names] if wide else LONG_HEADER
+        self.header: list | None = ["scan", *names, *tail] if wide else [*LONG_HEADER[:-1], *tail]
 
     def write(self, scans: Sequence[str], commands: np.ndarray) -> None:
         """scans (B,), commands (B, A)."""
@@ -50,7 +58,7 @@ class CommandWriter:
         for scan, row in zip(scans, commands, strict=True):
             values = [f"{v:.6f}" for v in row]
             if self.wide:
-                self.w.writerow([scan, *values])
+                self.w.writerow([scan, *values, *self.device])
                 continue
             for a, v in zip(self.acts, values, strict=True):
                 self.w.writerow(
@@ -62,5 +70,6 @@ class CommandWriter:
                         _cell(a.get("row")),
                         _cell(a.get("col")),
                         v,
+                        *self.device,
                     ]
                 )

@@ -8,19 +8,21 @@ reader makes when it opens a file. The layouts themselves stay in the two module
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import json
 import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
-from smnet_cli import __version__
+from smnet_cli import __version__, interrupts
 from smnet_cli.atomic import atomic_path
-from smnet_cli.errors import InputError
+from smnet_cli.errors import InputError, output_error
+from smnet_cli.io.datasets.guarded import GuardedFile
 
 STR = h5py.string_dtype("utf-8")
 
@@ -74,12 +76,29 @@ def common_meta(attrs: h5py.AttributeManager) -> dict[str, Any]:
     }
 
 
+def guarded_write(method: Callable) -> Callable:
+    """Wrap a writer method that writes rows: a stop signal waits until the HDF5 calls are done
+    (cut inside h5py, they can leave the file unclosable), and a failed write (a full disk) is
+    raised as a one-line error once they are."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with interrupts.deferred():
+            out = method(self, *args, **kwargs)
+        self._check_io()
+        return out
+
+    return wrapper
+
+
 class AtomicH5Writer:
     """Base of the dataset writers: an HDF5 file that appears at `path` only when complete.
 
     A subclass sets `path`, `force` and `_written` (one bool per row) in its `__init__`, writes its
     datasets in `_layout()`, and marks rows in `_written` as they are filled; `_rows` names a row
-    in the error raised when some were never written.
+    in the error raised when some were never written. Its writing methods are `guarded_write`s:
+    the file goes through a `GuardedFile`, so a full disk is an error naming the output, never a
+    crash of HDF5.
     """
 
     _rows = "rows"
@@ -87,30 +106,53 @@ class AtomicH5Writer:
     force: bool
     _written: np.ndarray
     _f: h5py.File
+    _io: GuardedFile
 
     def __enter__(self):
         self._ctx = atomic_path(self.path, self.force)
         tmp = self._ctx.__enter__()
         try:
-            self._f = h5py.File(tmp, "w")
-            self._layout()
+            with interrupts.deferred():
+                self._io = GuardedFile(tmp)
+                self._f = h5py.File(self._io, "w")
+                self._layout()
+            self._check_io()
         except BaseException:
+            with interrupts.deferred(check_after=False):
+                self._close()
             self._ctx.__exit__(*sys.exc_info())
             raise
         return self
 
+    def _check_io(self) -> None:
+        if self._io.error is not None:
+            raise output_error(self.path, self._io.error)
+
+    def _close(self) -> None:
+        try:
+            if getattr(self, "_f", None) is not None:
+                self._f.close()
+        finally:
+            if getattr(self, "_io", None) is not None:
+                self._io.close()
+
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
-            self._f.close()
-        finally:
-            if exc_type is None and not self._written.all():
-                missing = int((~self._written).sum())
-                err = RuntimeError(
-                    f"{missing} of {len(self._written)} {self._rows} were never written"
-                )
-                self._ctx.__exit__(RuntimeError, err, None)
-                raise err
-            self._ctx.__exit__(exc_type, exc, tb)
+            with interrupts.deferred():
+                self._close()
+            if exc_type is None:
+                self._check_io()  # the close flushes the last rows and the metadata
+                if not self._written.all():
+                    missing = int((~self._written).sum())
+                    raise RuntimeError(
+                        f"{missing} of {len(self._written)} {self._rows} were never written"
+                    )
+        except BaseException as err:
+            if exc_type is None:
+                self._ctx.__exit__(type(err), err, err.__traceback__)  # removes the temporary
+                raise
+            # an error is already on its way out: trouble while closing must not hide it
+        self._ctx.__exit__(exc_type, exc, tb)
 
 
 def open_checked(

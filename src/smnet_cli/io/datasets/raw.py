@@ -38,6 +38,7 @@ from smnet_cli.io.datasets.h5base import (
     array_property,
     common_attrs,
     common_meta,
+    guarded_write,
     str_array,
     strings_property,
 )
@@ -131,6 +132,7 @@ class RawDatasetWriter(AtomicH5Writer):
         g.create_dataset("source_path", data=str_array([s[0] for s in m.sources]), dtype=_STR)
         g.create_dataset("source_sha256", data=str_array([s[1] for s in m.sources]), dtype=_STR)
 
+    @guarded_write
     def write(
         self,
         start: int,
@@ -151,6 +153,7 @@ class RawDatasetWriter(AtomicH5Writer):
         self._f["trial_id"][start : start + b] = str_array(trial_ids)
         self._written[start : start + b] = True
 
+    @guarded_write
     def write_chunks(
         self, start: int, chunks: Sequence[bytes], commands: np.ndarray, trial_ids: Sequence[str]
     ) -> None:
@@ -176,6 +179,7 @@ class RawDatasetWriter(AtomicH5Writer):
         """One trial's `compress_trial` bytes (see `write_chunks`, faster for many trials)."""
         self.write_chunks(index, [chunk], np.asarray(commands).reshape(1, -1), [trial_id])
 
+    @guarded_write
     def update_extra(self, values: dict[str, Any]) -> None:
         """Add facts known only after the trials were written (e.g. solver statistics)."""
         extra = json.loads(self._f.attrs["extra"])

@@ -36,6 +36,7 @@ from smnet_cli.io.datasets.h5base import (
     array_property,
     common_attrs,
     common_meta,
+    guarded_write,
     is_schema,
     str_array,
     strings_property,
@@ -115,6 +116,7 @@ class TrainSetWriter(AtomicH5Writer):
         if self.node_index is not None:
             f.create_dataset("node_index", data=self.node_index)
 
+    @guarded_write
     def write(
         self,
         start: int,

@@ -11,9 +11,11 @@ Parsed by structure, not by English titles or fixed columns (see ../shared/FORMA
 - everything else (footers, `Loc 1 : ...`, sort notes) is skipped, but a data row outside a
   table is an error rather than silently lost.
 
-Numeric rows are parsed in bulk (`np.loadtxt` on the whole block, numpy's C parser, which also
-checks each row's column count); only when that fails, or for wrapped tables, row by row in
-Python, which names the faulty line.
+Numeric rows are parsed in bulk: Abaqus's fixed-width columns by `fixed_width.parse` (exact, in
+numpy, about twice `np.loadtxt`'s speed), other layouts by `np.loadtxt` on the whole block
+(numpy's C parser, which also checks each row's column count); only when both fail, or for
+wrapped tables, row by row in Python, which names the faulty line. A file that ends inside a row,
+or before the footer its other tables have, is truncated: an error, not a shorter trial.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from smnet_cli.errors import ReadError
-from smnet_cli.io.fea.base import LABEL_BITS, NodalData
+from smnet_cli.io.fea import fixed_width
+from smnet_cli.io.fea.base import LABEL_BITS, MAX_ABS, NodalData
 from smnet_cli.io.fea.units import length_factor
 from smnet_cli.io.text import decode_text
 
@@ -45,6 +48,7 @@ class Table:
     values: np.ndarray  # (rows, 1 + len(names)) float64
     line: int  # 1-based line of the first data row
     lines_per_row: int = 1
+    footer: bool = False  # followed by Abaqus's Minimum/Maximum/Total lines
 
 
 @dataclass
@@ -97,6 +101,11 @@ def _loadtxt(block: str) -> np.ndarray | None:
         return None
 
 
+def _wanted(names: list[str]) -> list[int]:
+    """The label and the U/COORD columns: the others (U.Magnitude, ...) are left unparsed."""
+    return [0] + [j + 1 for j, nm in enumerate(names) if _U.match(nm) or _COORD.match(nm)]
+
+
 def _looks_like_row(line: str) -> bool:
     toks = line.split()
     return len(toks) >= 2 and _INT.fullmatch(toks[0]) is not None and _is_number(toks[1])
@@ -114,8 +123,9 @@ def _groups(lines: list[tuple[int, str]]) -> list[list[tuple[int, str]]]:
 
 
 class _Parser:
-    def __init__(self, text: str, path: str):
+    def __init__(self, text: str, path: str, raw: bytes | None = None):
         self.text, self.path = text, path
+        self.raw = raw if raw is not None and len(raw) == len(text) else None  # ASCII bytes
         self.blocks: list[Block] = [Block(line=1)]
 
     def fail(self, line: int, msg: str, hint: str | None = None):
@@ -202,15 +212,26 @@ class _Parser:
         return names, counts
 
     # -- tables --------------------------------------------------------------------------------
-    def table_rows(self, start: int, line: int, counts: list[int]) -> tuple[np.ndarray, int, int]:
+    def table_rows(
+        self, start: int, line: int, counts: list[int], names: list[str]
+    ) -> tuple[np.ndarray, int, int]:
         """Rows from offset `start`: ((rows, ncols) values, offset after the table, lines used)."""
         text, ncols = self.text, sum(counts)
         end = self._table_end(start)
-        block = text[start:end]
+        if end >= len(text) and not text.endswith("\n"):
+            last = line + text.count("\n", start, end)
+            self.fail(
+                last,
+                "the last row is cut short (the file ends inside it): a truncated report",
+                hint="export the report again; --skip-bad leaves the trial out",
+            )
         if len(counts) == 1:
-            vals = _loadtxt(block)
-            if vals is None and "NoValue" in block:
-                vals = _loadtxt(block.replace("NoValue", "nan"))
+            vals = None
+            if self.raw is not None and end < len(text):  # the common case: fixed-width columns
+                raw = memoryview(self.raw)[start : end + 1]  # no copy
+                vals = fixed_width.parse(raw, ncols, _wanted(names))
+            if vals is None:
+                vals = self._careful(text[start:end], ncols)
             if vals is not None and vals.shape[1] == ncols:
                 lab = vals[:, 0]
                 if (
@@ -220,6 +241,17 @@ class _Parser:
                 ):
                     return vals, end, vals.shape[0]  # no blank line inside: one row per line
         return self._rows_slow(start, line, counts)
+
+    def _careful(self, block: str, ncols: int) -> np.ndarray | None:
+        """The block by the fixed-width parser (text not given as ASCII bytes), else loadtxt."""
+        vals = None
+        if self.raw is None and block.isascii():
+            vals = fixed_width.parse(block.encode("ascii") + b"\n", ncols)
+        if vals is None:
+            vals = _loadtxt(block)
+        if vals is None and "NoValue" in block:
+            vals = _loadtxt(block.replace("NoValue", "nan"))
+        return vals
 
     def _table_end(self, start: int) -> int:
         """Offset of the newline ending the table's last row (the table ends at a blank line).
@@ -300,10 +332,11 @@ class _Parser:
             dash_line = line + len(gap_lines) - 1
             row_line = dash_line + 1
             names, counts = self.header(header, nxt, row_line)
-            values, end, n_lines = self.table_rows(dash.end() + 1, row_line, counts)
+            values, end, n_lines = self.table_rows(dash.end() + 1, row_line, counts, names)
             instance, region = self.title(title, header[0][0] if header else dash_line)
+            footer = re.match(r"\s*Minimum\b", text[end : end + 400].lstrip("\r\n")) is not None
             self.blocks[-1].tables.append(
-                Table(instance, region, names, values, row_line, len(counts))
+                Table(instance, region, names, values, row_line, len(counts), footer)
             )
             line = row_line + n_lines - 1
             pos = end
@@ -326,9 +359,9 @@ class _Parser:
         return name.upper(), region
 
 
-def parse(text: str, path: str | os.PathLike = "<text>") -> list[Block]:
-    """All blocks (steps/frames) with their tables, in file order."""
-    blocks = _Parser(text, os.fspath(path)).parse()
+def parse(text: str, path: str | os.PathLike = "<text>", raw: bytes | None = None) -> list[Block]:
+    """All blocks (steps/frames) with their tables, in file order (`raw`: text's ASCII bytes)."""
+    blocks = _Parser(text, os.fspath(path), raw).parse()
     if not blocks:
         raise ReadError(
             "expected an Abaqus field report (a column header, a dash line, numeric rows), found none",
@@ -376,7 +409,7 @@ def select_frame(blocks: list[Block], path, step: str | None = None, frame: str 
     raise ReadError(
         f"no frame {frame!r} in step {chosen!r}; the file has {avail}",
         path,
-        hint="--frame takes the increment/mode number of the Frame line, or first/last",
+        hint="--abaqus-frame takes the increment/mode number of the Frame line, or first/last",
     )
 
 
@@ -439,13 +472,22 @@ def _merge(gathered, what: str, path, strict: bool, warnings: list[str], names):
             f"averaged (largest deviation {spread:.3g})"
         )
         keys, lines_u = uniq, lines[first]
-    if not np.isfinite(out).all():
-        bad = np.flatnonzero(~np.isfinite(out).all(axis=1))
+    if np.isnan(out).any():
+        bad = np.flatnonzero(np.isnan(out).any(axis=1))
         raise ReadError(
             f"node {names(keys[bad[0]])} has no value (NoValue/NaN) for {what}",
             path,
             int(lines_u[bad[0]]),
             hint="export the variable where it is defined at every node of the model",
+        )
+    bad = np.flatnonzero(~(np.abs(out) <= MAX_ABS).all(axis=1))
+    if bad.size:
+        raise ReadError(
+            f"node {names(keys[bad[0]])} has {what} = {np.abs(out[bad[0]]).max():.3g}, which no "
+            f"model has (beyond {MAX_ABS:.0e}): a diverged solution or a corrupt file",
+            path,
+            int(lines_u[bad[0]]),
+            hint="check that step and frame in the solver; --skip-bad leaves the trial out",
         )
     return keys, out
 
@@ -498,7 +540,17 @@ def read_buffer(
     """Parse a report. Reports state no unit: lengths are in `length_unit` (default m)."""
     scale = 1.0 if length_unit is None else length_factor(length_unit)
     text = decode_text(data, path)
-    blocks = parse(text, path)
+    raw = data if isinstance(data, bytes) else None  # used only when ASCII (same length as text)
+    blocks = parse(text, path, raw)
+    tables = [t for b in blocks for t in b.tables]
+    if any(t.footer for t in tables) and not tables[-1].footer:
+        raise ReadError(
+            "the report ends before the footer (Minimum/Maximum/Total) that its other tables "
+            "have: a truncated report",
+            path,
+            tables[-1].line + tables[-1].values.shape[0] * tables[-1].lines_per_row,
+            hint="export the report again; --skip-bad leaves the trial out",
+        )
     s, f, chosen = select_frame(blocks, path, step, frame)
     insts, keys, u, c, warnings = nodal_fields(chosen, path, strict)
     rest = None
@@ -537,6 +589,7 @@ def read_buffer(
         frame=where,
         unit=f"--length-unit {length_unit}" if length_unit else "m (assumed)",
         warnings=warnings,
+        footer=tables[-1].footer,
     )
 
 

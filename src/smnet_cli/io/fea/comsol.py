@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from smnet_cli.errors import ReadError
-from smnet_cli.io.fea.base import NodalData
+from smnet_cli.io.fea.base import MAX_ABS, NodalData
 from smnet_cli.io.fea.units import is_length_unit, length_factor
 from smnet_cli.io.text import decode_text, read_bytes
 
@@ -189,10 +189,12 @@ def _assemble(path, meta, cols, vals, coord_n, data_line, solution, strict, leng
                 f"column {c.name}: {c.unit!r} is not a length unit", path, data_line - 1
             )
         u[:, comp] = vals[:, j] * f
-    bad = np.flatnonzero(~np.isfinite(u).all(axis=1) | ~np.isfinite(rest).all(axis=1))
+    bad = np.flatnonzero(
+        ~(np.abs(u) <= MAX_ABS).all(axis=1) | ~(np.abs(rest) <= MAX_ABS).all(axis=1)
+    )
     if bad.size:
         raise ReadError(
-            f"NaN or infinite value at point {bad[0] + 1}",
+            f"NaN, infinite or absurd (beyond {MAX_ABS:.0e}) value at point {bad[0] + 1}",
             path,
             first_row(bad[0]),
             hint="COMSOL writes NaN where an expression is undefined: export on the domain only",

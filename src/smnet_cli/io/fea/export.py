@@ -73,6 +73,32 @@ def inputs_csv_text(trial_ids: Sequence[str], names: Sequence[str], commands: np
     return "\n".join(lines) + "\n"
 
 
+def comsol_sweep_text(trial_ids: Sequence[str], names: Sequence[str], commands: np.ndarray) -> str:
+    """The commands for a COMSOL parametric sweep: a `%` header naming the columns (trial, then
+    one per actuator, named as the model's parameters), one row per trial (docs/abaqus-doe.md)."""
+    c = np.asarray(commands, dtype=np.float64)
+    head = [
+        "% smnet commands for a COMSOL parametric sweep (Specified combinations)",
+        "% " + " ".join(["trial", *names]),
+    ]
+    rows = [
+        " ".join([t, *(repr(v) for v in row)]) for t, row in zip(trial_ids, c.tolist(), strict=True)
+    ]
+    return "\n".join(head + rows) + "\n"
+
+
+def comsol_parameter_list_text(names: Sequence[str], commands: np.ndarray) -> str:
+    """The same commands as the Parametric Sweep table's layout: one line per parameter, its
+    name then its value for every trial (Load from File)."""
+    c = np.asarray(commands, dtype=np.float64)
+    return (
+        "\n".join(
+            f"{n} " + " ".join(repr(v) for v in c[:, j].tolist()) for j, n in enumerate(names)
+        )
+        + "\n"
+    )
+
+
 class TrialExporter:
     """Writes trials into --write-abaqus / --write-comsol folders; checks collisions up front.
 

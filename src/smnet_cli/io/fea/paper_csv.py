@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from smnet_cli.errors import InputError, ReadError
-from smnet_cli.io.fea.base import LABEL_BITS, NodalData
+from smnet_cli.io.fea.base import LABEL_BITS, MAX_ABS, NodalData
 from smnet_cli.io.fea.units import length_factor
 from smnet_cli.io.text import decode_text, read_bytes
 
@@ -69,6 +69,15 @@ def _row(line: str, path, no: int, n: int | None) -> np.ndarray:
             except ValueError:
                 raise ReadError(f"expected a number, found {t.strip()!r}", path, no) from None
         raise ReadError(f"expected {n} values, found {len(toks)}", path, no)
+    bad = np.flatnonzero(~(np.abs(v) <= MAX_ABS))
+    if bad.size:
+        raise ReadError(
+            f"value {bad[0] + 1} is {v[bad[0]]}: not a finite length (NaN, inf or beyond "
+            f"{MAX_ABS:.0e})",
+            path,
+            no,
+            hint="a diverged trial or a corrupt export; --skip-bad leaves the trial out",
+        )
     return v
 
 

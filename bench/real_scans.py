@@ -1,0 +1,151 @@
+"""What the inverse answers are worth on targets no training saw, through the forward model.
+
+For every scan (default: the repository's example scans) and every cube mechanism, and for K
+held-out sculpted targets per mechanism (`smnet targets --write-ply`, a seed no training used),
+runs `smnet invert` four ways, pushes the commands through the device's shipped forward model and
+prints the ratio of `evaluation.targets.rest_ratio` (1.0 = no better than the rest shape):
+
+    network   the shipped model alone
+    refine    the network, then --refine
+    optimize  --method optimize (from zero commands, no network)
+    best      the best of the three per case
+
+with the seconds per scan each took (`smnet invert --json`'s time_s, start-up excluded). Each
+invert is a subprocess with one thread, as a user runs it. Run:
+
+    python bench/real_scans.py                        # example scans + 10 targets per device
+    python bench/real_scans.py --scans DIR --targets 0
+    python bench/real_scans.py --mechs thermal --targets 30 --seed 424242
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+METHODS = {"network": [], "refine": ["--refine"], "optimize": ["--method", "optimize"]}
+
+
+def smnet(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, "-m", "smnet_cli", *args], capture_output=True, text=True, env=env
+    )
+
+
+def invert(scan: Path, mech: str, method: list[str], out: Path) -> tuple[np.ndarray | None, float]:
+    """(commands (A,), seconds) of one scan, or (None, nan) when invert refuses it."""
+    r = smnet(
+        "invert",
+        str(scan),
+        "--mech",
+        mech,
+        *method,
+        "--wide",
+        "-o",
+        str(out),
+        "--json",
+        "-q",
+        "--force",
+    )
+    if r.returncode:
+        return None, float("nan")
+    secs = json.loads(r.stdout)["scans"][0]["time_s"]
+    rows = [ln.split(",") for ln in out.read_text().splitlines() if ln and not ln.startswith("#")]
+    head, values = rows[0], rows[1]
+    cols = [j for j, h in enumerate(head) if h not in ("scan", "device")]
+    return np.array([float(values[j]) for j in cols]), secs
+
+
+def cases(args, tmp: Path) -> list[tuple[str, str, Path]]:
+    """(label, mechanism, scan path) for every scan x mechanism, then the held-out targets."""
+    scans = sorted(args.scans.glob("*.ply")) if args.scans.is_dir() else [args.scans]
+    out = [(s.stem, m, s) for s in scans for m in args.mechs]
+    for m in args.mechs if args.targets else []:
+        folder = tmp / f"targets_{m}"
+        r = smnet(
+            "targets",
+            m,
+            "-n",
+            str(args.targets),
+            "--seed",
+            str(args.seed),
+            "--write-ply",
+            str(folder),
+            "-o",
+            str(tmp / f"{m}.h5"),
+            "-q",
+        )
+        if r.returncode:
+            raise SystemExit(r.stderr)
+        out += [(f"{p.stem}", m, p) for p in sorted(folder.glob("*.ply"))]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scans", type=Path, default=REPO / "examples" / "scans")
+    ap.add_argument("--mechs", nargs="+", default=["thermal", "pneumatic", "ionic3d"])
+    ap.add_argument("--targets", type=int, default=10, help="held-out sculpted targets per device")
+    ap.add_argument("--seed", type=int, default=424242, help="the targets' seed (held out)")
+    args = ap.parse_args()
+
+    from smnet_cli.devices import get_device
+    from smnet_cli.evaluation.targets import rest_ratio
+    from smnet_cli.io.scans import read_scan
+    from smnet_cli.solver.bases import load_forward
+
+    print(
+        f"{'case':28s} {'device':9s} "
+        + " ".join(f"{m:>9s}" for m in [*METHODS, "best"])
+        + "   seconds (network/refine/optimize)"
+    )
+    table: dict[tuple[str, str], dict[str, float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, mech, scan in cases(args, Path(tmp)):
+            fm = load_forward(get_device(mech).name)
+            target = read_scan(scan)
+            ratios, secs = {}, {}
+            for name, flags in METHODS.items():
+                c, s = invert(scan, mech, flags, Path(tmp) / "c.csv")
+                secs[name] = s
+                ratios[name] = (
+                    float("nan") if c is None else rest_ratio(target, fm.shape(c), fm.rest)
+                )
+            if all(np.isnan(v) for v in ratios.values()):
+                continue  # refused (e.g. a plate scan for a cube device)
+            ratios["best"] = float(np.nanmin(list(ratios.values())))
+            table[(label, mech)] = ratios
+            print(
+                f"{label[:28]:28s} {mech:9s} "
+                + " ".join(f"{ratios[m]:9.3f}" for m in ratios)
+                + "   "
+                + "/".join(f"{secs[m]:.2f}" for m in METHODS)
+            )
+    for group, keep in (
+        ("example scans", lambda k: not k[0].startswith("target_")),
+        ("held-out targets", lambda k: k[0].startswith("target_")),
+    ):
+        rows = [v for k, v in table.items() if keep(k)]
+        if not rows:
+            continue
+        for mech in args.mechs:
+            sub = [v for k, v in table.items() if keep(k) and k[1] == mech]
+            if sub:
+                print(
+                    f"{group} {mech}: mean "
+                    + "  ".join(f"{m} {np.nanmean([r[m] for r in sub]):.3f}" for m in sub[0])
+                    + f"  (worst network {np.nanmax([r['network'] for r in sub]):.3f}; {len(sub)} cases)"
+                )
+
+
+if __name__ == "__main__":
+    main()
