@@ -6,9 +6,11 @@ runs `smnet invert` four ways, pushes the commands through the device's shipped 
 prints the ratio of `evaluation.targets.rest_ratio` (1.0 = no better than the rest shape):
 
     network   the shipped model alone
-    refine    the network, then --refine
+    orient    the network with --orient auto (the device's symmetries tried, the closest kept;
+              the target is judged as so turned: every built-in device is symmetric)
+    refine    --refine (from the network's answer and from zero, the closer kept)
     optimize  --method optimize (from zero commands, no network)
-    best      the best of the three per case
+    best      the best of the four per case
 
 with the seconds per scan each took (`smnet invert --json`'s time_s, start-up excluded). Each
 invert is a subprocess with one thread, as a user runs it. Run:
@@ -31,7 +33,12 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-METHODS = {"network": [], "refine": ["--refine"], "optimize": ["--method", "optimize"]}
+METHODS = {
+    "network": [],
+    "orient": ["--orient", "auto"],
+    "refine": ["--refine"],
+    "optimize": ["--method", "optimize"],
+}
 
 
 def smnet(*args: str) -> subprocess.CompletedProcess:
@@ -41,8 +48,9 @@ def smnet(*args: str) -> subprocess.CompletedProcess:
     )
 
 
-def invert(scan: Path, mech: str, method: list[str], out: Path) -> tuple[np.ndarray | None, float]:
-    """(commands (A,), seconds) of one scan, or (None, nan) when invert refuses it."""
+def invert(scan: Path, mech: str, method: list[str], out: Path):
+    """(commands (A,), seconds, the turn chosen (3, 3) or None) of one scan, or (None, nan,
+    None) when invert refuses it."""
     r = smnet(
         "invert",
         str(scan),
@@ -57,12 +65,14 @@ def invert(scan: Path, mech: str, method: list[str], out: Path) -> tuple[np.ndar
         "--force",
     )
     if r.returncode:
-        return None, float("nan")
-    secs = json.loads(r.stdout)["scans"][0]["time_s"]
-    rows = [ln.split(",") for ln in out.read_text().splitlines() if ln and not ln.startswith("#")]
+        return None, float("nan"), None
+    summary = json.loads(r.stdout)["scans"][0]
+    turn = summary.get("orientation", {}).get("rotation")
+    rows = [ln.split(",") for ln in out.read_text().splitlines() if ln and "#" not in ln[:2]]
     head, values = rows[0], rows[1]
     cols = [j for j, h in enumerate(head) if h not in ("scan", "device")]
-    return np.array([float(values[j]) for j in cols]), secs
+    commands = np.array([float(values[j]) for j in cols])
+    return commands, summary["time_s"], None if turn is None else np.array(turn)
 
 
 def cases(args, tmp: Path) -> list[tuple[str, str, Path]]:
@@ -102,11 +112,14 @@ def main() -> None:
     from smnet_cli.evaluation.targets import rest_ratio
     from smnet_cli.io.scans import read_scan
     from smnet_cli.solver.bases import load_forward
+    from smnet_cli.solver.orient import rotate
 
     print(
         f"{'case':28s} {'device':9s} "
         + " ".join(f"{m:>9s}" for m in [*METHODS, "best"])
-        + "   seconds (network/refine/optimize)"
+        + "   seconds ("
+        + "/".join(METHODS)
+        + ")"
     )
     table: dict[tuple[str, str], dict[str, float]] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -115,11 +128,10 @@ def main() -> None:
             target = read_scan(scan)
             ratios, secs = {}, {}
             for name, flags in METHODS.items():
-                c, s = invert(scan, mech, flags, Path(tmp) / "c.csv")
+                c, s, turn = invert(scan, mech, flags, Path(tmp) / "c.csv")
                 secs[name] = s
-                ratios[name] = (
-                    float("nan") if c is None else rest_ratio(target, fm.shape(c), fm.rest)
-                )
+                seen = target if turn is None else rotate(target, turn)
+                ratios[name] = float("nan") if c is None else rest_ratio(seen, fm.shape(c), fm.rest)
             if all(np.isnan(v) for v in ratios.values()):
                 continue  # refused (e.g. a plate scan for a cube device)
             ratios["best"] = float(np.nanmin(list(ratios.values())))

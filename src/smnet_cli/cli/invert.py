@@ -156,6 +156,23 @@ def invert(
             "loop from zero commands, no network: the baseline for the network).",
         ),
     ] = "network",
+    starts: Annotated[
+        str,
+        typer.Option(
+            "--starts",
+            help="With --refine: where the closed loop starts, comma-separated (network, zero); "
+            "the closest result is kept ('network' alone is about twice as fast).",
+        ),
+    ] = "network,zero",
+    orient: Annotated[
+        str,
+        typer.Option(
+            "--orient",
+            help="given (the scan's axes are the device's) or auto: try the device's symmetries "
+            "(a cube's 24 rotations, a plate's 8) and keep the closest; the choice is in --json "
+            "and a '#' line of the CSV.",
+        ),
+    ] = "given",
     batch_size: Annotated[
         int, typer.Option("--batch-size", "-b", min=1, help="Scans per model call.")
     ] = 32,
@@ -185,6 +202,9 @@ def invert(
     per actuator name. Progress and warnings go to stderr; with --json a summary per scan (points
     used, time, clipped commands) goes to stdout, so the CSV then needs -o.
 
+    --orient auto is for a target with no marked faces (a clay model): each of the device's
+    symmetries is tried and the one whose answer the forward model brings closest is kept.
+
     With --refine, each answer is checked and improved through the device's forward model (or a
     surrogate from smnet fit-forward, --forward): nearest-neighbour matches with the scan alternate
     with bounded least-squares steps until the Chamfer distance stops falling; --json reports it
@@ -213,6 +233,11 @@ def invert(
         raise UsageError(
             "--forward only applies with --reproduce DIR, --refine or --method optimize"
         )
+    start_list = tuple(x.strip() for x in starts.split(",") if x.strip())
+    if not start_list or not set(start_list) <= {"network", "zero"}:
+        raise UsageError(f"--starts {starts!r}: a comma-separated list of network and zero")
+    if orient not in ("given", "auto"):
+        raise UsageError(f"--orient {orient!r}: use given or auto")
     if output is not None:
         check_output(output, force)
     opts = Options(
@@ -227,6 +252,8 @@ def invert(
         force=force,
         method=method,
         refine=refine,
+        starts=start_list,
+        orient=orient,
     )
     check_outputs(opts, sources)
     t0 = time.perf_counter()

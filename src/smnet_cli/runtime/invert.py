@@ -42,6 +42,8 @@ class Options:
     force: bool = False
     method: str = "network"  # network | optimize (closed loop from zero commands, no network)
     refine: bool = False  # closed-loop refinement of the network's answer
+    starts: tuple[str, ...] = ("network", "zero")  # where --refine starts; the closest is kept
+    orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
 
     @property
     def closed_loop(self) -> bool:
@@ -93,11 +95,11 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     if o.method not in ("network", "optimize"):
         raise SmnetError(f"--method {o.method!r}: use network or optimize")
     forward = loop = None
-    if o.reproduce is not None or o.closed_loop:
+    if o.reproduce is not None or o.closed_loop or o.orient == "auto":
         from smnet_cli.runtime.reproduce import load_forward_for
 
         forward = load_forward_for(pred.meta, o.forward)
-    if o.closed_loop:
+    if o.closed_loop or o.orient == "auto":
         from smnet_cli.solver.closed_loop import ClosedLoop
 
         loop = ClosedLoop(forward, pred.meta.preprocess, pred.meta.command_range)
@@ -144,14 +146,18 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
             raw = pred.run(items)  # (B, A)
         share = (time.perf_counter() - t0) / len(items)
         commands, n_clipped = pred.clip(raw)
-        loops = []
-        if loop is not None:  # closed loop: through the forward model, against the scan
+        loops, turns = [], []
+        if o.orient == "auto":  # the device's symmetries against each scan: keep the closest
             for b, (_, prep) in enumerate(preps):
-                res = loop.run(prep.points, None if o.method == "optimize" else commands[b])
-                commands[b] = res.commands
-                times[b] += res.seconds
-                loops.append(res.to_dict())
-        writer.write(names, commands)
+                t1 = time.perf_counter()
+                turn, prep.points, commands[b] = _orient(pred, loop, prep.points, o)
+                times[b] += time.perf_counter() - t1
+                turns.append(turn)
+        if o.closed_loop:  # through the forward model, against the scan
+            for b, (_, prep) in enumerate(preps):
+                loops.append(_close(loop, prep.points, commands, b, o))
+                times[b] += loops[-1]["seconds"]
+        writer.write(names, commands, notes=[_note(t) for t in turns] if turns else None)
         for b, (i, prep) in enumerate(preps):
             r = {
                 "scan": prep.name,
@@ -167,6 +173,8 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
                 r["outliers_removed"] = prep.info["outliers_removed"]
             if loops:
                 r["refine" if o.method == "network" else "optimize"] = loops[b]
+            if turns:
+                r["orientation"] = turns[b]
             if o.reproduce is not None:
                 r["reproduce"] = _reproduce(forward, commands[b], prep, pred, plys[i], o)
                 metrics_rows.append({"scan": prep.name, **r["reproduce"]})
@@ -176,6 +184,58 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
         _write_metrics(o.reproduce / "reproduce.csv", metrics_rows, o.force)
     # in the order the scans were given (a skipped scan is recorded before its batch's answers)
     return [r for _, r in sorted(results, key=lambda ir: ir[0])]
+
+
+def _close(loop, points: np.ndarray, commands: np.ndarray, b: int, o: Options) -> dict:
+    """The closed loop for scan b, in place on commands[b]: --refine from every start in
+    o.starts (the network's answer, zero commands), keeping the closest; --method optimize
+    from zero (or from the orientation search's answer)."""
+    if o.method == "optimize":
+        start = commands[b] if o.orient == "auto" else None
+        res = loop.run(points, start)
+        commands[b] = res.commands
+        return res.to_dict()
+    starts = {s: (commands[b].copy() if s == "network" else None) for s in o.starts}
+    name, res, finals = loop.best_of(points, starts)
+    commands[b] = res.commands
+    return {**res.to_dict(), "start": name, "starts": finals}
+
+
+def _orient(pred: Predictor, loop, points: np.ndarray, o: Options):
+    """Try the device's symmetries on one prepared scan: (what was chosen, the turned points,
+    their commands). The network answers every turn in one batch and the forward model scores
+    each answer; without a network, a 3-step closed loop from zero scores each turn."""
+    from smnet_cli.solver.orient import describe, rotate, symmetries
+
+    turns = symmetries(str(pred.meta.device_spec.get("kind", "cube")))
+    cands = [rotate(points, r) for r in turns]
+    if o.method == "optimize":
+        quick = loop.max_iter
+        loop.max_iter = 3
+        try:
+            res = [loop.run(p, None) for p in cands]
+        finally:
+            loop.max_iter = quick
+        answers = np.stack([r.commands for r in res])
+        scores = [r.chamfer_after for r in res]
+    else:
+        answers, _ = pred.clip(pred.run([pred.structure(p) for p in cands]))  # (K, A)
+        scores = [loop.score(p, c) for p, c in zip(cands, answers, strict=True)]
+    k = int(np.argmin(scores))  # ties: the first, the scan as given
+    turn = {
+        "chosen": k,
+        "tried": len(turns),
+        "rotation": turns[k].tolist(),
+        "axes": describe(turns[k]),
+        "chamfer": float(scores[k]),
+        "chamfer_as_given": float(scores[0]),
+    }
+    return turn, cands[k], answers[k]
+
+
+def _note(turn: dict) -> str:
+    """The CSV's comment line for a chosen orientation."""
+    return f"orientation {turn['axes']} ({turn['chosen'] + 1} of {turn['tried']}, --orient auto)"
 
 
 def _reproduce(

@@ -100,3 +100,25 @@ class ClosedLoop:
             frame_jac=self.frame_jac,
             max_iter=self.max_iter,
         )
+
+    def score(self, target: np.ndarray, commands: np.ndarray | None) -> float:
+        """The Chamfer distance of the normalised forward shape at `commands` to `target`."""
+        from smnet_cli.solver.refine import chamfer
+
+        c = np.zeros(self.fm.n_actuators) if commands is None else commands
+        y = self.fm.shape(np.clip(c, *self.bounds)).astype(np.float64)  # (n, 3)
+        mu, s = self.frame(y)
+        return chamfer((y - mu) / s, np.asarray(target, dtype=np.float64))
+
+    def best_of(
+        self, target: np.ndarray, starts: dict[str, np.ndarray | None]
+    ) -> tuple[str, RefineResult, dict[str, float]]:
+        """Refine from every start (name -> commands, None for zeros) and keep the closest:
+        (its name, its result, each start's final distance). The result's `chamfer_before` is
+        the first start's (the answer the loop was asked to improve), its seconds all runs'."""
+        runs = {name: self.run(target, c) for name, c in starts.items()}
+        name = min(runs, key=lambda k: runs[k].chamfer_after)  # ties: the first start
+        best = runs[name]
+        best.chamfer_before = next(iter(runs.values())).chamfer_before
+        best.seconds = sum(r.seconds for r in runs.values())
+        return name, best, {k: r.chamfer_after for k, r in runs.items()}

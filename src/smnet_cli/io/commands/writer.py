@@ -49,13 +49,18 @@ class CommandWriter:
         # prints nothing, so `smnet invert ... > out.csv` leaves no header-only table
         self.header: list | None = ["scan", *names, *tail] if wide else [*LONG_HEADER[:-1], *tail]
 
-    def write(self, scans: Sequence[str], commands: np.ndarray) -> None:
-        """scans (B,), commands (B, A)."""
+    def write(
+        self, scans: Sequence[str], commands: np.ndarray, notes: Sequence[str] | None = None
+    ) -> None:
+        """scans (B,), commands (B, A); `notes`: a `# scan: note` comment line before a scan's
+        rows (readers skip `#` lines), e.g. the orientation `--orient auto` chose."""
         if self.header is not None:
             self.w.writerow(self.header)
             self.header = None
         commands = np.asarray(commands, dtype=np.float64).reshape(len(scans), len(self.acts))
-        for scan, row in zip(scans, commands, strict=True):
+        for k, (scan, row) in enumerate(zip(scans, commands, strict=True)):
+            if notes is not None and notes[k]:
+                self.w.writerow([f"# {scan}: {notes[k]}"])
             values = [f"{v:.6f}" for v in row]
             if self.wide:
                 self.w.writerow([scan, *values, *self.device])
