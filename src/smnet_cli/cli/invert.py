@@ -156,6 +156,14 @@ def invert(
             "loop from zero commands, no network: the baseline for the network).",
         ),
     ] = "network",
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            "--plot",
+            help="Folder: a PNG per scan of the target, the device's shape at the commands and "
+            "the distance between them (made if missing).",
+        ),
+    ] = None,
     starts: Annotated[
         str,
         typer.Option(
@@ -254,6 +262,7 @@ def invert(
         refine=refine,
         starts=start_list,
         orient=orient,
+        plot=plot,
     )
     check_outputs(opts, sources)
     t0 = time.perf_counter()

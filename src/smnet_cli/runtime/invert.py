@@ -44,6 +44,7 @@ class Options:
     refine: bool = False  # closed-loop refinement of the network's answer
     starts: tuple[str, ...] = ("network", "zero")  # where --refine starts; the closest is kept
     orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
+    plot: Path | None = None  # folder for a PNG per scan (target, shape reached, distance)
 
     @property
     def closed_loop(self) -> bool:
@@ -63,6 +64,10 @@ def reproduce_paths(folder: Path, sources: Sequence[str]) -> list[tuple[Path, Pa
     return [
         (folder / f"{n}.scan.ply", folder / f"{n}.reproduced.ply") for n in reproduce_names(sources)
     ]
+
+
+def plot_paths(folder: Path, sources: Sequence[str]) -> list[Path]:
+    return [folder / f"{n}.png" for n in reproduce_names(sources)]
 
 
 def check_model_usable(pred: Predictor) -> None:
@@ -95,7 +100,7 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     if o.method not in ("network", "optimize"):
         raise SmnetError(f"--method {o.method!r}: use network or optimize")
     forward = loop = None
-    if o.reproduce is not None or o.closed_loop or o.orient == "auto":
+    if o.reproduce is not None or o.closed_loop or o.orient == "auto" or o.plot is not None:
         from smnet_cli.runtime.reproduce import load_forward_for
 
         forward = load_forward_for(pred.meta, o.forward)
@@ -106,6 +111,8 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     if o.reproduce is not None:
         plys = reproduce_paths(o.reproduce, sources)
         metrics_rows: list[dict[str, Any]] = []
+    if o.plot is not None:
+        pngs = plot_paths(o.plot, sources)
     results: list[tuple[int, dict[str, Any]]] = []
     for start in range(0, len(sources), max(1, o.batch_size)):
         chunk = list(enumerate(sources))[start : start + o.batch_size]
@@ -178,6 +185,8 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
             if o.reproduce is not None:
                 r["reproduce"] = _reproduce(forward, commands[b], prep, pred, plys[i], o)
                 metrics_rows.append({"scan": prep.name, **r["reproduce"]})
+            if o.plot is not None:
+                r["plot"] = _plot(forward, commands[b], prep, pred, pngs[i], o)
             results.append((i, r))
         advance(len(chunk))
     if o.reproduce is not None:
@@ -251,6 +260,15 @@ def _reproduce(
     return {**metrics, "scan_ply": str(paths[0]), "reproduced_ply": str(paths[1])}
 
 
+def _plot(forward, commands: np.ndarray, prep, pred: Predictor, path: Path, o: Options) -> str:
+    from smnet_cli.runtime.figure import target_figure
+    from smnet_cli.runtime.reproduce import reproduced_cloud
+
+    cloud = reproduced_cloud(forward, commands, pred.meta, seed=o.seed)  # (N, 3)
+    title = f"{prep.name}: {pred.meta.model_name} for {pred.meta.device_name}"
+    return str(target_figure(prep.points, cloud, path, title, o.force))
+
+
 def _write_metrics(path: Path, rows: list[dict[str, Any]], force: bool) -> None:
     import csv
 
@@ -267,9 +285,13 @@ def _write_metrics(path: Path, rows: list[dict[str, Any]], force: bool) -> None:
 
 
 def check_outputs(opts: Options, sources: Sequence[str]) -> None:
-    """Refuse existing reproduce outputs before any work (unless --force)."""
+    """Refuse existing reproduce and plot outputs before any work (unless --force)."""
     from smnet_cli.atomic import check_output
 
+    if opts.plot is not None:
+        os.makedirs(opts.plot, exist_ok=True)
+        for p in plot_paths(opts.plot, sources):
+            check_output(p, opts.force)
     if opts.reproduce is None:
         return
     os.makedirs(opts.reproduce, exist_ok=True)
