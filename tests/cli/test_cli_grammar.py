@@ -32,6 +32,7 @@ MEANINGS: dict[str, tuple[str, str | None]] = {
     "--surface": ("how surface nodes are found in FEA meshes", r"[Ss]urface nodes"),
     "--height-field": ("complexity of a height-field surface", r"height-field"),
     "--reproduce": ("a folder for the reproduced shapes", r"Folder"),
+    "--plot": ("where PNG figures go: a file for one, a folder for one per scan", r"PNG"),
     "--reproduction": ("score the reproduction through the forward model", r"[Rr]eproduction"),
     "--model": ("the model: a name to train (train), an exported .onnx to run (invert)", None),
     "--method": ("the command's algorithm, among the choices its help lists", None),
