@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import os
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +18,7 @@ import numpy as np
 from smnet_cli.errors import InputError, UsageError
 from smnet_cli.geometry.complexity import shape_complexity
 from smnet_cli.geometry.metrics import compare_clouds, nn_distances
+from smnet_cli.interrupts import worker_pool
 from smnet_cli.io.scans import read_scan
 from smnet_cli.log import progress
 
@@ -200,7 +200,7 @@ def dataset_max_complexity(
                 values += _complexity_chunk(t)
                 advance(len(t[2]))
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            with worker_pool(jobs) as pool:  # a signal stops the workers at once
                 for t, v in zip(tasks, pool.map(_complexity_chunk, tasks), strict=True):
                     values += v
                     advance(len(t[2]))
