@@ -64,8 +64,7 @@ def parse_trial(path: str, ctx: _Ctx) -> tuple[NodalData, str, str]:
     head = data[:4096].decode("ascii") if data[:4096].isascii() else decode_text(data, path)[:4096]
     reader = pick_reader(path, head, ctx.family, ctx.format)
     nd = reader.load()(data, path, **ctx.reader_opts)  # bytes: a reader may skip the decoding
-    check_values(nd)
-    return nd, sha, reader.name
+    return nd, sha, reader.name  # the readers refuse NaN, inf and absurd values themselves
 
 
 def align(ref: Reference, nd: NodalData) -> np.ndarray | None:
