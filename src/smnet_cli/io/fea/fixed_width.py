@@ -26,16 +26,9 @@ _ONES = np.uint64(0x0101010101010101)
 _RAMP = np.uint64(0x0001020304050607)  # byte i holds 7 - i
 
 
-def _bytesum(words: np.ndarray, split: bool = False) -> np.ndarray:
-    """Sum of the bytes per field: (..., 2) uint64 -> (...) int64. `split`: the bytes hold two
-    4-bit counts (a + 16 b), summed nibble by nibble (each count of a field stays below 16)."""
+def _bytesum(words: np.ndarray) -> np.ndarray:
+    """Set bytes (each 0 or 1) per field: (..., 2) uint64 -> (...) int64."""
     s = (words * _ONES) >> np.uint64(56)  # a word's byte sum lands in its top byte
-    if split:  # add the words' nibbles apart, so that 8 + 8 low counts do not carry
-        lo, hi = s[..., 0], s[..., 1]
-        m = np.uint64(15)
-        return (
-            (lo & m) + (hi & m) + (((lo >> np.uint64(4)) + (hi >> np.uint64(4))) << np.uint64(4))
-        ).astype(np.int64)
     return (s[..., 0] + s[..., 1]).astype(np.int64)
 
 
@@ -145,12 +138,8 @@ def _fields(g: np.ndarray) -> np.ndarray | None:
         return None
     length = _bytesum(nsw)
     dotw, ew = dot.view(np.uint64), e.view(np.uint64)
-    # four class counts from two byte sums: a byte is in one class at most, so a word's sum of
-    # (a + 16 b) stays below 256 and its nibbles hold the two counts
-    ab = _bytesum(dig.view(np.uint64) + (dotw << np.uint64(4)), split=True)
-    cd = _bytesum(ew + (sign.view(np.uint64) << np.uint64(4)), split=True)
-    n_dig, n_dot = ab & 15, ab >> 4
-    n_e, n_sign = cd & 15, cd >> 4
+    n_dig, n_dot = _bytesum(dig.view(np.uint64)), _bytesum(dotw)
+    n_e, n_sign = _bytesum(ew), _bytesum(sign.view(np.uint64))
     if n_dot.max() > 1 or n_e.max() > 1 or n_sign.max() > 2:
         return None
     if not np.array_equal(n_dig + n_dot + n_e + n_sign, length):
