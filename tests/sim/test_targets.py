@@ -129,3 +129,33 @@ def test_other_devices(cli, tmp_path, name):
     code, _, err = cli("targets", name, "-n", "2", "-o", tmp_path / "t.h5", "-q")
     assert code == 0, err
     assert get_device(name).kind in ("cube", "plate")
+
+
+def test_a_device_file_needs_its_forward_model(cli, tmp_path, fixtures):
+    from smnet_cli.solver.forward import ForwardModel
+
+    dev_file = fixtures / "devices" / "gripper.toml"
+    code, _, err = cli("targets", dev_file, "-n", "2", "-o", tmp_path / "g.h5")
+    assert code == 2 and "--forward" in err and not (tmp_path / "g.h5").exists()
+    dev = get_device(dev_file)
+    rng = np.random.default_rng(0)
+    fm = ForwardModel(
+        rest=rng.normal(size=(300, 3)) * 0.01,
+        basis=rng.normal(size=(dev.n_actuators, 300, 3)) * 1e-4,
+    )
+    fm.save(tmp_path / "f.npz")
+    code, _, err = cli(
+        "targets",
+        dev_file,
+        "--forward",
+        tmp_path / "f.npz",
+        "-n",
+        "2",
+        "-o",
+        tmp_path / "g.h5",
+        "-q",
+    )
+    assert code == 0, err
+    with RawDataset(tmp_path / "g.h5") as ds:
+        assert ds.n_trials == 2 and ds.meta.device == "gripper"
+        assert np.allclose(ds.rest, fm.rest)

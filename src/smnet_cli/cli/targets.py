@@ -38,6 +38,14 @@ def targets(
             help="Also write each target as a scan (target_00001.ply ...) in this folder.",
         ),
     ] = None,
+    forward: Annotated[
+        Path | None,
+        typer.Option(
+            "--forward",
+            help="The device's forward model (.npz from smnet fit-forward): its rest shape is "
+            "sculpted and its reach sets the sizes (needed for a device file).",
+        ),
+    ] = None,
     clean: Annotated[
         bool,
         typer.Option(
@@ -71,17 +79,26 @@ def targets(
 
     from smnet_cli.atomic import check_output
     from smnet_cli.devices import get_device
+    from smnet_cli.devices.catalog import BUILTIN, VARIANTS
     from smnet_cli.errors import UsageError
     from smnet_cli.sim.scanner import scan_like
+    from smnet_cli.sim.simulator import make_simulator
     from smnet_cli.sim.targets import surface_normals, write_targets
     from smnet_cli.solver.bases import load_forward
 
     if clean and write_ply is None:
         raise UsageError("--clean applies to --write-ply scans", hint="add --write-ply DIR")
     dev = get_device(device)
+    if forward is None and dev.name not in {*BUILTIN, *VARIANTS}:
+        raise UsageError(
+            f"device {dev.name} (a device file) has no shipped forward model",
+            hint="pass --forward FILE.npz (smnet fit-forward on its FEA trials)",
+        )
     check_output(output, force)
-    forward = load_forward(dev.name if dev.name != "thermal-nl" else "thermal")
-    normals = surface_normals(np.asarray(forward.rest, dtype=np.float64), dev.kind)
+    # thermal-nl is sculpted on the surface nodes it shares with the thermal basis
+    fm = make_simulator(dev, forward).forward if forward is not None else None
+    fm = fm or load_forward(dev.name if dev.name != "thermal-nl" else "thermal")
+    normals = surface_normals(np.asarray(fm.rest, dtype=np.float64), dev.kind)
     if write_ply is not None:
         if write_ply.exists() and not write_ply.is_dir():
             raise UsageError(f"{write_ply}: not a folder", hint="--write-ply takes a folder")
@@ -90,14 +107,14 @@ def targets(
     def scan(i: int, tid: str, d: np.ndarray) -> None:
         from smnet_cli.io.scans import write_ply as write
 
-        pts = forward.rest + d
+        pts = fm.rest + d
         if not clean:
             pts = scan_like(pts, normals, np.random.default_rng([seed, i, 1]))
         note = f"smnet targets {dev.name} seed={seed} target={tid}" + (" clean" if clean else "")
         write(write_ply / f"{tid}.ply", pts, force=force, comment=note)
 
     summary = write_targets(
-        output, dev, forward, n, seed, amplitude, force, scan if write_ply is not None else None
+        output, dev, fm, n, seed, amplitude, force, scan if write_ply is not None else None
     )
     if write_ply is not None:
         summary["ply_folder"] = str(write_ply)
