@@ -168,8 +168,8 @@ class _Pool:
     def __init__(self, executor):
         self.executor = executor
 
-    def map(self, fn: Callable, *iterables):
-        return self.executor.map(_Task(fn), *iterables)
+    def map(self, fn: Callable, *iterables, chunksize: int = 1):
+        return self.executor.map(_Task(fn), *iterables, chunksize=chunksize)
 
 
 def _stop(pool, patience: float = 30.0) -> None:

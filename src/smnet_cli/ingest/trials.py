@@ -381,5 +381,6 @@ def _parallel(files, todo, ctx: _Ctx, batch: Batch, stage: Stage, advance, jobs:
         initargs=(ctx,),
         mp_context=mp.get_context(method),
     ) as pool:
-        for result in pool.map(_work, items):
+        # a few trials per message: one costs ~5 ms to parse, about what its round trip costs
+        for result in pool.map(_work, items, chunksize=max(1, min(8, len(items) // (4 * jobs)))):
             take(result)

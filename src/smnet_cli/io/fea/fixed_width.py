@@ -12,11 +12,20 @@ weighted by their column (one BLAS product), give an exact integer below 2**53; 
 exponent's positions split it into the mantissa M and the power k, and M * 10**k (M / 10**-k) is
 then one correctly rounded operation: the exact fast path of decimal-to-binary conversion
 (Clinger 1990), valid for M < 2**53 and |k| <= 22.
+
+The same rule runs in C (`_fixed_width_c.c`, built by setup.py where a compiler is at hand, and
+about five times faster: ingest's per-trial cost is mostly this loop); the numpy path below is the
+fallback and the reference the tests hold the C one to.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+try:
+    from smnet_cli.io.fea import _fixed_width_c as _c
+except ImportError:  # built without a C compiler: the numpy path
+    _c = None
 
 _W = 16  # bytes per padded field
 _CHUNK = 1024  # rows per pass: ~130 kB per temporary for 8 columns
@@ -64,12 +73,13 @@ def _layout(row: np.ndarray, ncols: int) -> tuple[int, int] | None:
 
 
 def parse(
-    block: bytes | memoryview, ncols: int, keep: list[int] | None = None
+    block: bytes | memoryview, ncols: int, keep: list[int] | None = None, engine: str = "auto"
 ) -> np.ndarray | None:
     """(rows, ncols) float64 from rows of one width, each ending in a newline; else None.
 
     A memoryview of a larger buffer is read in place (copying a table costs as much as a
-    good part of parsing it). `keep`: the columns wanted; the others are NaN, never parsed."""
+    good part of parsing it). `keep`: the columns wanted; the others are NaN, never parsed.
+    `engine`: "c", "numpy", or "auto" (C where it was built)."""
     raw = np.frombuffer(block, dtype=np.uint8)
     nl = np.flatnonzero(raw[:4096] == 10)
     if nl.size == 0 or nl[0] < 1 or raw.size % (nl[0] + 1):
@@ -87,6 +97,10 @@ def parse(
     if off and np.any(raw[:, :off] != 32):
         return None
     cols = list(range(ncols)) if keep is None else sorted(set(keep))
+    if engine == "c" or (engine == "auto" and _c is not None):
+        out = np.full((n, ncols), np.nan)
+        bad = _c.parse_fields(raw, out, n, w, off, width, ncols, bytes(cols))
+        return out if bad < 0 else None
     runs = _runs(cols)  # contiguous column ranges: copied by slices, not gathered
     out = np.empty((n, ncols))
     out[:, np.setdiff1d(np.arange(ncols), cols)] = np.nan
