@@ -18,6 +18,7 @@ invert is a subprocess with one thread, as a user runs it. Run:
     python bench/real_scans.py                        # example scans + 10 targets per device
     python bench/real_scans.py --scans DIR --targets 0
     python bench/real_scans.py --mechs thermal --targets 30 --seed 424242
+    python bench/real_scans.py --mechs pneumatic --model pneumatic=candidate.onnx
 """
 
 from __future__ import annotations
@@ -48,14 +49,19 @@ def smnet(*args: str) -> subprocess.CompletedProcess:
     )
 
 
+MODELS: dict[str, str] = {}  # --model MECH=FILE.onnx: a candidate judged instead of the shipped one
+
+
 def invert(scan: Path, mech: str, method: list[str], out: Path):
     """(commands (A,), seconds, the turn chosen (3, 3) or None) of one scan, or (None, nan,
     None) when invert refuses it."""
+    model = ["--model", MODELS[mech]] if mech in MODELS and "optimize" not in method else []
     r = smnet(
         "invert",
         str(scan),
         "--mech",
         mech,
+        *model,
         *method,
         "--wide",
         "-o",
@@ -106,7 +112,19 @@ def main() -> None:
     ap.add_argument("--mechs", nargs="+", default=["thermal", "pneumatic", "ionic3d"])
     ap.add_argument("--targets", type=int, default=10, help="held-out sculpted targets per device")
     ap.add_argument("--seed", type=int, default=424242, help="the targets' seed (held out)")
+    ap.add_argument(
+        "--model",
+        action="append",
+        default=[],
+        metavar="MECH=FILE",
+        help="judge this ONNX model (smnet export) for MECH instead of the shipped one",
+    )
     args = ap.parse_args()
+    for item in args.model:
+        mech, sep, path = item.partition("=")
+        if not sep or not Path(path).is_file():
+            raise SystemExit(f"--model {item!r}: expected MECH=FILE.onnx, an existing file")
+        MODELS[mech] = str(Path(path).resolve())
 
     from smnet_cli.devices import get_device
     from smnet_cli.evaluation.targets import rest_ratio

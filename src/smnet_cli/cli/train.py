@@ -87,6 +87,35 @@ def train(
             "e.g. width=64 or widths=[32,64]).",
         ),
     ] = None,
+    loss: Annotated[
+        str,
+        typer.Option(
+            "--loss",
+            help="commands (MSE to the labels), shape (the target's Chamfer distance to the "
+            "device's shape at the predicted commands, over the rest shape's: the figure the "
+            "answers are judged by) or both (their sum).",
+        ),
+    ] = "commands",
+    shape_weight: Annotated[
+        float, typer.Option("--shape-weight", min=0.0, help="Weight of the shape term.")
+    ] = 1.0,
+    targets: Annotated[
+        Path | None,
+        typer.Option(
+            "--targets",
+            help="A preprocessed set without labels (smnet targets, then preprocess with the same "
+            "options): its train split joins the training with the shape loss only; its test "
+            "split is scored (targets_shape).",
+        ),
+    ] = None,
+    forward: Annotated[
+        str | None,
+        typer.Option(
+            "--forward",
+            help="Forward model for the shape loss: a .npz (smnet fit-forward) or a device name "
+            "(default: the training set's device).",
+        ),
+    ] = None,
     repeats: Annotated[
         int,
         typer.Option(
@@ -171,7 +200,11 @@ def train(
 
     The run folder `runs/<model>/<name>` holds config.json, metrics.csv (per epoch: train/test
     loss, MAE, R2, time), best.pt (best test R2), last.pt (every epoch), learning_curve.png and
-    summary.json. Its path is printed on stdout. Under `torchrun --nproc-per-node N -m smnet_cli
+    summary.json. `--loss shape` or `both` trains against the shape the device takes at the
+    predicted commands (through its forward model), so a target no command makes gets the
+    nearest reachable answer; metrics.csv then also has test_shape (the rest ratio on the test
+    split; 1.0 = no better than the rest shape) and targets_shape (--targets' test split), and
+    best.pt is the lowest of those. Its path is printed on stdout. Under `torchrun --nproc-per-node N -m smnet_cli
     train ...` the same command trains with DistributedDataParallel (--batch-size per process).
 
     Example:
@@ -223,6 +256,10 @@ def train(
             eval_every=eval_every,
             workers=workers,
             jobs=jobs,
+            loss=loss,
+            shape_weight=shape_weight,
+            forward=forward,
+            targets=None if targets is None else str(targets),
             cache_dir=None if cache_dir is None else str(cache_dir),
             project=str(project),
             name=name,

@@ -32,7 +32,9 @@ class TrainData:
     worker reopens the file so that processes never share an HDF5 handle.
     """
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, labelled: bool = True):
+        """`labelled=False`: samples without commands (NaN, a `smnet targets` set) are allowed,
+        for the shape loss (`smnet train --targets`)."""
         from smnet_cli.io.datasets.trainset import TrainSet
 
         self.path = Path(path)
@@ -45,13 +47,16 @@ class TrainData:
         self.trial_index = np.asarray(ts.trial_index, dtype=np.int64)  # (S,)
         self.n_samples, self.n_actuators = int(ts.n_samples), int(m.n_actuators)
         self.commands = self.commands.reshape(self.n_samples, self.n_actuators)
-        if self.n_samples and not np.isfinite(self.commands).all():
+        self.labelled = np.isfinite(self.commands).all(axis=1)  # (S,)
+        if labelled and self.n_samples and not self.labelled.all():
             raise InputError(
                 "has samples without command labels (NaN: a `smnet targets` set?)",
                 path,
-                hint="train and evaluate on labelled trials (smnet simulate or ingest); "
-                "targets are for `smnet invert` and bench/real_scans.py",
+                hint="train on labelled trials (smnet simulate or ingest); a targets set joins "
+                "them with smnet train --targets FILE --loss shape|both",
             )
+        self.centre = np.asarray(ts.centre, dtype=np.float64).reshape(-1, 3)  # (S, 3)
+        self.scale = np.asarray(ts.scale, dtype=np.float64).reshape(-1)  # (S,)
         self.n_points = int(ts.n_points)
         self.device = m.device
         self.device_spec: dict[str, Any] | None = m.device_spec
@@ -62,8 +67,8 @@ class TrainData:
         self.seed = m.seed
 
     @classmethod
-    def open(cls, path: str | os.PathLike) -> TrainData:
-        return cls(path)
+    def open(cls, path: str | os.PathLike, labelled: bool = True) -> TrainData:
+        return cls(path, labelled)
 
     def _live(self):
         if self._pid != os.getpid():  # a forked DataLoader worker: its own file handle

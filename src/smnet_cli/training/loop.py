@@ -41,7 +41,7 @@ from smnet_cli.evaluation.evaluate import predict
 from smnet_cli.evaluation.metrics import Accumulator, scores
 from smnet_cli.log import info, warn
 from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache
-from smnet_cli.training import distributed, optim, runs
+from smnet_cli.training import distributed, optim, runs, shape
 from smnet_cli.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from smnet_cli.training.predictor import TorchPredictor
 
@@ -67,6 +67,10 @@ class TrainOptions:
     eval_every: float | None = None  # minutes of training between test evaluations in an epoch
     workers: int = 0
     jobs: int = 1  # processes for the structure cache
+    loss: str = "commands"  # commands (label MSE), shape (the rest ratio), both (their sum)
+    shape_weight: float = 1.0  # the shape term's weight
+    forward: str | None = None  # the forward model for the shape loss (default: the device's)
+    targets: str | None = None  # a training set without labels (smnet targets), shape loss only
     cache_dir: str | None = None
     project: str = "runs"
     name: str = "exp"
@@ -93,6 +97,7 @@ class TrainOptions:
         for k in ("time_budget", "eval_every"):
             if getattr(o, k) is not None and getattr(o, k) <= 0:
                 raise UsageError(f"--{k.replace('_', '-')} must be positive (minutes)")
+        shape.check_loss(o.loss, o.shape_weight, o.targets)
         if o.scheduler not in optim.SCHEDULERS:
             raise UsageError(
                 f"--scheduler {o.scheduler!r}", hint=f"choose one of {optim.SCHEDULERS}"
@@ -222,6 +227,7 @@ def _run(
             build=dist.is_main,
             wait_for=None if dist.is_main else 7200.0,
         )
+        targets = _targets(o, data, cfg, dist) if o.targets else None
         distributed.barrier(dist)
         results = []
         for r in range(o.repeats):
@@ -240,7 +246,9 @@ def _run(
             idx = _limit(train_idx, o.limit_train, seed)
             if o.repeats > 1 and dist.is_main:
                 info(f"Repeat {r + 1}/{o.repeats} (seed {seed}) -> {out}")
-            results.append(_fit(o, cfg, data, cache, idx, test_idx, out, seed, dist, device, ckpt))
+            results.append(
+                _fit(o, cfg, data, cache, idx, test_idx, out, seed, dist, device, ckpt, targets)
+            )
         summary = runs.summarize(o, cfg, run_dir, results, len(train_idx), len(test_idx))
         if dist.is_main:
             runs.write_json(run_dir / "summary.json", summary)
@@ -263,7 +271,24 @@ def _limit(train_idx: np.ndarray, n: int | None, seed: int) -> np.ndarray:
     return np.sort(train_idx[perm])
 
 
-def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, device, ckpt):
+def _targets(o, data, cfg, dist):
+    """(TrainData, its structure cache) of --targets: samples without labels, shape loss only."""
+    tdata = TrainData.open(o.targets, labelled=False)
+    if tdata.device != data.device or tdata.n_actuators != data.n_actuators:
+        raise InputError(
+            f"targets of device {tdata.device!r}, the training set is of {data.device!r}",
+            tdata.path,
+            hint="make the targets with smnet targets <the training set's device>",
+        )
+    shape.same_preprocessing(data.preprocess, tdata.preprocess, tdata.path)
+    tcache = ensure_cache(
+        tdata, o.model, cfg, o.cache_dir, o.jobs, build=dist.is_main,
+        wait_for=None if dist.is_main else 7200.0,
+    )  # fmt: skip
+    return tdata, tcache
+
+
+def _fit(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, ckpt, targets=None):
     from torch.utils.data import DataLoader
 
     from smnet_cli.models.registry import build_model
@@ -280,9 +305,15 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
     n_params = int(sum(p.numel() for p in model.parameters()))
     net = distributed.wrap(dist, model, device)
     opt = optim.make_optimizer(o.optimizer, model.parameters(), o.lr, o.momentum, o.weight_decay)
-    sampler = distributed.sampler(dist, len(train_idx), seed)
+    objective = None
+    train_set = Samples(data, cache, train_idx)
+    if o.loss != "commands":
+        objective = shape.ShapeObjective.for_data(data, o.forward, device)
+        if targets is not None:  # its train split joins the labelled trials
+            train_set = shape.Mixed(train_set, Samples(*targets, targets[0].indices("train")))
+    sampler = distributed.sampler(dist, len(train_set), seed)
     loader = DataLoader(
-        Samples(data, cache, train_idx),
+        train_set,
         batch_size=o.batch_size,
         sampler=sampler,
         collate_fn=Collate(o.model),
@@ -329,7 +360,8 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
 
     ctx = SimpleNamespace(
         o=o, out=out, seed=seed, model=model, opt=opt, sched=sched, predictor=predictor,
-        test=test, base=base, history=history, state=state,
+        test=test, base=base, history=history, state=state, objective=objective,
+        held_out=None if targets is None else Samples(*targets, targets[0].indices("test")),
     )  # fmt: skip
 
     def record(at: float, acc: Accumulator, done_epochs: int | None, final: bool = False) -> None:
@@ -350,11 +382,11 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
         clock.start()
         stop = False
         with runs.epoch_bar(f"epoch {epoch + 1}/{o.epochs}", len(loader), dist.is_main) as tick:
-            for step, (_, batch, target) in enumerate(loader):
+            for step, (idx, batch, target) in enumerate(loader):
                 x = {n: torch.as_tensor(batch[n]).to(device, non_blocking=True) for n in names}
                 y = torch.as_tensor(target).to(device)
                 pred = net(**x)  # (B, A)
-                loss = torch.nn.functional.mse_loss(pred, y)
+                loss = shape.batch_loss(o, pred, y, idx, train_set, objective)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -365,7 +397,8 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out: Path, seed: int, dist, d
                         f"the loss became {value} at epoch {epoch + 1}, step {step + 1}",
                         hint=f"lower --lr (now {o.lr:g}) or try --optimizer adamw",
                     )
-                acc.update(target, pred.detach().float().cpu().numpy())
+                lab = np.isfinite(target).all(axis=1)  # (B,) targets have no labels to score
+                acc.update(target[lab], pred.detach().float().cpu().numpy()[lab])
                 tick(value)
                 if step + 1 == len(loader):
                     break
@@ -406,8 +439,19 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
     epoch's end), metrics.csv and the learning curve. `ctx`: the run's fixed parts (_fit)."""
     o, out, opt, history, state = ctx.o, ctx.out, ctx.opt, ctx.history, ctx.state
     t1 = time.perf_counter()
-    ev = predict(ctx.predictor, ctx.test, max(o.batch_size, 16))
-    te, t_eval = scores(ev.y_true, ev.y_pred), time.perf_counter() - t1
+    bs = max(o.batch_size, 16)
+    ev = predict(ctx.predictor, ctx.test, bs)
+    te = scores(ev.y_true, ev.y_pred)
+    shaped = {}  # the judged figure on held-out samples: what a shape loss is chosen by
+    if ctx.objective is not None:
+        shaped["test_shape"] = shape.mean_ratio(
+            ctx.objective, ctx.predictor, ctx.test, bs, ev.y_pred
+        )
+        if ctx.held_out is not None and len(ctx.held_out):
+            shaped["targets_shape"] = shape.mean_ratio(
+                ctx.objective, ctx.predictor, ctx.held_out, bs
+            )
+    t_eval = time.perf_counter() - t1
     elapsed = (history[-1]["elapsed_s"] if history else 0.0) + t_train + t_eval
     row = {
         "epoch": at,
@@ -417,6 +461,7 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
         "test_loss": te["mse"],
         "test_mae": te["mae"],
         "test_r2": te["r2"],
+        **shaped,
         "lr": float(opt.param_groups[0]["lr"]),
         "train_s": t_train,
         "eval_s": t_eval,
@@ -424,13 +469,22 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
     }
     history.append(row)
     label = f"epoch {at:g}/{o.epochs}"
+    extra = "".join(f"  {k} {v:.3f}" for k, v in shaped.items())
     info(
         f"{label}  train {tr['mse']:.4g}  test {te['mse']:.4g}  MAE {te['mae']:.4g}  "
-        f"R2 {te['r2']:.4f}  ({t_train:.1f}+{t_eval:.1f} s, {train_total / 60:.1f} min trained)"
+        f"R2 {te['r2']:.4f}{extra}  ({t_train:.1f}+{t_eval:.1f} s, "
+        f"{train_total / 60:.1f} min trained)"
     )
     sc = {"mse": te["mse"], "mae": te["mae"], "r2": te["r2"], "train_loss": tr["mse"], "epoch": at}
-    improved = te["r2"] > state["best"]
-    state["best"] = max(state["best"], te["r2"])
+    sc.update(shaped)
+    # best.pt: the best test R2, or with a shape loss the lowest held-out ratio (negated, so
+    # that "higher is better" holds for the stored best either way)
+    if shaped:
+        key = -shaped.get("targets_shape", shaped["test_shape"])
+    else:
+        key = te["r2"]
+    improved = key > state["best"]
+    state["best"] = max(state["best"], key)
     payload = {
         **ctx.base,
         "state_dict": ctx.model.state_dict(),

@@ -79,11 +79,15 @@ def write_json(path: Path, obj: Any) -> None:
 
 
 def write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
+    # a shape loss adds test_shape / targets_shape: after the fixed columns, in first-seen order
+    cols = COLUMNS + [k for k in dict.fromkeys(k for r in rows for k in r) if k not in COLUMNS]
     with atomic_open(path, "w", force=True, newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         for r in rows:
-            w.writerow({k: (f"{r[k]:.6g}" if isinstance(r[k], float) else r[k]) for k in COLUMNS})
+            w.writerow(
+                {k: (f"{r[k]:.6g}" if isinstance(r.get(k), float) else r.get(k, "")) for k in cols}
+            )
 
 
 @contextlib.contextmanager
