@@ -104,6 +104,51 @@ def test_max_complexity_of_a_dataset(cli, tmp_path):
     assert json.loads(out)["count"] == 2
 
 
+def _bumped_cubes(path, trials=3, n=31):
+    """A raw dataset of a 6 cm cube's surface lattice, each face pushed out by a bump of 3, 6, 9
+    mm, with 0.1 mm of noise: what a scanner or a noisy FEA export would give."""
+    from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
+
+    g = np.linspace(-0.03, 0.03, n)
+    rest = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    rest = rest[(np.abs(rest) > 0.0299).any(axis=1)]  # the surface nodes
+    u = rest / 0.03
+    on = np.abs(u) > 0.999  # the face (or faces) each node lies on
+    bump = np.sign(u) * on * np.prod(np.where(on, 1.0, 1 - u**2), axis=1, keepdims=True)
+    rng = np.random.default_rng(0)
+    disp = np.stack(
+        [0.003 * (t + 1) * bump + rng.normal(0, 1e-4, rest.shape) for t in range(trials)]
+    )
+    meta = RawMeta(
+        device="toy",
+        n_actuators=1,
+        surface_only=True,
+        fixed_node_order=True,
+        device_spec={"name": "toy", "kind": "cube"},
+    )
+    ids = [f"trial_{i:03d}" for i in range(trials)]
+    with RawDatasetWriter(path, rest, ["toy"] * len(rest), np.arange(len(rest)), trials, meta) as w:
+        w.write(0, disp, np.arange(trials, dtype=float)[:, None], ids)
+    return path
+
+
+def test_max_complexity_means_the_same_on_fea_nodes_and_in_a_training_set(cli, tmp_path):
+    # what --max-complexity compares a target against must not depend on the cloud's density or
+    # its 0.1 mm of noise (before: 4.5 on the 5,402 nodes, 2.4 on the 2,048 prepared points)
+    from smnet_cli.preprocess.dataset import preprocess_dataset
+
+    raw = _bumped_cubes(tmp_path / "raw.h5")
+    preprocess_dataset(raw, tmp_path / "t.h5", test=1, points=2048)
+    res = {}
+    for ds in ("raw.h5", "t.h5"):
+        code, out, err = cli("compare", "--max-complexity", tmp_path / ds, "--json")
+        assert code == 0, err
+        res[ds] = json.loads(out)
+        assert res[ds]["max_trial"] == "trial_002" and res[ds]["min"] < 0.25 * res[ds]["max"]
+    assert res["t.h5"]["max"] == pytest.approx(res["raw.h5"]["max"], rel=0.15)
+    assert res["t.h5"]["mean"] == pytest.approx(res["raw.h5"]["mean"], rel=0.15)
+
+
 def test_plot_writes_a_png(cli, clouds, tmp_path):
     out = tmp_path / "err.png"
     code, _, err = cli("compare", SCAN, clouds / "a.npy", "--plot", out, "-q")

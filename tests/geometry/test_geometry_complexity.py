@@ -11,6 +11,9 @@ from smnet_cli.geometry import (
     shape_complexity,
     surface_complexity,
 )
+from smnet_cli.io.scans import read_scan
+
+from helpers.paths import REPO
 
 G = np.linspace(-1, 1, 30)
 X, Y = np.meshgrid(G, G)
@@ -68,9 +71,87 @@ def test_a_bulged_face_raises_only_that_face():
     top = p[:, 2] > 0.999
     p[top, 2] += 0.2 * (1 - p[top, 0] ** 2) * (1 - p[top, 1] ** 2)
     out = shape_complexity(p, "cube")
-    assert out["faces"]["+z"] > 0.1
+    assert out["faces"]["+z"] > 0.01
     assert out["faces"]["-z"] == pytest.approx(0.0, abs=1e-6)
     assert out["complexity"] == pytest.approx(np.mean(list(out["faces"].values())))
+
+
+def test_the_cloud_path_gives_the_analytic_figures_exactly():
+    # local quadratic regression reproduces any quadratic: the regular grid and a random cloud
+    # give the height-field figures of Extended Data Fig 2, not just something close
+    rng = np.random.default_rng(1)
+    random = np.r_[[[-1, -1], [1, 1], [-1, 1], [1, -1]], rng.uniform(-1, 1, (3000, 2))]
+    x = np.linspace(-1, 1, 45)
+    regular = np.stack([a.ravel() for a in np.meshgrid(x, x)], axis=1)
+    for uv in (regular, random):
+        u, v = uv.T
+        for z, paper in ((0.5 * (u**2 - v**2), 0.468), (0.5 * (u**2 + v**2), 0.468)):
+            assert surface_complexity(np.c_[uv, z]) == pytest.approx(paper, abs=1e-3)
+        assert surface_complexity(np.c_[uv, u**2 - v**2]) == pytest.approx(2.374, abs=1e-3)
+
+
+DEMO1 = [REPO / "examples" / "scans" / f"demo1_{m}.ply" for m in ("thermal", "pneumatic", "ionic")]
+
+
+@pytest.mark.parametrize("path", DEMO1, ids=lambda p: p.stem)
+def test_the_clay_scans_of_demo_1_are_on_the_papers_scale(path):
+    # Extended Data Table 5: demo 1 scores 0.81; within a third of it (it was 28 to 41)
+    assert 0.54 <= cube_complexity(read_scan(path))["complexity"] <= 1.08
+
+
+def _sculpted(f, n=6000, seed=0):
+    """A cube surface (half-edge 1) with every face pushed out by f(u, v)."""
+    p = _cube_surface(n, seed)
+    ax = np.argmax(np.abs(p), axis=1)
+    rows = np.arange(n)
+    other = np.array([[1, 2], [0, 2], [0, 1]])[ax]
+    p[rows, ax] += np.sign(p[rows, ax]) * f(p[rows, other[:, 0]], p[rows, other[:, 1]])
+    return p
+
+
+def _window(u, v):
+    return (1 - u**2) * (1 - v**2)  # 0 on the edges: the faces still meet
+
+
+def test_more_detail_ranks_higher():
+    def cx(f):
+        return cube_complexity(_sculpted(f))["complexity"]
+
+    by_height = [cx(lambda u, v, a=a: a * _window(u, v)) for a in (0.05, 0.1, 0.2, 0.4)]
+    assert all(b > 1.5 * a for a, b in zip(by_height, by_height[1:], strict=False))
+    # more waves per face, down to the kernel's resolution (about 12 grid spacings: a period of
+    # 0.8 half-edge at k = 2.5, two and a half actuator pitches of a 6 x 6 face)
+    waves = [
+        cx(lambda u, v, k=k: 0.05 * _window(u, v) * np.cos(k * np.pi * u) * np.cos(k * np.pi * v))
+        for k in (1.0, 1.5, 2.0, 2.5)
+    ]
+    assert all(b > 1.1 * a for a, b in zip(waves, waves[1:], strict=False))
+
+
+def test_scanner_noise_strays_and_density_do_not_dominate():
+    def shape(n=6000, seed=0):
+        return _sculpted(lambda u, v: 0.2 * _window(u, v) * np.cos(np.pi * u), n, seed)
+
+    clean = cube_complexity(shape())["complexity"]
+    rng = np.random.default_rng(2)
+    noisy = shape() + rng.normal(0.0, 0.004, (6000, 3))  # 0.1 mm on a 50 mm cube
+    strays = shape()
+    strays[rng.choice(6000, 30, replace=False)] = rng.uniform(-1.1, 1.1, (30, 3))  # 0.5%
+    for cloud in (noisy, strays, shape(2000, seed=3), shape(60000, seed=4)):
+        assert cube_complexity(cloud)["complexity"] == pytest.approx(clean, rel=0.1, abs=0.02)
+
+
+def test_rounded_edges_are_not_counted():
+    # a clay cube's edges are rounded: a flat-faced cube whose edges have a radius of a tenth of
+    # the edge (0.2 half-edge) scores about 0, not the bend of its edges
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, (40000, 3))
+    core = np.clip(q, -0.8, 0.8)
+    d = q - core
+    dist = np.linalg.norm(d, axis=1)
+    keep = dist > 1e-9
+    p = core[keep] + d[keep] / dist[keep, None] * 0.2
+    assert cube_complexity(p[:8000])["complexity"] < 0.05
 
 
 def test_errors():

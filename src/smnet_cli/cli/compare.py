@@ -68,13 +68,14 @@ def compare(
         int, typer.Option("--grid", min=3, help="Complexity grid size n (n x n).")
     ] = 30,
     smooth: Annotated[
-        float,
+        float | None,
         typer.Option(
             "--smooth",
-            min=0.0,
-            help="Complexity: RBF smoothing when re-gridding (0 = exact; > 0 for noisy scans).",
+            min=0.5,
+            help="Complexity: width of the re-gridding's Gaussian in grid spacings "
+            "(default 3.5: the paper's scale; less keeps finer detail, and noise).",
         ),
-    ] = 0.0,
+    ] = None,
     max_complexity: Annotated[
         Path | None,
         typer.Option(

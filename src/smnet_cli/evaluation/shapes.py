@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.errors import InputError, UsageError
-from smnet_cli.geometry.complexity import shape_complexity
+from smnet_cli.geometry.complexity import KERNEL, shape_complexity
 from smnet_cli.geometry.metrics import compare_clouds, nn_distances
 from smnet_cli.interrupts import worker_pool
 from smnet_cli.io.scans import read_scan
@@ -114,9 +114,12 @@ def complexity_of(
     grid: int = 30,
     fmt: str | None = None,
     seed: int = 0,
-    smoothing: float = 0.0,
+    smoothing: float | None = None,
 ) -> dict[str, Any]:
-    """Complexity of one cloud: a cube (per face, mean) or, with `surface`, a height field."""
+    """Complexity of one cloud: a cube (per face, mean) or, with `surface`, a height field.
+
+    `smoothing`: the re-gridding's Gaussian width in grid spacings (None: `KERNEL`, the scale on
+    which scans and simulated shapes compare, see `geometry.complexity`)."""
     pts = read_scan(path, fmt, seed=seed)
     try:
         res = shape_complexity(pts, "surface" if surface else "cube", grid, smoothing)
@@ -128,7 +131,8 @@ def complexity_of(
         )
         raise InputError(str(exc), path, hint=hint) from None
     kind = "surface" if surface else "cube"
-    return {"path": str(path), "kind": kind, "grid": grid, "smoothing": smoothing, **res}
+    smooth = KERNEL if smoothing is None else smoothing
+    return {"path": str(path), "kind": kind, "grid": grid, "smoothing": smooth, **res}
 
 
 # -- a dataset's largest complexity ---------------------------------------------------------------
@@ -158,7 +162,7 @@ def dataset_max_complexity(
     seed: int = 0,
     jobs: int = 1,
     chunk: int = 32,
-    smoothing: float = 0.0,
+    smoothing: float | None = None,
 ) -> dict[str, Any]:
     """Complexity of every shape in a raw dataset or training set (or a seeded `sample` of them).
 
@@ -213,7 +217,7 @@ def dataset_max_complexity(
         "dataset": kind,
         "kind": shape,
         "grid": grid,
-        "smoothing": smoothing,
+        "smoothing": KERNEL if smoothing is None else smoothing,
         "count": len(v),
         "max": float(v[best]),
         "max_trial": ids[int(idx[best])],

@@ -6,15 +6,37 @@ neighbour along x and along y; the population variance of all those angles. With
 the paper's values: 0.468 for the "standard" saddle/dome z = 0.5 (x^2 -/+ y^2) and 2.374 for
 z = x^2 -/+ y^2.
 
-Clouds are re-gridded: a surface cloud is centred on its (x, y) bounding box and scaled uniformly
-(all three axes, so angles are kept) until the larger half-extent of x and y is 1; its points are
-averaged in fine (u, v) bins a quarter of the grid spacing wide (a thin plate's top and bottom
-layers merge into the mid-surface), then interpolated onto the grid by a local cubic RBF
-(`scipy.interpolate.RBFInterpolator`, 32 neighbours), which also extrapolates smoothly to grid nodes
-outside the points' hull. For a cube each point goes to the face of its dominant axis (in a frame
-centred between opposite faces, see `cube_faces`; points in a thin strip along the edges, where the
-face is ambiguous, are left out), each face is gridded in its own (u, v) with the outward
-coordinate as height, and the complexity is the mean of the six.
+Clouds are re-gridded by local quadratic regression: the height at each grid node is the value at
+the node of the quadratic fitted to the points by least squares with Gaussian weights, of width
+`KERNEL` (3.5) grid spacings. Why (measurements: docs/results.md, "Shape complexity on the
+paper's scale"):
+
+- Quadratic: any quadratic surface comes back exactly, at every node and for any point layout,
+  so the analytic figures above survive the cloud path.
+- The measure differences normals one grid spacing apart, so whatever the re-gridding lets through
+  at that scale counts as shape. Interpolating the points (the former cubic RBF) let a scan's
+  texture through: 0.1 mm of noise on a 60 mm cube was worth 2 to 5, one shape scored 29 at 3,000
+  points and 65 at 100,000, and the clay of the paper's demo 1 scored 28 to 41 (Table 5: 0.81).
+  3.5 spacings is the narrowest kernel, in half-spacing steps, at which both the noise of
+  `sim.scanner.Realism` (0.3 mm on a 60 mm cube, 2,000 points) adds less than a tenth of Table
+  5's smallest figure (0.68), and a device's shape moves by at most 0.1 between 2,048 points and
+  its 3,458 FEA nodes (3.0: 0.12 and 0.19). It halves a ripple of about 12 spacings, two actuator
+  pitches of the paper's 6 x 6 faces (the finest pattern such a face can form); finer detail
+  counts less, by design. Demo 1 then scores 0.88, prepared for a model (1,536 or 2,048 points)
+  0.86-0.96.
+- A sparse cloud is smoothed at its own resolution: the kernel holds on average at least six
+  points' worth of weight (a quadratic's six coefficients), and widens x 1.25 where a hole leaves
+  a node less than one point's worth.
+- One refit leaves out stray points: farther from the fitted surface than one grid spacing and
+  five robust standard deviations of the residuals.
+
+For a cube each point goes to the face of its dominant axis (in a frame centred between opposite
+faces, with a half-edge of 1, see `cube_faces`; points in a thin strip along the edges, where the
+face is ambiguous, are left out). Each face's grid is the same centred square of that frame (see
+`face_window`): the face less the edge strip and one kernel width, so that every node has points
+on all sides and a clay cube's rounded edges (a flat-faced cube with edges rounded to a tenth of
+the edge scores 0.01) stay out of the faces' figures. The face's outward coordinate is the height;
+the complexity is the mean of the six.
 """
 
 from __future__ import annotations
@@ -25,6 +47,13 @@ from smnet_cli.geometry.sampling import as_points
 
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 FLAT = 0.02  # smallest / largest principal spread below which a cloud is a plane, not a cube
+KERNEL = 3.5  # Gaussian width of the re-gridding, in grid spacings (module docstring: why)
+EDGE_STRIP = 0.1  # cube frame: points whose dominant |coordinate| leads by less are on an edge
+MIN_WEIGHT = 6.0  # points' worth of weight under the kernel: a quadratic has six coefficients
+BIN_ABOVE = 4000  # points on one face above which they are averaged in cells first (speed)
+BIN_CELL = 0.5  # that cell, in grid spacings: its error is second order in cell / kernel
+STRAY_SIGMAS = 5.0  # residuals beyond this many robust sigmas (and one grid spacing) are strays
+_MONOMIALS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))  # u^a v^b of a quadratic
 
 
 def height_field_complexity(z: np.ndarray, spacing: float | None = None) -> float:
@@ -45,46 +74,115 @@ def height_field_complexity(z: np.ndarray, spacing: float | None = None) -> floa
     return float(np.var(ang))
 
 
-def grid_height_field(
-    uv: np.ndarray, height: np.ndarray, n: int = 30, smoothing: float = 0.0
-) -> np.ndarray:
-    """Resample scattered heights at (u, v) in [-1, 1]^2 onto an n x n grid: (n, n).
+def _local_quadratic(
+    uv: np.ndarray, height: np.ndarray, weight: np.ndarray, g: np.ndarray, sigma: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian-weighted quadratic fits at the nodes (g[j], g[i]): heights (m, m), weight sums.
 
-    `smoothing` > 0 lets the RBF pass near, not through, the points (scanner noise would
-    otherwise count as complexity); 0 interpolates exactly.
+    The Gaussian is separable, so every weighted moment over all points comes out of one
+    (8m, N) @ (N, 5m) product (one large product: many small ones crawl when BLAS threads
+    contend for busy cores); no neighbour search, and the cost is linear in the points.
     """
-    from scipy.interpolate import RBFInterpolator
+    du = (uv[None, :, 0] - g[:, None]) / sigma  # (m, N), scaled: the systems stay well posed
+    dv = (uv[None, :, 1] - g[:, None]) / sigma
+    pu, pv = [np.exp(-0.5 * du**2)], [np.exp(-0.5 * dv**2) * weight]
+    for _ in range(4):  # u^a and v^b up to the 4th power: the normal equations
+        pu.append(pu[-1] * du)
+        pv.append(pv[-1] * dv)
+    pv += [pv[b] * height for b in range(3)]  # the right-hand sides
+    m, k = len(g), len(_MONOMIALS)
+    mom = (np.concatenate(pv) @ np.concatenate(pu).T).reshape(8, m, 5, m)  # [b, i, a, j]
+    a_mat, rhs = np.empty((m, m, k, k)), np.empty((m, m, k))
+    for p, (ap, bp) in enumerate(_MONOMIALS):
+        rhs[..., p] = mom[5 + bp, :, ap, :]  # row i is v = g[i], column j is u = g[j]
+        for q, (aq, bq) in enumerate(_MONOMIALS[p:], p):
+            a_mat[..., p, q] = a_mat[..., q, p] = mom[bp + bq, :, ap + aq, :]
+    total = a_mat[..., 0, 0].copy()
+    a_mat += np.eye(k) * (1e-10 * total[..., None, None] + 1e-300)  # a node beside no points
+    return np.linalg.solve(a_mat, rhs[..., None])[..., 0, 0], total
 
+
+def grid_height_field(
+    uv: np.ndarray,
+    height: np.ndarray,
+    n: int = 30,
+    smoothing: float | None = None,
+    half: float = 1.0,
+) -> np.ndarray:
+    """Re-grid scattered heights at (u, v) onto an n x n grid over [-half, half]^2: (n, n).
+
+    Local quadratic regression with a Gaussian of `smoothing` grid spacings (default KERNEL),
+    widened where the points are too sparse; stray points are left out (module docstring). Points
+    outside the grid count too: the grid's border nodes see points on all sides.
+    """
     uv = np.asarray(uv, dtype=np.float64)
     height = np.asarray(height, dtype=np.float64)
-    if len(uv) < 3:
-        raise ValueError(f"need at least 3 points to grid a surface, got {len(uv)}")
-    # Average in fine bins first: merges duplicate (u, v) and a plate's two layers.
-    fine = (2.0 / (n - 1)) / 4.0
-    keys = np.round(uv / fine).astype(np.int64)  # (N, 2)
+    if len(uv) < len(_MONOMIALS):
+        raise ValueError(f"need at least {len(_MONOMIALS)} points to grid a surface, got {len(uv)}")
+    if np.linalg.matrix_rank(uv - uv.mean(axis=0), tol=1e-9 * max(half, 1e-300)) < 2:
+        raise ValueError("the points do not span a surface (they lie on a line)")
+    kernel = KERNEL if smoothing is None else float(smoothing)
+    if not kernel > 0:
+        raise ValueError(f"smoothing must be > 0 grid spacings, got {kernel}")
+    h = 2.0 * half / (n - 1)
+    # The fit also covers the points beyond the grid (for the stray test), `pad` nodes more a side.
+    reach = float(np.abs(uv).max())
+    pad = int(min(n, max(0, np.ceil((reach - half) / h))))
+    g = np.linspace(-half - pad * h, half + pad * h, n + 2 * pad)
+    inner = slice(pad, pad + n)
+    weight = np.ones(len(uv))
+    if len(uv) > BIN_ABOVE:  # a dense scan: cell means, each weighted by its count
+        uv, height, weight = _cells(uv, height, h * BIN_CELL)
+    # A sparse cloud is smoothed at its own resolution: the kernel holds, on average, six
+    # points' worth of weight (2 pi sigma^2 times the density), a quadratic's six coefficients.
+    area = float(np.prod(np.ptp(uv, axis=0)))
+    sigma = max(kernel * h, np.sqrt(MIN_WEIGHT * area / (2.0 * np.pi * weight.sum())))
+    for _ in range(2):  # a fit, then at most one refit without the strays
+        while True:
+            z, total = _local_quadratic(uv, height, weight, g, sigma)
+            if total[inner, inner].min() >= 1.0 or sigma > 4.0 * half:
+                break
+            sigma *= 1.25  # a hole: a node with less than one point's worth of weight
+        if total[inner, inner].min() < 1.0:
+            raise ValueError(f"too few points to grid the surface ({int(weight.sum())} used)")
+        resid = height - _bilinear(z, g, uv)
+        scale = 1.4826 * np.median(np.abs(resid[weight > 0]))
+        # only points within a kernel width of the grid pull its nodes (not the far periphery)
+        near = np.abs(uv).max(axis=1) <= half + sigma
+        stray = near & (np.abs(resid) > max(STRAY_SIGMAS * scale, h))
+        if not (stray & (weight > 0)).any():
+            break
+        weight = np.where(stray, 0.0, weight)
+    return z[inner, inner]
+
+
+def _cells(uv: np.ndarray, height: np.ndarray, size: float):
+    """Means of the points in square cells of `size`: (uv (M, 2), height (M,), counts (M,))."""
+    keys = np.floor(uv / size).astype(np.int64)
     k = keys - keys.min(axis=0)
     _, inv = np.unique(k[:, 0] * (k[:, 1].max() + 1) + k[:, 1], return_inverse=True)
     inv = inv.reshape(-1)
     cnt = np.bincount(inv).astype(np.float64)
     uv_m = np.stack([np.bincount(inv, uv[:, j]) for j in range(2)], axis=1) / cnt[:, None]
-    h_m = np.bincount(inv, height) / cnt
-    g = np.linspace(-1.0, 1.0, n)
-    gx, gy = np.meshgrid(g, g)  # (n, n): gx varies along axis 1
-    grid = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (n * n, 2)
-    if len(uv_m) < 3 or np.linalg.matrix_rank(uv_m - uv_m.mean(axis=0)) < 2:
-        raise ValueError("the points do not span a surface (they lie on a line)")
-    # A local cubic RBF (32 neighbours): smooth gradients from scattered points, and a smooth
-    # extrapolation to the grid corners (linear griddata + nearest fill makes steps there).
-    rbf = RBFInterpolator(
-        uv_m, h_m, neighbors=min(32, len(uv_m)), kernel="cubic", smoothing=float(smoothing)
-    )
-    return rbf(grid).reshape(n, n)
+    return uv_m, np.bincount(inv, height) / cnt, cnt
+
+
+def _bilinear(z: np.ndarray, g: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """The grid (rows along v, columns along u, nodes at g) at the points uv (N, 2)."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    f = RegularGridInterpolator((g, g), z, bounds_error=False, fill_value=None)
+    return f(uv[:, ::-1])
 
 
 def surface_complexity(
-    points: np.ndarray, n: int = 30, axis: int = 2, smoothing: float = 0.0
+    points: np.ndarray, n: int = 30, axis: int = 2, smoothing: float | None = None
 ) -> float:
-    """Complexity of a height-field surface cloud (height along `axis`, default z)."""
+    """Complexity of a height-field surface cloud (height along `axis`, default z).
+
+    The cloud is centred on its (u, v) bounding box and scaled uniformly (angles are kept) until
+    the larger half-extent is 1; the grid covers [-1, 1]^2.
+    """
     p = as_points(points)
     plane = [a for a in range(3) if a != axis]
     uv, h = p[:, plane], p[:, axis]
@@ -108,7 +206,7 @@ def _dominant(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def cube_faces(
-    points: np.ndarray, edge_margin: float = 0.1
+    points: np.ndarray, edge_margin: float = EDGE_STRIP
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Split a cube-shaped cloud into its six faces: {face: (uv (K, 2), outward height (K,))}.
 
@@ -117,7 +215,7 @@ def cube_faces(
     the scale makes the mean half-edge 1, so a bulging face does not shift the frame. Points
     whose dominant |coordinate| leads the second by less than `edge_margin` lie in the ambiguous
     strip along an edge, where a small deformation flips the face they fall to; they are left
-    out and the face's height field is extrapolated there.
+    out.
     """
     p = as_points(points)
     c = p - (p.min(axis=0) + p.max(axis=0)) / 2.0
@@ -145,22 +243,36 @@ def cube_faces(
     return out
 
 
-def cube_complexity(points: np.ndarray, n: int = 30, smoothing: float = 0.0) -> dict[str, object]:
+def face_window(n: int = 30, smoothing: float | None = None) -> float:
+    """Half-width of every face's grid in the cube frame: the face (half-edge 1) less the edge
+    strip, less one kernel width (which is `smoothing` grid spacings of this same grid)."""
+    kernel = KERNEL if smoothing is None else float(smoothing)
+    return (1.0 - EDGE_STRIP) * (n - 1) / (n - 1 + 2.0 * kernel)
+
+
+def cube_complexity(
+    points: np.ndarray, n: int = 30, smoothing: float | None = None
+) -> dict[str, object]:
     """Per-face complexity of a cube-shaped cloud and their mean: {"complexity", "faces"}."""
     p = as_points(points)
     spread = np.linalg.svd(p - p.mean(axis=0), compute_uv=False) if len(p) >= 3 else np.zeros(3)
     if spread[0] > 0 and spread[2] < FLAT * spread[0]:  # else faces would "lie on a line"
         raise ValueError("the points are (nearly) coplanar: a flat surface, not a cube")
+    half = face_window(n, smoothing)
     faces = {}
     for face, (uv, h) in cube_faces(points).items():
-        if len(uv) < 3:
+        if len(uv) < len(_MONOMIALS):
             raise ValueError(f"face {face} has {len(uv)} points; is this a cube-shaped cloud?")
-        faces[face] = height_field_complexity(grid_height_field(uv, h, n, smoothing))
+        try:
+            z = grid_height_field(uv, h, n, smoothing, half)
+        except ValueError as exc:
+            raise ValueError(f"face {face}: {exc}") from None
+        faces[face] = height_field_complexity(z, 2.0 * half / (n - 1))
     return {"complexity": float(np.mean(list(faces.values()))), "faces": faces}
 
 
 def shape_complexity(
-    points: np.ndarray, kind: str, n: int = 30, smoothing: float = 0.0
+    points: np.ndarray, kind: str, n: int = 30, smoothing: float | None = None
 ) -> dict[str, object]:
     """Dispatch on a device kind: "cube" -> per-face mean, "plate"/"surface" -> height field."""
     if kind == "cube":
