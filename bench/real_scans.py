@@ -55,13 +55,12 @@ MODELS: dict[str, str] = {}  # --model MECH=FILE.onnx: a candidate judged instea
 def invert(scan: Path, mech: str, method: list[str], out: Path):
     """(commands (A,), seconds, the turn chosen (3, 3) or None) of one scan, or (None, nan,
     None) when invert refuses it."""
+    # a candidate model names its device itself (invert takes one of --mech and --model)
     model = ["--model", MODELS[mech]] if mech in MODELS and "optimize" not in method else []
     r = smnet(
         "invert",
         str(scan),
-        "--mech",
-        mech,
-        *model,
+        *(model or ["--mech", mech]),
         *method,
         "--wide",
         "-o",

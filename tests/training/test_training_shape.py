@@ -83,7 +83,7 @@ def test_voxel_means_are_the_preprocessing_average():
 
 def test_the_true_commands_score_low_and_descent_finds_them(sets):
     """The objective is minimised near the commands that made a trial: the rest shape scores 1,
-    the true commands ~0.12 (512 points), and gradient descent from zero lands near them."""
+    the true commands ~0.02 (512 points), and gradient descent from zero lands near them."""
     from smnet_cli.structure.batches import TrainData
     from smnet_cli.training.shape import ShapeObjective
 
@@ -95,7 +95,7 @@ def test_the_true_commands_score_low_and_descent_finds_them(sets):
     true = torch.as_tensor(data.commands[idx])
     assert torch.allclose(obj(torch.zeros_like(true), pts, centre, scale), torch.ones(2))
     at_true = obj(true, pts, centre, scale)
-    assert (at_true < 0.3).all(), at_true
+    assert (at_true < 0.1).all(), at_true
     x = torch.zeros_like(true, requires_grad=True)
     opt = torch.optim.Adam([x], lr=0.05)
     for _ in range(100):

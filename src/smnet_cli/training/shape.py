@@ -13,7 +13,7 @@ the rest shape, 0 = every target point on the device's surface. Directed (target
 scan with a face missing asks nothing of that face, and labels are not needed: `smnet targets`
 sets (no commands) train on it as well as simulated trials. It is a proxy, chosen because it is
 well conditioned at a few hundred points (on 512-point pneumatic trials the true commands score
-0.12 and plain gradient descent from zero finds commands correlated 0.9 with them); the judged
+0.01-0.02 and plain gradient descent from zero finds commands correlated 0.9 with them); the judged
 figure stays `bench/real_scans.py`'s symmetric Chamfer ratio.
 """
 

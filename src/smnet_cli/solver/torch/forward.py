@@ -48,7 +48,7 @@ class VoxelMeans(torch.nn.Module):
     Preprocessing averages every cloud on a voxel grid before it draws N points; comparing a
     target's points with the device's nodes directly would measure the mesh's spacing (on a
     512-point pneumatic target it swamps the deformation: the true commands score 0.94 of the
-    rest shape), comparing them with the same voxel means measures the shape (0.12)."""
+    rest shape), comparing them with the same voxel means measures the shape (0.01-0.02)."""
 
     def __init__(self, rest_normalised: np.ndarray, voxel: float | None):
         super().__init__()
