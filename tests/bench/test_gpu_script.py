@@ -9,7 +9,6 @@ missing-GPU error need no data.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import subprocess
@@ -17,16 +16,13 @@ import sys
 
 import pytest
 
-from helpers.paths import REPO, SHARED
+from helpers.paths import REPO, SHARED, load_script
 
 SCRIPT = REPO / "bench" / "gpu_smnet.py"
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("bench_gpu_smnet", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(SCRIPT, "bench_gpu_smnet")
 
 
 @pytest.fixture(scope="module")

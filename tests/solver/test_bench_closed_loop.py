@@ -8,8 +8,6 @@ the fast paths to the straightforward computations they replaced: the normal-equ
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
@@ -19,17 +17,14 @@ from smnet_cli.preprocess.cloud import cloud_transform
 from smnet_cli.solver.forward import ForwardModel
 from smnet_cli.solver.refine import cloud_transform_jacobian, gauss_newton_step
 
-from helpers.paths import REPO
+from helpers.paths import REPO, load_script
 from helpers.runtime_kit import kit, make_forward
 
 BENCH = REPO / "bench" / "closed_loop.py"
 
 
 def _bench_module():
-    spec = importlib.util.spec_from_file_location("bench_closed_loop", BENCH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(BENCH, "bench_closed_loop")
 
 
 @pytest.fixture(scope="module")
