@@ -65,7 +65,11 @@ def curve(train: Path, model: str, stages: list[int], args, runs: Path) -> dict:
     run = runs / model / model
     rows, t0 = [], time.perf_counter()
     opt = []
-    for k, v in (("--optimizer", args.optimizer), ("--lr", args.lr)):
+    for k, v in (
+        ("--optimizer", args.optimizer),
+        ("--lr", args.lr),
+        ("--scheduler", args.scheduler),
+    ):
         if v is not None:
             opt += [k, v]
     for cfg in args.config:
@@ -98,6 +102,12 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--optimizer", help="default: each model's own (smnet train -h)")
     ap.add_argument("--lr", type=float)
+    ap.add_argument(
+        "--scheduler",
+        default="none",
+        help="none (default: a constant rate; a cosine schedule would decay to 0 at the end of "
+        "the first stage, and --resume cannot stretch it) or cosine",
+    )
     ap.add_argument("--config", action="append", default=[], help="key=value for every model")
     ap.add_argument("--mech", default="pneumatic")
     ap.add_argument("--points", type=int, default=512)

@@ -442,7 +442,7 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
     bs = max(o.batch_size, 16)
     ev = predict(ctx.predictor, ctx.test, bs)
     te = scores(ev.y_true, ev.y_pred)
-    shaped = {}  # the judged figure on held-out samples: what a shape loss is chosen by
+    shaped = {}  # the shape ratio on held-out samples: what a shape-loss run is chosen by
     if ctx.objective is not None:
         shaped["test_shape"] = shape.mean_ratio(
             ctx.objective, ctx.predictor, ctx.test, bs, ev.y_pred
