@@ -91,9 +91,10 @@ def train(
         str,
         typer.Option(
             "--loss",
-            help="commands (MSE to the labels), shape (the target's Chamfer distance to the "
-            "device's shape at the predicted commands, over the rest shape's: the figure the "
-            "answers are judged by) or both (their sum).",
+            help="commands (MSE to the labels), shape (the mean squared distance from the "
+            "target's points to the device's surface at the predicted commands, over the rest "
+            "shape's; no labels needed) or both (their sum). See docs/training.md for what it "
+            "measured.",
         ),
     ] = "commands",
     shape_weight: Annotated[
@@ -201,10 +202,10 @@ def train(
     The run folder `runs/<model>/<name>` holds config.json, metrics.csv (per epoch: train/test
     loss, MAE, R2, time), best.pt (best test R2), last.pt (every epoch), learning_curve.png and
     summary.json. `--loss shape` or `both` trains against the shape the device takes at the
-    predicted commands (through its forward model), so a target no command makes gets the
-    nearest reachable answer; metrics.csv then also has test_shape (the rest ratio on the test
-    split; 1.0 = no better than the rest shape) and targets_shape (--targets' test split), and
-    best.pt is the lowest of those. Its path is printed on stdout. Under `torchrun --nproc-per-node N -m smnet_cli
+    predicted commands (through its forward model), on labelled trials and on unlabelled
+    targets (--targets); metrics.csv then also has test_shape (that ratio on the test split;
+    1.0 = no better than the rest shape) and targets_shape (--targets' test split), and best.pt
+    is the lowest of those. Its path is printed on stdout. Under `torchrun --nproc-per-node N -m smnet_cli
     train ...` the same command trains with DistributedDataParallel (--batch-size per process).
 
     Example:
