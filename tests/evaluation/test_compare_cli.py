@@ -11,6 +11,7 @@ import pytest
 
 from smnet_cli.io.scans import write_ply
 
+from helpers.grid_raw import write_toy_raw
 from helpers.paths import FIXTURES
 
 SCAN = FIXTURES / "scans" / "demo1_thermal.ply"
@@ -107,8 +108,6 @@ def test_max_complexity_of_a_dataset(cli, tmp_path):
 def _bumped_cubes(path, trials=3, n=31):
     """A raw dataset of a 6 cm cube's surface lattice, each face pushed out by a bump of 3, 6, 9
     mm, with 0.1 mm of noise: what a scanner or a noisy FEA export would give."""
-    from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
-
     g = np.linspace(-0.03, 0.03, n)
     rest = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     rest = rest[(np.abs(rest) > 0.0299).any(axis=1)]  # the surface nodes
@@ -119,17 +118,7 @@ def _bumped_cubes(path, trials=3, n=31):
     disp = np.stack(
         [0.003 * (t + 1) * bump + rng.normal(0, 1e-4, rest.shape) for t in range(trials)]
     )
-    meta = RawMeta(
-        device="toy",
-        n_actuators=1,
-        surface_only=True,
-        fixed_node_order=True,
-        device_spec={"name": "toy", "kind": "cube"},
-    )
-    ids = [f"trial_{i:03d}" for i in range(trials)]
-    with RawDatasetWriter(path, rest, ["toy"] * len(rest), np.arange(len(rest)), trials, meta) as w:
-        w.write(0, disp, np.arange(trials, dtype=float)[:, None], ids)
-    return path
+    return write_toy_raw(path, rest, disp, np.arange(trials, dtype=float)[:, None], True)
 
 
 def test_max_complexity_means_the_same_on_fea_nodes_and_in_a_training_set(cli, tmp_path):
