@@ -75,7 +75,11 @@ def test_time_cap_inside_the_first_epoch_extrapolates_from_the_rows(tiny, gpu, c
     rep = json.loads((work / "capped.json").read_text())
     s = rep["speed"]
     assert rep["data_reused"] and s["first_epoch_s"] is None and s["curve"][-1]["epoch"] < 1
-    assert s["epoch_s_from"] == "samples/s after row 1" and len(s["curve"]) >= 2
+    # how many rows fit in the cap depends on the machine's load: the rule, not the count
+    rows = len(s["curve"])
+    assert s["epoch_s_from"] == (
+        "samples/s after row 1" if rows >= 2 else "row 1, warm-up included"
+    )
     assert s["epoch_s"] == pytest.approx(40 / s["samples_per_s"])
     assert len(list((work / "train.smnet-cache").glob("*.h5"))) == 1
 

@@ -193,3 +193,71 @@ def test_a_signal_after_the_commit_still_leaves_no_output(cli, tmp_path, monkeyp
     code, _, err = cli("simulate", "thermal", "-n", "5", "-o", tmp_path / "a.h5")
     assert code == 143 and "Terminated" in err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.torch
+def test_a_stopped_training_keeps_its_finished_epochs_for_resume(tmp_path):
+    """`smnet train` stopped mid-run (SLURM's SIGTERM, Ctrl-C) after an epoch: the run folder
+    stays (config, metrics, best.pt, last.pt), so `--resume` continues it. The stop used to remove
+    every file the command had committed, hours of training with them."""
+    pytest.importorskip("torch")
+
+    def smnet(*args, **kw):
+        cmd = [sys.executable, "-m", "smnet_cli", *map(str, args)]
+        return subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300, **kw)
+
+    assert (
+        smnet("simulate", "pneumatic", "-n", "60", "-q", "-o", tmp_path / "raw.h5").returncode == 0
+    )
+    r = smnet(
+        "preprocess",
+        tmp_path / "raw.h5",
+        "-o",
+        tmp_path / "t.h5",
+        "--points",
+        "256",
+        "--test",
+        "10",
+        "-q",
+    )
+    assert r.returncode == 0, r.stderr
+    run = tmp_path / "runs" / "anchored" / "x"
+    cmd = [
+        sys.executable,
+        "-m",
+        "smnet_cli",
+        "train",
+        str(tmp_path / "t.h5"),
+        "--model",
+        "anchored",
+        "--epochs",
+        "500",
+        "--threads",
+        "1",
+        "--project",
+        str(tmp_path / "runs"),
+        "--name",
+        "x",
+    ]
+    proc = subprocess.Popen(
+        cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        for line in proc.stdout:  # the first finished epoch
+            if line.startswith("epoch 1/"):
+                break
+        for _ in range(300):  # the line comes first, then the epoch's checkpoint
+            if (run / "last.pt").is_file():
+                break
+            time.sleep(0.05)
+        time.sleep(0.5)  # inside the next epoch
+        proc.send_signal(signal.SIGTERM)
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143 and "Terminated" in rest, rest
+    assert {"config.json", "metrics.csv", "best.pt", "last.pt"} <= {p.name for p in run.iterdir()}
+    r = smnet("train", "--resume", run, "--epochs", "3", "--threads", "1")
+    assert r.returncode == 0, r.stderr
+    assert "epoch 3/3" in r.stderr + r.stdout

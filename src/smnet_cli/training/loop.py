@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from smnet_cli import structure
+from smnet_cli.atomic import forget_committed
 from smnet_cli.errors import InputError, SmnetError, UsageError
 from smnet_cli.evaluation import plots
 from smnet_cli.evaluation.evaluate import predict
@@ -508,6 +509,10 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
             },
         )
     runs.write_metrics(out / "metrics.csv", history)
+    if done_epochs is not None:
+        # the run folder is now a resumable state: a stop signal (Ctrl-C, SLURM's SIGTERM) must
+        # keep it for --resume, not remove it with the outputs a stopped command leaves behind
+        forget_committed()
     # The plot costs ~0.1 s: redraw it at most once a minute, and after the last epoch.
     if final or time.monotonic() - state["last_plot"] > 60:
         plots.learning_curve(
