@@ -207,3 +207,19 @@ def test_forward_displacement_takes_products_of_one_shape_so_shards_are_bit_iden
         parts = [model.displacement(c[s : s + size]) for s in range(0, len(c), size)]
         assert np.array_equal(np.concatenate(parts), full)
     assert np.array_equal(model.displacement(c[5]), full[5])
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_fast_refine_ends_where_the_reference_method_does(seed):
+    """The assembled normal equations, box_qp and the predicted-decrease stop change the cost,
+    not the answer: the same distance as the method first written, within its looser tolerance."""
+    rest, _, basis = _toy_device()
+    model = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
+    rng = np.random.default_rng(seed)
+    truth = rng.uniform(-1.5, 1.5, basis.shape[0])  # partly out of range: bounds become active
+    target = _target(model, truth, 700) + rng.normal(0, 0.005, (700, 3))
+    ref = refine(model, target, None, reference=True)
+    fast = refine(model, target, None)
+    assert fast.chamfer_after <= ref.chamfer_after * 1.01
+    assert fast.chamfer_after < fast.chamfer_before and fast.iterations <= ref.iterations
+    assert np.all(np.abs(fast.commands) <= 1.0)

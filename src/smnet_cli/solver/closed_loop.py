@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.gram import LinearGram
 from smnet_cli.solver.refine import RefineResult, refine
 
 
@@ -87,9 +88,15 @@ class ClosedLoop:
         lo, hi = command_range
         self.bounds = (float(lo), float(hi))
         self.max_iter = max_iter
+        self._gram = None  # a linear model's normal-equation parts, built on first use
 
-    def run(self, target: np.ndarray, start: np.ndarray | None) -> RefineResult:
-        """target: a prepared scan (N, 3) in the normalised frame; start: (A,) or None (zeros)."""
+    def run(
+        self, target: np.ndarray, start: np.ndarray | None, reference: bool = False
+    ) -> RefineResult:
+        """target: a prepared scan (N, 3) in the normalised frame; start: (A,) or None (zeros);
+        reference: refine's first method (the speed baseline)."""
+        if self._gram is None and self.fm.is_linear and not reference:
+            self._gram = LinearGram(self.fm.basis, self.fm.rest)
         return refine(
             self.fm,
             np.asarray(target, dtype=np.float64),
@@ -99,6 +106,8 @@ class ClosedLoop:
             grad_frame=self.grad_frame,
             frame_jac=self.frame_jac,
             max_iter=self.max_iter,
+            gram=None if reference else self._gram,
+            reference=reference,
         )
 
     def score(self, target: np.ndarray, commands: np.ndarray | None) -> float:
@@ -111,12 +120,12 @@ class ClosedLoop:
         return chamfer((y - mu) / s, np.asarray(target, dtype=np.float64))
 
     def best_of(
-        self, target: np.ndarray, starts: dict[str, np.ndarray | None]
+        self, target: np.ndarray, starts: dict[str, np.ndarray | None], reference: bool = False
     ) -> tuple[str, RefineResult, dict[str, float]]:
         """Refine from every start (name -> commands, None for zeros) and keep the closest:
         (its name, its result, each start's final distance). The result's `chamfer_before` is
         the first start's (the answer the loop was asked to improve), its seconds all runs'."""
-        runs = {name: self.run(target, c) for name, c in starts.items()}
+        runs = {name: self.run(target, c, reference) for name, c in starts.items()}
         name = min(runs, key=lambda k: runs[k].chamfer_after)  # ties: the first start
         best = runs[name]
         best.chamfer_before = next(iter(runs.values())).chamfer_before

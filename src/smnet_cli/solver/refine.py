@@ -7,8 +7,9 @@ prepared scan, in the normalised frame) over commands inside the range. Each out
    with, so both clouds live in one frame: y_norm = (Y - mu) / s;
 2. nearest-neighbour correspondences both ways (target -> model nodes, model nodes -> target);
 3. a bounded Gauss-Newton step: the residuals are linear in c for a linear model (linearised for a
-   quadratic one), solved with `scipy.optimize.lsq_linear` inside the command range, with a small
-   damping row block that keeps the step near the current commands;
+   quadratic one); its normal equations (`solver.gram` for a linear model) are minimised inside
+   the command range (`solver.boxqp`), with a small damping term that keeps the step near the
+   current commands;
 until the Chamfer distance stops improving. The best iterate is returned, so the result is never
 worse than the start. A target the device cannot reach converges to the nearest reachable shape and
 the remaining distance says how far it is.
@@ -25,7 +26,9 @@ from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import lsq_linear
 from scipy.spatial import cKDTree
 
+from smnet_cli.solver.boxqp import box_qp
 from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.gram import LinearGram
 
 FrameFn = Callable[[np.ndarray], tuple[np.ndarray, float]]
 # (points (n, 3), responses (A, n, 3)) -> (d centre / dc (A, 3), d scale / dc (A,))
@@ -173,25 +176,60 @@ def gauss_newton_step(
     `lsq_linear` on it costs ~0.1 s per call (an SVD inside BVLS, several calls per step). Every
     forward row is a model node's Jacobian row repeated once per target point matched to it, so
     the normal equations H = J^T W J need only the per-node match counts: an (A, A) Gram over 3n
-    rows. H is then Cholesky-factored, H = L L^T, and BVLS runs on the equivalent (A, A) system
-    |L^T x - L^-1 q|, which has the same minimiser inside the box.
+    rows, minimised inside the box by `box_qp`. (A linear model's refine does not build `jn`
+    at all: `LinearGram` assembles the same H and J^T W r from precomputed parts.)
     """
+    h, b = normal_equations(jn, y, target, j_of_i, i_of_j)
+    return bounded_step(h, b, c, bounds, damping)
+
+
+def normal_equations(jn, y, target, j_of_i, i_of_j) -> tuple[np.ndarray, np.ndarray]:
+    """H = J^T W J (A, A) and b = J^T W r (A,) of the step, from the explicit jn (A, n, 3)."""
     a_count, n = jn.shape[0], jn.shape[1]
-    m = len(target)
-    w_f2, w_b2 = 1.0 / m, 1.0 / n  # squared row weights: the sums of squares are the Chamfer
+    w_f2, w_b2 = (
+        1.0 / len(target),
+        1.0 / n,
+    )  # squared row weights: the sums of squares are the Chamfer
     jf = jn.reshape(a_count, -1).T  # (3n, A)
     counts = np.bincount(j_of_i, minlength=n).astype(np.float64)  # (n,) targets matched per node
     row_w = np.repeat(w_f2 * counts + w_b2, 3)  # (3n,)
     h = jf.T @ (jf * row_w[:, None])  # (A, A) Gauss-Newton matrix J^T W J
+    b = jf.T @ weighted_residual(y, target, j_of_i, i_of_j).ravel()  # (A,) J^T W r
+    return h, b
+
+
+def weighted_residual(y, target, j_of_i, i_of_j) -> np.ndarray:
+    """W r summed onto the model nodes: (n, 3). Backward rows 1/n (t_i(j) - y_j); forward rows
+    1/M (t_i - y_j(i)), each added to the node j(i) it was matched to."""
+    n, m = len(y), len(target)
+    g = (target[i_of_j] - y) / n  # (n, 3)
     res_f = target - y[j_of_i]  # (M, 3) what J dc must supply, forward rows
-    g = w_b2 * (target[i_of_j] - y)  # (n, 3)
-    for k in range(3):  # forward residuals summed onto their nodes
-        g[:, k] += w_f2 * np.bincount(j_of_i, weights=res_f[:, k], minlength=n)
+    for k in range(3):
+        g[:, k] += np.bincount(j_of_i, weights=res_f[:, k], minlength=n) / m
+    return g
+
+
+def bounded_step(
+    h: np.ndarray,
+    b: np.ndarray,
+    c: np.ndarray,
+    bounds: tuple[float, float],
+    damping: float,
+    bvls: bool = False,
+) -> np.ndarray:
+    """Damped Gauss-Newton step from normal equations H (A, A), b = J^T W r (A,), inside the box:
+    the x minimising (x - c)^T (H + lam^2 I) (x - c) - 2 b^T (x - c). `bvls`: skip `box_qp`
+    and solve by BVLS on the Cholesky factor, the slower method it replaced (same minimiser)."""
+    a_count = len(c)
+    h = h.copy()
     # damping scaled to the problem: a fraction of the mean curvature per command
     lam2 = damping * float(np.trace(h)) / a_count
     h[np.diag_indices(a_count)] += max(lam2, 1e-300)
-    # minimise over x = c': x^T H x - 2 q^T x, with q = J^T W r + H c (r at the current c)
-    q = jf.T @ g.ravel() + h @ c  # (A,)
+    q = b + h @ c  # (A,) the same objective in x = c + dc
+    x = None if bvls else box_qp(h, q, bounds[0], bounds[1], c)
+    if x is not None:
+        return x
+    # not settled (a nearly singular H): BVLS on the Cholesky factor, the slower exact method
     try:
         low = cholesky(h, lower=True)
     except np.linalg.LinAlgError:  # a degenerate model (no response at all): jitter the diagonal
@@ -210,8 +248,10 @@ def refine(
     grad_frame: FrameFn | None = None,
     frame_jac: FrameJacFn | None = None,
     max_iter: int = 20,
-    tol: float = 1e-4,
+    tol: float = 1e-3,
     damping: float = 1e-3,
+    gram: LinearGram | None = None,
+    reference: bool = False,
 ) -> RefineResult:
     """Refine commands so that the normalised forward shape matches `target` (M, 3).
 
@@ -219,6 +259,10 @@ def refine(
     `grad_frame` (default: `frame`) is used for the frame's derivative only, so a costly exact rule
     (voxel averaging) can be paired with a cheap smooth one. `frame_jac`, when given, is that
     derivative in closed form (`cloud_transform_jacobian`) instead of A finite differences.
+    `gram`: a linear model's precomputed normal equations (`LinearGram`), shared by the refines
+    of one model; made here when not given. `reference`: the method as first written (the
+    explicit Jacobian every iteration, BVLS, no early stop): the baseline `bench/refine_speed.py`
+    times the fast path against; same iterates to rounding.
     """
     grad_frame = grad_frame or frame
     t0 = time.perf_counter()
@@ -226,11 +270,21 @@ def refine(
     a_count = model.n_actuators
     c = np.zeros(a_count) if start is None else np.clip(np.asarray(start, float), *bounds)
     tree_t = cKDTree(target)
+    if reference:
+        gram, tol = None, 1e-4
+    elif gram is None and model.is_linear:
+        gram = LinearGram(model.basis, model.rest)
+    shape = model.shape if gram is None else gram.shape
 
-    def normalised(cmd):
-        y = model.shape(cmd).astype(np.float64)  # (n, 3)
-        mu, s = frame(y)
-        return (y - mu) / s, y, mu, s
+    def evaluate(cmd):
+        """The normalised shape at `cmd`, its frame, Chamfer distance and correspondences."""
+        y_raw = shape(cmd).astype(np.float64)  # (n, 3)
+        mu, s = frame(y_raw)
+        y = (y_raw - mu) / s
+        d_t, j_of_i = cKDTree(y).query(target)  # target point i -> model node j(i)
+        d_y, i_of_j = tree_t.query(y)  # model node j -> target point i(j)
+        cd = float(np.mean(d_t**2) + np.mean(d_y**2))
+        return cd, (y, y_raw, s, j_of_i, i_of_j)
 
     def frame_jacobian(y, jac, mu, s, h=1e-4):
         """d mu / dc (A, 3) and d s / dc (A,) by finite differences along each response."""
@@ -240,33 +294,41 @@ def refine(
             d_mu[a], d_s[a] = (mu_a - mu) / h, (s_a - s) / h
         return d_mu, d_s
 
-    y, y_raw, _, s = normalised(c)
-    best_c, best = c.copy(), chamfer(y, target)
+    best, state = evaluate(c)
+    best_c = c.copy()
     history = [best]
     converged = False
     iterations = 0
     for it in range(1, max_iter + 1):
         iterations = it
-        # correspondences in the current frame
-        _, j_of_i = cKDTree(y).query(target)  # target point i -> model node j(i)
-        _, i_of_j = tree_t.query(y)  # model node j -> target point i(j)
+        y, y_raw, s, j_of_i, i_of_j = state  # correspondences in the current frame
         jac = _jacobian(model, c)  # (A, n, 3), metres per unit command
         if frame_jac is not None:
             d_mu, d_s = frame_jac(y_raw, jac)
         else:
             d_mu, d_s = frame_jacobian(y_raw, jac, *grad_frame(y_raw))
-        # y_norm = (Y - mu) / s  =>  d y_norm = (dY - dmu) / s - y_norm ds / s
-        jn = np.multiply.outer(d_s, -y)  # (A, n, 3), built in place: ~40% cheaper at this size
-        jn += jac
-        jn -= d_mu[:, None, :]
-        jn *= 1.0 / s
-        proposal = gauss_newton_step(jn, y, target, j_of_i, i_of_j, c, bounds, damping)
+        if gram is not None:  # linear: the same normal equations without building jn
+            g = weighted_residual(y, target, j_of_i, i_of_j)
+            h, b = gram.normal_equations(y, g, j_of_i, len(target), d_mu, d_s, s)
+        else:
+            # y_norm = (Y - mu) / s  =>  d y_norm = (dY - dmu) / s - y_norm ds / s
+            jn = np.multiply.outer(d_s, -y)  # (A, n, 3), built in place: ~40% cheaper at this size
+            jn += jac
+            jn -= d_mu[:, None, :]
+            jn *= 1.0 / s
+            h, b = normal_equations(jn, y, target, j_of_i, i_of_j)
+        proposal = bounded_step(h, b, c, bounds, damping, bvls=reference)
+        dc = proposal - c
+        # the linearised Chamfer's decrease, 2 b.dc - dc.H dc: when even the model of this step
+        # promises less than `tol`, no backtracking would find more; stop without evaluating
+        if not reference and 2.0 * float(b @ dc) - float(dc @ (h @ dc)) <= tol * best:
+            converged = True
+            break
         # backtracking: correspondences and the frame change with c, so a full step can overshoot
         step, cd = 1.0, np.inf
         for _ in range(5):
             c_try = c + step * (proposal - c)
-            y_try, y_raw_try, _, s_try = normalised(c_try)
-            cd = chamfer(y_try, target)
+            cd, state_try = evaluate(c_try)
             if cd < history[-1]:
                 break
             step *= 0.5
@@ -276,7 +338,7 @@ def refine(
             break
         improved = best - cd > max(tol * best, 1e-12)
         best, best_c = cd, c_try.copy()
-        c, y, y_raw, s = c_try, y_try, y_raw_try, s_try
+        c, state = c_try, state_try
         if not improved:
             converged = True
             break

@@ -1,0 +1,95 @@
+"""`smnet invert --refine` speed: the closed loop's seconds per scan, the fast path against the
+method it replaced, side by side on the same scans (issue 12: at most 0.25 s per scan, one thread).
+
+    OMP_NUM_THREADS=1 python bench/refine_speed.py [--scans DIR] [--mechs thermal pneumatic ionic3d]
+
+For every cube scan in the folder (default: the repository's example scans) and every mechanism,
+the loop as `invert --refine` runs it (from the network's answer and from zero commands, the
+closer kept), timed with `reference=True` (the explicit Jacobian every iteration, BVLS, no early
+stop) and without (the linear model's assembled normal equations, `box_qp`, the predicted-decrease
+stop), interleaved, `--repeat` times each (median). Both must end at the same distance; the table
+prints both, their ratio, and the fast path's seconds against the 0.25 s target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def cases(scans: Path, mechs: list[str]):
+    """(scan path, mechanism) for every 3D scan (the plate's scan is not a cube's target)."""
+    for scan in sorted(scans.glob("*.ply")):
+        if "ionic2d" in scan.name:
+            continue
+        for mech in mechs:
+            yield scan, mech
+
+
+def setup(mech: str):
+    from smnet_cli.runtime import load_model
+    from smnet_cli.runtime.reproduce import load_forward_for
+    from smnet_cli.solver.closed_loop import ClosedLoop
+
+    pred = load_model(REPO / "src/smnet_cli/assets/models" / f"{mech}.onnx", threads=1)
+    loop = ClosedLoop(
+        load_forward_for(pred.meta, None), pred.meta.preprocess, pred.meta.command_range
+    )
+    return pred, loop
+
+
+def starts_for(pred, scan: Path) -> tuple[np.ndarray, dict]:
+    from smnet_cli.io.scans import read_scan
+    from smnet_cli.runtime.scan import prepare
+
+    prep = prepare(read_scan(scan, None, seed=0), pred.meta, seed=0, name=str(scan))
+    commands, _ = pred.clip(pred.run([pred.structure(prep.points)]))  # (1, A)
+    return prep.points.astype(np.float64), {"network": commands[0], "zero": None}
+
+
+def time_case(loop, target, starts, reference: bool) -> tuple[float, float, int]:
+    t0 = time.perf_counter()
+    _, res, _ = loop.best_of(target, starts, reference=reference)
+    return time.perf_counter() - t0, res.chamfer_after, res.iterations
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scans", type=Path, default=REPO / "examples" / "scans")
+    ap.add_argument("--mechs", nargs="+", default=["thermal", "pneumatic", "ionic3d"])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args(argv)
+    print(f"{'case':<34} {'reference s':>11} {'fast s':>7} {'ratio':>6}  chamfer (ref / fast)")
+    fast_all, ratios = [], []
+    loops = {m: setup(m) for m in args.mechs}
+    for scan, mech in cases(args.scans, args.mechs):
+        pred, loop = loops[mech]
+        target, starts = starts_for(pred, scan)
+        ref_t, fast_t = [], []
+        for _ in range(args.repeat):  # interleaved, so that load drifts hit both alike
+            t, cd_ref, _ = time_case(loop, target, starts, True)
+            ref_t.append(t)
+            t, cd_fast, _ = time_case(loop, target, starts, False)
+            fast_t.append(t)
+        r, f = statistics.median(ref_t), statistics.median(fast_t)
+        fast_all.append(f)
+        ratios.append(r / f)
+        print(
+            f"{scan.stem + ' / ' + mech:<34} {r:>11.3f} {f:>7.3f} {r / f:>5.1f}x  {cd_ref:.6g} / {cd_fast:.6g}"
+        )
+    print(
+        f"fast path: median {statistics.median(fast_all):.3f} s, max {max(fast_all):.3f} s, "
+        f"{sum(f <= 0.25 for f in fast_all)}/{len(fast_all)} cases at most 0.25 s; "
+        f"speed-up median {statistics.median(ratios):.1f}x (min {min(ratios):.1f}x)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""Refine's normal equations for a linear forward model, assembled from precomputed parts.
+
+`refine.gauss_newton_step` builds the normalised-frame Jacobian jn = (J - d_mu - d_s y) / s
+(A, n, 3) every iteration and its weighted Gram over 3n rows: ~3n A^2 flops, the bulk of a
+refine iteration for the thermal cube (152 commands, 5,048 nodes). For a linear model J is the
+fixed basis, and both parts of the weight are structured: every node carries 1/n (the backward
+rows) plus 1/M per target point matched to it (the forward rows). So
+
+    J^T W J = G0 / n + Gc / M,   G0 = J^T J once per model,   Gc = sum_j count_j J_j^T J_j,
+
+and Gc is updated only on the nodes whose match count changed since the last call (few, once
+the loop settles); the frame terms are a rank-4 correction (P = [e_x, e_y, e_z, y] per row):
+
+    H = (J^T W J - C Dm^T - Dm C^T + Dm (P^T W P) Dm^T) / s^2,   C = J^T W P,   Dm = [d_mu, d_s]
+    b = (J^T g - Dm P^T g) / s,   g = W r summed onto the nodes (refine.weighted_residual)
+
+C and J^T g are one product of the basis with five columns. Exact: the same H and b as the
+explicit build, to rounding (tests/solver/test_solver_gram.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class LinearGram:
+    """Normal equations of one linear forward model; reused across starts and scans."""
+
+    def __init__(self, basis: np.ndarray, rest: np.ndarray):
+        jac = np.asarray(basis, dtype=np.float64)  # (A, n, 3) metres per unit command
+        self.rest = np.asarray(rest, dtype=np.float64).reshape(-1)  # (3n,)
+        self.a, self.n = jac.shape[0], jac.shape[1]
+        self.flat = np.ascontiguousarray(jac.reshape(self.a, -1))  # (A, 3n)
+        self.by_node = np.ascontiguousarray(jac.transpose(1, 2, 0))  # (n, 3, A) rows per node
+        self.g0 = self.flat @ self.flat.T  # (A, A) every row once
+        self.counts = np.zeros(self.n)  # the match counts Gc was built for
+        self.gc = np.zeros((self.a, self.a))
+
+    def shape(self, c: np.ndarray) -> np.ndarray:
+        """The model's shape at commands c (A,): (n, 3). One matrix-vector product: the forward
+        model's own `shape` computes in blocks of 32 rows, so that a scan's answer does not
+        depend on its batch-mates, which costs 32 times this for the one row refine needs."""
+        return (self.rest + c @ self.flat).reshape(-1, 3)
+
+    def _count_gram(self, counts: np.ndarray) -> np.ndarray:
+        """Gc for these counts (n,): updated on the changed nodes, or rebuilt when that is less."""
+        delta = counts - self.counts
+        changed = np.flatnonzero(delta)
+        support = np.flatnonzero(counts)
+        if len(changed) > len(support):
+            rows, w = support, counts[support]
+            self.gc = np.zeros((self.a, self.a))
+        else:
+            rows, w = changed, delta[changed]
+        if len(rows):
+            jr = self.by_node[rows].reshape(-1, self.a)  # (3r, A)
+            self.gc += jr.T @ (jr * np.repeat(w, 3)[:, None])
+        self.counts = counts
+        return self.gc
+
+    def normal_equations(
+        self,
+        y: np.ndarray,
+        g: np.ndarray,
+        j_of_i: np.ndarray,
+        m: int,
+        d_mu: np.ndarray,
+        d_s: np.ndarray,
+        s: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """H (A, A) and b (A,) of the step for jn = (J - d_mu - d_s y) / s.
+
+        y: (n, 3) normalised model nodes; g: (n, 3) weighted residual on the nodes; j_of_i: (M,)
+        node matched to each of the m target points; d_mu (A, 3), d_s (A,): the frame's
+        derivatives; s: its scale."""
+        n = self.n
+        counts = np.bincount(j_of_i, minlength=n).astype(np.float64)  # (n,)
+        w = counts / m + 1.0 / n  # (n,) per-node weight of the rows
+        wy = w[:, None] * y  # (n, 3)
+        cols = np.zeros((n, 3, 5))  # [g, W y, W e_x, W e_y, W e_z] per row
+        cols[..., 0], cols[..., 1] = g, wy
+        for k in range(3):
+            cols[:, k, 2 + k] = w
+        jr = self.flat @ cols.reshape(3 * n, 5)  # (A, 5) one pass over the basis
+        c_mat = jr[:, [2, 3, 4, 1]]  # (A, 4) J^T W P
+        dm = np.c_[d_mu, d_s]  # (A, 4)
+        q = np.zeros((4, 4))  # P^T W P
+        q[:3, :3] = np.eye(3) * w.sum()
+        q[:3, 3] = q[3, :3] = wy.sum(axis=0)
+        q[3, 3] = float((wy * y).sum())
+        cd = c_mat @ dm.T  # (A, A)
+        jwj = self.g0 / n + self._count_gram(counts) / m
+        h = (jwj - cd - cd.T + dm @ q @ dm.T) / (s * s)
+        pg = np.r_[g.sum(axis=0), (g * y).sum()]  # (4,) P^T g
+        b = (jr[:, 0] - dm @ pg) / s
+        return h, b

@@ -1,0 +1,73 @@
+"""The fast parts of refine's step pinned to the explicit computations they replace: the
+box-constrained QP to BVLS, and the linear model's assembled normal equations to the explicit
+normalised-frame Jacobian's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import cholesky, solve_triangular
+from scipy.optimize import lsq_linear
+
+from smnet_cli.solver.boxqp import box_qp
+from smnet_cli.solver.gram import LinearGram
+from smnet_cli.solver.refine import gauss_newton_step, weighted_residual
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_box_qp_equals_bvls(seed):
+    rng = np.random.default_rng(seed)
+    a = int(rng.integers(1, 60))
+    m = rng.normal(size=(2 * a, a))
+    h = m.T @ m + rng.uniform(1e-4, 1.0) * np.eye(a)
+    q = h @ (rng.normal(size=a) * rng.uniform(0.2, 3.0))  # from interior to mostly at the bounds
+    low = cholesky(h, lower=True)
+    ref = lsq_linear(low.T, solve_triangular(low, q, lower=True), (-1, 1), method="bvls").x
+    x = box_qp(h, q, -1.0, 1.0, rng.uniform(-1, 1, a))
+    assert x is not None
+    np.testing.assert_allclose(x, ref, atol=1e-9 * (1 + np.abs(ref).max()))
+    assert np.all(np.abs(x) <= 1.0)
+
+
+def test_box_qp_gives_up_on_an_indefinite_block():
+    h = np.array([[1.0, 0.0], [0.0, -1.0]])  # not positive definite: the caller falls back
+    assert box_qp(h, np.array([0.5, 0.1]), -1.0, 1.0, np.zeros(2)) is None
+
+
+def _problem(rng, a=9, n=140, m=90):
+    basis = rng.normal(size=(a, n, 3)) * 0.01
+    y = rng.normal(size=(n, 3))
+    t = rng.normal(size=(m, 3))
+    return basis, y, t, rng.integers(0, n, m), rng.integers(0, m, n)
+
+
+def test_assembled_normal_equations_equal_the_explicit_jacobians():
+    rng = np.random.default_rng(0)
+    basis, y, t, ji, ij = _problem(rng)
+    gram = LinearGram(basis, y)
+    c = rng.uniform(-0.5, 0.5, len(basis))
+    for it in range(4):  # successive calls: the count Gram is updated, not rebuilt
+        if it:
+            ji = np.where(rng.random(len(ji)) < 0.2, rng.integers(0, len(y), len(ji)), ji)
+        d_mu, d_s, s = rng.normal(size=(len(basis), 3)) * 0.01, rng.normal(size=len(basis)), 1.7
+        jn = (basis - d_mu[:, None, :] - d_s[:, None, None] * y) / s  # (A, n, 3)
+        ref = gauss_newton_step(jn, y, t, ji, ij, c, (-1.0, 1.0), 1e-3)
+        g = weighted_residual(y, t, ji, ij)
+        h, b = gram.normal_equations(y, g, ji, len(t), d_mu, d_s, s)
+        jf = jn.reshape(len(basis), -1).T
+        w = np.repeat(np.bincount(ji, minlength=len(y)) / len(t) + 1 / len(y), 3)
+        np.testing.assert_allclose(h, jf.T @ (jf * w[:, None]), rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(b, jf.T @ g.ravel(), rtol=1e-10, atol=1e-14)
+        from smnet_cli.solver.refine import bounded_step
+
+        np.testing.assert_allclose(bounded_step(h, b, c, (-1.0, 1.0), 1e-3), ref, atol=1e-9)
+
+
+def test_gram_shape_is_the_forward_models():
+    from smnet_cli.solver.forward import ForwardModel
+
+    rng = np.random.default_rng(3)
+    basis, rest = rng.normal(size=(7, 50, 3)), rng.normal(size=(50, 3))
+    c = rng.uniform(-1, 1, 7)
+    fm = ForwardModel(rest=rest, basis=basis, meta={})
+    np.testing.assert_allclose(LinearGram(basis, rest).shape(c), fm.shape(c), rtol=1e-5, atol=1e-5)
