@@ -117,6 +117,12 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "heads": 4,
         "ff_mult": 2,
         "normal_gain": 4.0,
+        # grid G > 0: a G x G tangent-plane height map per token (plates that bend; models/anchored.py)
+        "grid": 0,
+        "grid_extent": 1.2,
+        "grid_sigma": 0.3,
+        "grid_cut": 0.3,
+        "grid_gain": 4.0,
         "anchors": None,
         "normals": None,
         "offset_scale": None,
