@@ -62,6 +62,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_width": 1.0,
         "pn_features": 1024,
         "head": [512, 256],
+        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
     },
     "smnet-s": {
         "grid": 0.02,
@@ -77,6 +78,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_width": 0.25,
         "pn_features": 256,
         "head": [128, 64],
+        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
     },
     "smnet-xs": {
         "grid": 0.02,
@@ -92,6 +94,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_width": 0.125,
         "pn_features": 128,
         "head": [64, 32],
+        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
     },
     "kpconv": {
         "grid": 0.02,
@@ -101,6 +104,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "kp_width": 64,
         "kernel_seed": 0,
         "head": [512, 256],
+        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
     },
     "pointnet2": {
         "centroids": [2048, 1024, 512],
@@ -108,6 +112,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "samples": [64, 32, 16],
         "pn_width": 1.0,
         "head": [512, 256],
+        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
     },
     # anchors/normals (A x 3, normalised frame) and offset_scale: filled by structure.prepare_config
     "anchored": {

@@ -131,12 +131,17 @@ def _export(model, example: dict[str, torch.Tensor]):
         pytest.param("smnet", marks=pytest.mark.slow),
         pytest.param("kpconv", marks=pytest.mark.slow),
         "pointnet2",
+        "pointnet2-layer",
     ],
 )
 def test_onnx_export_dynamic_batch_and_points(name, tmp_path):
     ort = pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
-    cfg = resolve_config(name, {k: v for k, v in TINY.items() if k in SPECS[name].defaults})
+    name, _, norm = name.partition("-")
+    extra = {"norm": norm} if norm else {}
+    cfg = resolve_config(
+        name, {**{k: v for k, v in TINY.items() if k in SPECS[name].defaults}, **extra}
+    )
     torch.manual_seed(0)
     example = batch_of(name, cfg, [cloud(150, seed=1), cloud(190, seed=2)])
     model = calibrate(build_model(name, cfg, 5), example)
@@ -162,3 +167,28 @@ def test_onnx_export_dynamic_batch_and_points(name, tmp_path):
             f"{name}: export {seconds:.1f} s, batch {len(clouds)}, "
             f"max |onnx - torch| = {np.abs(got - ref).max():.2e}"
         )
+
+
+@pytest.mark.parametrize("name", ["smnet", "kpconv", "pointnet2"])
+def test_layer_norm_has_no_batch_statistics(name):
+    """`--config norm=layer`: no BatchNorm1d left, and a cloud's answer in train mode is the
+    same alone or beside another (BatchNorm's would move with its batch-mates)."""
+    from smnet_cli.errors import UsageError
+
+    tiny = {k: v for k, v in TINY.items() if k in SPECS[name].defaults}
+    cfg = resolve_config(name, {**tiny, "norm": "layer"})
+    torch.manual_seed(0)
+    model = build_model(name, cfg, 4).train()
+    assert not any(isinstance(m, torch.nn.BatchNorm1d) for m in model.modules())
+    assert any(isinstance(m, torch.nn.LayerNorm) for m in model.modules())
+    clouds = [cloud(150, seed=1), cloud(210, seed=2)]
+    with torch.no_grad():
+        both = model(**batch_of(name, cfg, clouds))
+        alone = model(**batch_of(name, cfg, clouds[:1]))
+        model.eval()
+        evaluated = model(**batch_of(name, cfg, clouds[:1]))
+    assert torch.allclose(both[:1], alone, atol=1e-5)
+    assert torch.allclose(evaluated, alone, atol=1e-5)
+    assert sum(isinstance(m, torch.nn.BatchNorm1d) for m in build_model(name, None, 4).modules())
+    with pytest.raises(UsageError, match="norm"):
+        build_model(name, {"norm": "group"}, 4)

@@ -25,5 +25,9 @@ def build_model(
     cfg = resolve_config(name, config)
     module, func = get_spec(name).builder.split(":")
     model = getattr(importlib.import_module(module), func)(cfg, n_actuators, device_spec)
+    if "norm" in cfg:  # the paper's point networks: BatchNorm or LayerNorm (models/norms.py)
+        from smnet_cli.models.norms import apply_norm
+
+        apply_norm(model, cfg["norm"])
     model.model_name, model.config = name, cfg
     return model
