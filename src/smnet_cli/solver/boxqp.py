@@ -2,13 +2,14 @@
 
     min_x  1/2 x^T H x - q^T x    subject to  lo <= x <= hi,    H (A, A) symmetric positive definite
 
-by projected Newton with an active set (Bertsekas 1982): fix the variables at a bound whose
-gradient points out of the box, take the Newton step of the others (a Cholesky solve of their
-block of H), project it into the box and backtrack until the objective falls. Once the right set
-is fixed the step is exact, so it converges in a few iterations to the minimiser that BVLS on the
-Cholesky factor gives (`scipy.optimize.lsq_linear`, which refine used before): BVLS re-solves a
-dense least-squares problem by SVD for every variable it frees or fixes, ~40 ms for the thermal
-cube's 152 commands against ~1 ms here. When the loop does not settle (a nearly singular H), the
+in two phases. First three projected Newton steps (Bertsekas 1982): fix the variables at a
+bound whose gradient points out of the box, take the Newton step of the others (a Cholesky solve
+of their block of H), project it into the box, backtrack; they find most of the bound set at
+once. Then a primal active-set loop, finite and monotone, settles the rest exactly. The result
+is the minimiser that BVLS on the Cholesky factor gives (`scipy.optimize.lsq_linear`, which
+refine used before; 4e-15 apart on 300 random problems, tests/solver/test_solver_gram.py):
+BVLS re-solves a dense least-squares problem by SVD for every variable it frees or fixes, up to
+0.2 s for ionic3d's 216 commands. When the loop does not settle (a nearly singular H), the
 caller falls back to BVLS.
 """
 

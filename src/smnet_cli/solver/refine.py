@@ -186,10 +186,8 @@ def gauss_newton_step(
 def normal_equations(jn, y, target, j_of_i, i_of_j) -> tuple[np.ndarray, np.ndarray]:
     """H = J^T W J (A, A) and b = J^T W r (A,) of the step, from the explicit jn (A, n, 3)."""
     a_count, n = jn.shape[0], jn.shape[1]
-    w_f2, w_b2 = (
-        1.0 / len(target),
-        1.0 / n,
-    )  # squared row weights: the sums of squares are the Chamfer
+    # squared row weights: the sums of squares are the Chamfer
+    w_f2, w_b2 = 1.0 / len(target), 1.0 / n
     jf = jn.reshape(a_count, -1).T  # (3n, A)
     counts = np.bincount(j_of_i, minlength=n).astype(np.float64)  # (n,) targets matched per node
     row_w = np.repeat(w_f2 * counts + w_b2, 3)  # (3n,)
@@ -261,8 +259,10 @@ def refine(
     derivative in closed form (`cloud_transform_jacobian`) instead of A finite differences.
     `gram`: a linear model's precomputed normal equations (`LinearGram`), shared by the refines
     of one model; made here when not given. `reference`: the method as first written (the
-    explicit Jacobian every iteration, BVLS, no early stop): the baseline `bench/refine_speed.py`
-    times the fast path against; same iterates to rounding.
+    explicit Jacobian every iteration, BVLS, no early stop, its `tol` of 1e-4): the baseline
+    `bench/refine_speed.py` times the fast path against. `tol` is a relative improvement; 1e-3
+    stops ~30% sooner than 1e-4 did, at distances 0.13% larger on average over the 18 example
+    scan and device pairs (at most 0.9%).
     """
     grad_frame = grad_frame or frame
     t0 = time.perf_counter()
