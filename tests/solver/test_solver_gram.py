@@ -71,3 +71,19 @@ def test_gram_shape_is_the_forward_models():
     c = rng.uniform(-1, 1, 7)
     fm = ForwardModel(rest=rest, basis=basis, meta={})
     np.testing.assert_allclose(LinearGram(basis, rest).shape(c), fm.shape(c), rtol=1e-5, atol=1e-5)
+
+
+def test_count_gram_is_rebuilt_so_rounding_cannot_accumulate():
+    import smnet_cli.solver.gram as gram_mod
+
+    rng = np.random.default_rng(4)
+    basis = rng.normal(size=(5, 40, 3))
+    gram = LinearGram(basis, np.zeros((40, 3)))
+    counts = np.zeros(40)
+    for _ in range(gram_mod.REBUILD + 3):  # one node's count moves each call: incremental
+        counts = counts.copy()
+        counts[rng.integers(0, 40)] += 1
+        got = gram._count_gram(counts)
+    assert gram._updates < gram_mod.REBUILD
+    jr = gram.by_node.reshape(-1, 5)
+    np.testing.assert_allclose(got, jr.T @ (jr * np.repeat(counts, 3)[:, None]), rtol=1e-10)

@@ -95,7 +95,7 @@ class ClosedLoop:
     ) -> RefineResult:
         """target: a prepared scan (N, 3) in the normalised frame; start: (A,) or None (zeros);
         reference: refine's first method (the speed baseline)."""
-        if self._gram is None and self.fm.is_linear and not reference:
+        if self._gram is None and self.fm.is_linear and not reference:  # refine ignores it then
             self._gram = LinearGram(self.fm.basis, self.fm.rest)
         return refine(
             self.fm,
@@ -106,7 +106,7 @@ class ClosedLoop:
             grad_frame=self.grad_frame,
             frame_jac=self.frame_jac,
             max_iter=self.max_iter,
-            gram=None if reference else self._gram,
+            gram=self._gram,
             reference=reference,
         )
 

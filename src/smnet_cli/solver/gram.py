@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+REBUILD = 64  # incremental count-Gram updates between full rebuilds
+
 
 class LinearGram:
     """Normal equations of one linear forward model; reused across starts and scans."""
@@ -35,6 +37,7 @@ class LinearGram:
         self.g0 = self.flat @ self.flat.T  # (A, A) every row once
         self.counts = np.zeros(self.n)  # the match counts Gc was built for
         self.gc = np.zeros((self.a, self.a))
+        self._updates = 0  # incremental updates since Gc was last built from scratch
 
     def shape(self, c: np.ndarray) -> np.ndarray:
         """The model's shape at commands c (A,): (n, 3). One matrix-vector product: the forward
@@ -47,11 +50,15 @@ class LinearGram:
         delta = counts - self.counts
         changed = np.flatnonzero(delta)
         support = np.flatnonzero(counts)
-        if len(changed) > len(support):
+        # rebuilt when that is less work, and every REBUILD updates: one ClosedLoop may refine
+        # thousands of scans, and rounding must not accumulate over all of them
+        if len(changed) > len(support) or self._updates >= REBUILD:
             rows, w = support, counts[support]
             self.gc = np.zeros((self.a, self.a))
+            self._updates = 0
         else:
             rows, w = changed, delta[changed]
+            self._updates += 1
         if len(rows):
             jr = self.by_node[rows].reshape(-1, self.a)  # (3r, A)
             self.gc += jr.T @ (jr * np.repeat(w, 3)[:, None])
