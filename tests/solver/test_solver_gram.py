@@ -10,8 +10,8 @@ from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import lsq_linear
 
 from smnet_cli.solver.boxqp import box_qp
-from smnet_cli.solver.gram import LinearGram
-from smnet_cli.solver.refine import gauss_newton_step, weighted_residual
+from smnet_cli.solver.gram import LinearGram, weighted_gram
+from smnet_cli.solver.refine import gauss_newton_step, response_stats, weighted_residual
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -87,3 +87,23 @@ def test_count_gram_is_rebuilt_so_rounding_cannot_accumulate():
     assert gram._updates < gram_mod.REBUILD
     jr = gram.by_node.reshape(-1, 5)
     np.testing.assert_allclose(got, jr.T @ (jr * np.repeat(counts, 3)[:, None]), rtol=1e-10)
+
+
+def test_weighted_gram_equals_the_dense_product_for_weights_of_either_sign():
+    rng = np.random.default_rng(3)
+    by_node = rng.normal(size=(50, 3, 7))  # (n, 3, A)
+    rows = rng.choice(50, 20, replace=False)
+    w = rng.integers(-3, 4, size=20).astype(float)  # count changes: up, down and none
+    jr = by_node[rows].reshape(-1, 7)
+    want = jr.T @ (jr * np.repeat(w, 3)[:, None])
+    np.testing.assert_allclose(weighted_gram(by_node, rows, w), want, atol=1e-12)
+    assert not weighted_gram(by_node, rows[:0], w[:0]).any()
+
+
+def test_precomputed_response_stats_equal_the_per_call_ones():
+    rng = np.random.default_rng(4)
+    basis = rng.normal(size=(6, 30, 3))
+    d_mu, j_max = response_stats(basis)
+    g_mu, g_max = LinearGram(basis, rng.normal(size=(30, 3))).response_stats
+    np.testing.assert_allclose(g_mu, d_mu, atol=1e-15)
+    assert g_max == j_max == np.abs(basis).max()

@@ -31,8 +31,9 @@ from smnet_cli.solver.forward import ForwardModel
 from smnet_cli.solver.gram import LinearGram
 
 FrameFn = Callable[[np.ndarray], tuple[np.ndarray, float]]
-# (points (n, 3), responses (A, n, 3)) -> (d centre / dc (A, 3), d scale / dc (A,))
-FrameJacFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+# (points (n, 3), responses (A, n, 3), their `response_stats` or None) -> (d centre / dc (A, 3),
+# d scale / dc (A,))
+FrameJacFn = Callable[..., tuple[np.ndarray, np.ndarray]]
 
 
 def sphere_frame(points: np.ndarray) -> tuple[np.ndarray, float]:
@@ -64,6 +65,16 @@ def _percentile_step(values: np.ndarray, perturbed, reach: float, pct: float, h:
     return (v_lo + frac * (v_hi - v_lo) - base) / h
 
 
+def response_stats(jac: np.ndarray) -> tuple[np.ndarray, float]:
+    """The parts of `cloud_transform_jacobian` that do not depend on the shape: the responses'
+    mean over the nodes (A, 3) and their largest |coordinate|. jac: (A, n, 3). Constant for a
+    linear model, whose refine computes them once (`LinearGram`): ~6 of the ~7 ms per call."""
+    # a matmul with the weights is ~10x faster than jac.mean(axis=1) at this size
+    d_mu = np.full(jac.shape[1], 1.0 / jac.shape[1]) @ jac
+    # without (A, n, 3) temporaries (memory-bound at this size)
+    return d_mu, max(float(jac.max()), -float(jac.min()))
+
+
 def cloud_transform_jacobian(
     y: np.ndarray,
     jac: np.ndarray,
@@ -71,6 +82,7 @@ def cloud_transform_jacobian(
     robust: bool = False,
     percentile: float = 99.0,
     h: float = 1e-4,
+    stats: tuple[np.ndarray, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Derivative of `preprocess.cloud_transform(y + sum_a c_a jac[a])` at c = 0, vectorised.
 
@@ -78,13 +90,13 @@ def cloud_transform_jacobian(
     differences of step `h` through `cloud_transform`, one per actuator (the centroid is linear;
     a max, min or percentile moves with the points that can become it), at a fraction of the
     cost: A calls of the rule were ~25 ms of a ~65 ms refine iteration for the thermal cube.
+    `stats`: `response_stats(jac)`, when the caller has them.
     """
     tiny = 1e-12 * (1.0 + float(np.abs(y).max()))
-    # a bound on any coordinate's move, without (A, n, 3) temporaries (memory-bound at this size)
-    j_max = max(float(jac.max()), -float(jac.min()))
+    # the centroid's derivative (A, 3) (it is linear) and a bound on any coordinate's move
+    mean_jac, j_max = response_stats(jac) if stats is None else stats
     if normalize == "sphere":
-        # (A, 3) the centroid is linear; a batched matmul is ~10x faster than mean(axis=1) here
-        d_mu = np.full(jac.shape[1], 1.0 / jac.shape[1]) @ jac
+        d_mu = mean_jac
         v = y - y.mean(axis=0)  # (n, 3)
         reach = 2.0 * h * np.sqrt(3.0) * (j_max + float(np.abs(d_mu).max())) + tiny
 
@@ -256,7 +268,8 @@ def refine(
     `frame` maps a forward shape to its (centre, scale), the rule the target was normalised with;
     `grad_frame` (default: `frame`) is used for the frame's derivative only, so a costly exact rule
     (voxel averaging) can be paired with a cheap smooth one. `frame_jac`, when given, is that
-    derivative in closed form (`cloud_transform_jacobian`) instead of A finite differences.
+    derivative in closed form (`cloud_transform_jacobian`, called with points (n, 3), responses
+    (A, n, 3) and their `response_stats` or None) instead of A finite differences.
     `gram`: a linear model's precomputed normal equations (`LinearGram`), shared by the refines
     of one model; made here when not given. `reference`: the method as first written (the
     explicit Jacobian every iteration, BVLS, no early stop, its `tol` of 1e-4): the baseline
@@ -304,7 +317,7 @@ def refine(
         y, y_raw, s, j_of_i, i_of_j = state  # correspondences in the current frame
         jac = _jacobian(model, c)  # (A, n, 3), metres per unit command
         if frame_jac is not None:
-            d_mu, d_s = frame_jac(y_raw, jac)
+            d_mu, d_s = frame_jac(y_raw, jac, None if gram is None else gram.response_stats)
         else:
             d_mu, d_s = frame_jacobian(y_raw, jac, *grad_frame(y_raw))
         if gram is not None:  # linear: the same normal equations without building jn

@@ -1,0 +1,22 @@
+"""bench/reach.py on one sculpted target: gradient descent on the judged figure starts from
+refine's answer and keeps its best iterate, so it can only match or lower refine's ratio."""
+
+from __future__ import annotations
+
+import pytest
+
+from helpers.paths import REPO, load_script
+
+pytest.importorskip("torch")
+
+
+def test_reach_bench_never_ends_above_refine(capsys):
+    mod = load_script(REPO / "bench" / "reach.py", "bench_reach")
+    args = ["--mechs", "pneumatic", "--targets", "1", "--seed", "77", "--steps", "3"]
+    assert mod.main(args) == 0
+    out = capsys.readouterr().out.splitlines()
+    (row,) = [line for line in out if line.startswith("target_00001")]
+    refine, from_refine, from_zero = (float(v) for v in row.split()[2:5])
+    assert 0 < from_refine <= refine + 1e-9
+    assert 0 < from_zero <= 1.0 + 1e-9  # zero commands are the rest shape: ratio 1 at step 0
+    assert out[-1].startswith("pneumatic: mean refine")
