@@ -4,11 +4,12 @@ method it replaced, side by side on the same scans (issue 12: at most 0.25 s per
     OMP_NUM_THREADS=1 python bench/refine_speed.py [--scans DIR] [--mechs thermal pneumatic ionic3d]
 
 For every cube scan in the folder (default: the repository's example scans) and every mechanism,
-the loop as `invert --refine` runs it (from the network's answer and from zero commands, the
-closer kept), timed with `reference=True` (the explicit Jacobian every iteration, BVLS, no early
-stop) and without (the linear model's assembled normal equations, `box_qp`, the predicted-decrease
-stop), interleaved, `--repeat` times each (median). Both must end at the same distance; the table
-prints both, their ratio, and the fast path's seconds against the 0.25 s target.
+the loop as `invert --refine --match prepared` runs it (from the network's answer and from zero
+commands, the closer kept), timed with `reference=True` (the explicit Jacobian every iteration,
+BVLS, no early stop) and without (the linear model's assembled normal equations, `box_qp`, the
+predicted-decrease stop), interleaved, `--repeat` times each (median). Both must end at the same distance; the table
+prints both, their ratio, and the fast path's seconds against the 0.25 s target. The `scan s`
+column times invert's default, the same loop against the scan's own points (`--match scan`).
 """
 
 from __future__ import annotations
@@ -44,18 +45,24 @@ def setup(mech: str):
     return pred, loop
 
 
-def starts_for(pred, scan: Path) -> tuple[np.ndarray, dict]:
+def starts_for(pred, scan: Path, dense: bool = False):
+    """(the prepared scan (N, 3), the starts) or with `dense` also the scan's own points, as
+    `invert` prepares them for its default `--match scan`."""
     from smnet_cli.io.scans import read_scan
     from smnet_cli.runtime.scan import prepare
 
-    prep = prepare(read_scan(scan, None, seed=0), pred.meta, seed=0, name=str(scan))
+    n = 2 * int(pred.meta.preprocess.get("points") or 2048) if dense else 0
+    prep = prepare(read_scan(scan, None, seed=0), pred.meta, seed=0, name=str(scan), dense=n)
     commands, _ = pred.clip(pred.run([pred.structure(prep.points)]))  # (1, A)
-    return prep.points.astype(np.float64), {"network": commands[0], "zero": None}
+    starts = {"network": commands[0], "zero": None}
+    if dense:
+        return prep.points.astype(np.float64), starts, prep.dense
+    return prep.points.astype(np.float64), starts
 
 
-def time_case(loop, target, starts, reference: bool) -> tuple[float, float, int]:
+def time_case(loop, target, starts, reference: bool, scan_frame: bool = False):
     t0 = time.perf_counter()
-    _, res, _ = loop.best_of(target, starts, reference=reference)
+    _, res, _ = loop.best_of(target, starts, reference=reference, scan_frame=scan_frame)
     return time.perf_counter() - t0, res.chamfer_after, res.iterations
 
 
@@ -65,28 +72,39 @@ def main(argv=None) -> int:
     ap.add_argument("--mechs", nargs="+", default=["thermal", "pneumatic", "ionic3d"])
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
-    print(f"{'case':<34} {'reference s':>11} {'fast s':>7} {'ratio':>6}  chamfer (ref / fast)")
-    fast_all, ratios = [], []
+    print(
+        f"{'case':<34} {'reference s':>11} {'fast s':>7} {'ratio':>6} {'scan s':>7}"
+        "  chamfer (ref / fast)"
+    )
+    fast_all, ratios, scan_all = [], [], []
     loops = {m: setup(m) for m in args.mechs}
     for scan, mech in cases(args.scans, args.mechs):
         pred, loop = loops[mech]
-        target, starts = starts_for(pred, scan)
-        ref_t, fast_t = [], []
-        for _ in range(args.repeat):  # interleaved, so that load drifts hit both alike
+        target, starts, dense = starts_for(pred, scan, dense=True)
+        ref_t, fast_t, scan_t = [], [], []
+        for _ in range(args.repeat):  # interleaved, so that load drifts hit all alike
             t, cd_ref, _ = time_case(loop, target, starts, True)
             ref_t.append(t)
             t, cd_fast, _ = time_case(loop, target, starts, False)
             fast_t.append(t)
-        r, f = statistics.median(ref_t), statistics.median(fast_t)
+            scan_t.append(time_case(loop, dense, starts, False, scan_frame=True)[0])
+        r, f, sc = (statistics.median(x) for x in (ref_t, fast_t, scan_t))
         fast_all.append(f)
+        scan_all.append(sc)
         ratios.append(r / f)
         print(
-            f"{scan.stem + ' / ' + mech:<34} {r:>11.3f} {f:>7.3f} {r / f:>5.1f}x  {cd_ref:.6g} / {cd_fast:.6g}"
+            f"{scan.stem + ' / ' + mech:<34} {r:>11.3f} {f:>7.3f} {r / f:>5.1f}x {sc:>7.3f}"
+            f"  {cd_ref:.6g} / {cd_fast:.6g}"
         )
     print(
         f"fast path: median {statistics.median(fast_all):.3f} s, max {max(fast_all):.3f} s, "
         f"{sum(f <= 0.25 for f in fast_all)}/{len(fast_all)} cases at most 0.25 s; "
         f"speed-up median {statistics.median(ratios):.1f}x (min {min(ratios):.1f}x)"
+    )
+    print(
+        f"against the scan itself (invert's default --match scan): median "
+        f"{statistics.median(scan_all):.3f} s, max {max(scan_all):.3f} s, "
+        f"{sum(f <= 0.25 for f in scan_all)}/{len(scan_all)} cases at most 0.25 s"
     )
     return 0
 

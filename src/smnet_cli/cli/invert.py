@@ -172,6 +172,16 @@ def invert(
             "the closest result is kept ('network' alone is about twice as fast).",
         ),
     ] = "network,zero",
+    match: Annotated[
+        str,
+        typer.Option(
+            "--match",
+            help="With --refine or --method optimize, what the closed loop matches: scan (its "
+            "own points, centred and scaled to a largest norm of 1; stray points count, so "
+            "--remove-outliers if it has them) or prepared (the model's voxel-averaged cloud of "
+            "N points).",
+        ),
+    ] = "scan",
     orient: Annotated[
         str,
         typer.Option(
@@ -217,6 +227,8 @@ def invert(
     surrogate from smnet fit-forward, --forward): nearest-neighbour matches with the scan alternate
     with bounded least-squares steps until the Chamfer distance stops falling; --json reports it
     before and after. --method optimize runs the same loop from zero commands without the network.
+    Both match the scan's own points, centred and scaled to a largest norm of 1: the cloud a user
+    compares the result with (--match prepared: the model's prepared cloud).
 
     Example:
 
@@ -246,6 +258,8 @@ def invert(
         raise UsageError(f"--starts {starts!r}: a comma-separated list of network and zero")
     if orient not in ("given", "auto"):
         raise UsageError(f"--orient {orient!r}: use given or auto")
+    if match not in ("scan", "prepared"):
+        raise UsageError(f"--match {match!r}: use scan or prepared")
     if output is not None:
         check_output(output, force)
     opts = Options(
@@ -262,6 +276,7 @@ def invert(
         refine=refine,
         starts=start_list,
         orient=orient,
+        match=match,
         plot=plot,
     )
     check_outputs(opts, sources)

@@ -141,6 +141,7 @@ def prepare_scan(
     outlier_std: float = 2.0,
     max_rotation_deg: float = 15.0,
     return_info: bool = False,
+    dense: int = 0,
 ) -> np.ndarray | tuple[np.ndarray, dict[str, Any]]:
     """Apply a training set's recorded preprocessing to a scan: (N, 3) float32.
 
@@ -155,6 +156,13 @@ def prepare_scan(
     For a fixed-node-order record (the `linear`/`mlp` baselines) the output is, for each rest
     point in node order, the scan point nearest to it: `rest_points` (the training set's, in node
     order; `align` serves when given) is then required.
+
+    `dense` > 0: also the scan itself in the prepared cloud's orientation, before voxel averaging
+    (its own density, at most `dense` points drawn at random, outliers removed only with
+    `remove_outliers`) as info["dense_points"] (D, 3): the closed loop's target, which it matches
+    as `evaluation.targets` judges an answer (`ClosedLoop.run(scan_frame=True)`). Removing
+    outliers by default cost more than strays did: it takes the corners of a clean scan, whose
+    largest norm sets the frame's scale (the thermal example scan: 0.054 -> 0.155).
     """
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
@@ -200,6 +208,8 @@ def prepare_scan(
         _, j = cKDTree(q2).query(np.asarray(nodes, dtype=np.float64).reshape(-1, 3), k=1)
         out = q2[j].astype(np.float32)
         return (out, info) if return_info else out
+    if dense > 0:
+        info["dense_points"] = _dense(q, dense, seed)
     fixed = (np.zeros(3), 1.0) if rest_mode else None  # already in the rest-normalised frame
     q, c2, s2 = normalise_cloud(q, record, fixed)
     n = int(record["points"])
@@ -211,3 +221,10 @@ def prepare_scan(
     info["centre"] = (c + s * c2).tolist()
     info["scale"] = s * s2
     return (out, info) if return_info else out
+
+
+def _dense(q: np.ndarray, cap: int, seed: int) -> np.ndarray:
+    """At most `cap` of the scan's points (M, 3), drawn at random (its density kept): (D, 3)."""
+    rng = np.random.default_rng([int(seed), 1])  # its own stream: the prepared cloud's is unchanged
+    d = q[random_subsample(len(q), cap, rng)] if len(q) > cap else q
+    return np.ascontiguousarray(d, dtype=np.float64)

@@ -44,6 +44,7 @@ class Options:
     refine: bool = False  # closed-loop refinement of the network's answer
     starts: tuple[str, ...] = ("network", "zero")  # where --refine starts; the closest is kept
     orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
+    match: str = "scan"  # the closed loop matches: scan (its own points) | prepared (the model's)
     plot: Path | None = None  # folder for a PNG per scan (target, shape reached, distance)
 
     @property
@@ -114,6 +115,10 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     if o.plot is not None:
         pngs = plot_paths(o.plot, sources)
     results: list[tuple[int, dict[str, Any]]] = []
+    # the closed loop's target: up to twice the model's points of the scan itself (2,048 of
+    # ~4,700 left pneumatic's sculpted targets 5% further than 4,096 did)
+    n_model = int(pred.meta.preprocess.get("points") or 2048)
+    dense = 2 * n_model if o.closed_loop and o.match == "scan" else 0
     for start in range(0, len(sources), max(1, o.batch_size)):
         chunk = list(enumerate(sources))[start : start + o.batch_size]
         preps, items, times, names = [], [], [], []
@@ -128,6 +133,7 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
                     remove_outliers=o.remove_outliers,
                     seed=o.seed,
                     name=src,
+                    dense=dense,
                 )
                 # the optimiser alone needs no network input
                 item = None if o.method == "optimize" else pred.structure(prep.points)
@@ -158,11 +164,15 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
             for b, (_, prep) in enumerate(preps):
                 t1 = time.perf_counter()
                 turn, prep.points, commands[b] = _orient(pred, loop, prep.points, o)
+                if prep.dense is not None:  # the same turn for the closed loop's target
+                    from smnet_cli.solver.orient import rotate
+
+                    prep.dense = rotate(prep.dense, np.asarray(turn["rotation"]))
                 times[b] += time.perf_counter() - t1
                 turns.append(turn)
         if o.closed_loop:  # through the forward model, against the scan
             for b, (_, prep) in enumerate(preps):
-                loops.append(_close(loop, prep.points, commands, b, o))
+                loops.append(_close(loop, prep, commands, b, o))
                 times[b] += loops[-1]["seconds"]
         writer.write(names, commands, notes=[_note(t) for t in turns] if turns else None)
         for b, (i, prep) in enumerate(preps):
@@ -195,19 +205,23 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     return [r for _, r in sorted(results, key=lambda ir: ir[0])]
 
 
-def _close(loop, points: np.ndarray, commands: np.ndarray, b: int, o: Options) -> dict:
+def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
     """The closed loop for scan b, in place on commands[b]: --refine from every start in
     o.starts (the network's answer, zero commands), keeping the closest; --method optimize
-    from zero (or from the orientation search's answer)."""
+    from zero (or from the orientation search's answer). Against the scan's own points in its
+    unit frame (`ClosedLoop.run(scan_frame=True)`), or with --match prepared the model's cloud."""
+    scan = prep.dense is not None
+    target = prep.dense if scan else prep.points
     if o.method == "optimize":
         start = commands[b] if o.orient == "auto" else None
-        res = loop.run(points, start)
-        commands[b] = res.commands
-        return res.to_dict()
-    starts = {s: (commands[b].copy() if s == "network" else None) for s in o.starts}
-    name, res, finals = loop.best_of(points, starts)
+        res = loop.run(target, start, scan_frame=scan)
+        out = res.to_dict()
+    else:
+        starts = {s: (commands[b].copy() if s == "network" else None) for s in o.starts}
+        name, res, finals = loop.best_of(target, starts, scan_frame=scan)
+        out = {**res.to_dict(), "start": name, "starts": finals}
     commands[b] = res.commands
-    return {**res.to_dict(), "start": name, "starts": finals}
+    return {**out, "matched": "scan" if scan else "prepared"}
 
 
 def _orient(pred: Predictor, loop, points: np.ndarray, o: Options):

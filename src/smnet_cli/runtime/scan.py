@@ -39,6 +39,8 @@ class PreparedScan:
     n_input: int
     info: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    # (D, 3) the scan at its own density in the same orientation: the closed loop's target
+    dense: np.ndarray | None = None
 
 
 def rest_points(meta: ModelMeta) -> np.ndarray | None:
@@ -54,8 +56,10 @@ def prepare(
     remove_outliers: bool = False,
     seed: int = 0,
     name: str = "<scan>",
+    dense: int = 0,
 ) -> PreparedScan:
-    """Apply the model's recorded preprocessing to one scan (M, 3) and check it."""
+    """Apply the model's recorded preprocessing to one scan (M, 3) and check it. `dense` > 0:
+    also keep up to that many of the scan's own points (`preprocess.cloud.prepare_scan`)."""
     from smnet_cli.preprocess.cloud import prepare_scan
 
     p = np.asarray(points, dtype=np.float64)
@@ -100,6 +104,7 @@ def prepare(
             remove_outliers=remove_outliers,
             seed=seed,
             return_info=True,
+            dense=dense,
         )
     except InputError as exc:
         raise InputError(str(exc), name, hint=exc.hint) from None
@@ -116,7 +121,9 @@ def prepare(
             f"alignment residual {icp['rmse']:.3g} is {icp['rmse'] / size:.0%} of the "
             "device size: the scan may not match the device"
         )
-    return PreparedScan(name, np.ascontiguousarray(q, dtype=np.float32), len(p), info, warnings)
+    dense_points = info.pop("dense_points", None)
+    q = np.ascontiguousarray(q, dtype=np.float32)
+    return PreparedScan(name, q, len(p), info, warnings, dense_points)
 
 
 def _rest_size(meta: ModelMeta) -> float | None:

@@ -16,7 +16,17 @@ import numpy as np
 
 from smnet_cli.solver.forward import ForwardModel
 from smnet_cli.solver.gram import LinearGram
-from smnet_cli.solver.refine import RefineResult, refine
+from smnet_cli.solver.refine import (
+    RefineResult,
+    cloud_transform_jacobian,
+    refine,
+    sphere_frame,
+)
+
+
+def _unit_frame_jacobian(y, jac, stats=None):
+    """The derivative of the centroid and largest norm (`refine.sphere_frame`) in closed form."""
+    return cloud_transform_jacobian(y, jac, "sphere", False, stats=stats)
 
 
 def canonical_forward(fm: ForwardModel, record: dict[str, Any]) -> ForwardModel:
@@ -96,24 +106,46 @@ class ClosedLoop:
         self._gram = None  # a linear model's normal-equation parts, built on first use
 
     def run(
-        self, target: np.ndarray, start: np.ndarray | None, reference: bool = False
+        self,
+        target: np.ndarray,
+        start: np.ndarray | None,
+        reference: bool = False,
+        scan_frame: bool = False,
     ) -> RefineResult:
-        """target: a prepared scan (N, 3) in the normalised frame; start: (A,) or None (zeros);
-        reference: refine's first method (the speed baseline)."""
-        if self._gram is None and self.fm.is_linear and not reference:  # refine ignores it then
-            self._gram = LinearGram(self.fm.basis, self.fm.rest)
+        """target: a prepared scan (N, 3) in the normalised frame, or with `scan_frame` the scan
+        at its own density (D, 3) (`PreparedScan.dense`, any centre and scale); start: (A,) or
+        None (zeros); reference: refine's first method (the speed baseline).
+
+        `scan_frame`: match the scan as `evaluation.targets` judges an answer, both clouds
+        centred on their centroid and scaled to a largest norm of 1, not the model's prepared
+        cloud (voxel means, the network's N points). The two optima differ: on sculpted targets
+        the scan's frame ended 19% closer to the scan for the thermal cube, 3% for pneumatic,
+        5% for ionic3d (docs/results.md, "The closed loop against the scan itself")."""
+        target = np.asarray(target, dtype=np.float64)
+        frame, grad_frame, frame_jac = self.frame, self.grad_frame, self.frame_jac
+        if scan_frame:
+            mu, s = sphere_frame(target)
+            target = (target - mu) / s
+            frame = grad_frame = sphere_frame
+            frame_jac = _unit_frame_jacobian
         return refine(
             self.fm,
-            np.asarray(target, dtype=np.float64),
+            target,
             start=start,
             bounds=self.bounds,
-            frame=self.frame,
-            grad_frame=self.grad_frame,
-            frame_jac=self.frame_jac,
+            frame=frame,
+            grad_frame=grad_frame,
+            frame_jac=frame_jac,
             max_iter=self.max_iter,
-            gram=self._gram,
+            gram=None if reference else self.gram(),  # the reference builds its own Jacobian
             reference=reference,
         )
+
+    def gram(self) -> LinearGram | None:
+        """A linear model's normal-equation parts, built on first use; None for a surrogate."""
+        if self._gram is None and self.fm.is_linear:
+            self._gram = LinearGram(self.fm.basis, self.fm.rest)
+        return self._gram
 
     def score(self, target: np.ndarray, commands: np.ndarray | None) -> float:
         """The Chamfer distance of the normalised forward shape at `commands` to `target`."""
@@ -125,12 +157,17 @@ class ClosedLoop:
         return chamfer((y - mu) / s, np.asarray(target, dtype=np.float64))
 
     def best_of(
-        self, target: np.ndarray, starts: dict[str, np.ndarray | None], reference: bool = False
+        self,
+        target: np.ndarray,
+        starts: dict[str, np.ndarray | None],
+        reference: bool = False,
+        scan_frame: bool = False,
     ) -> tuple[str, RefineResult, dict[str, float]]:
         """Refine from every start (name -> commands, None for zeros) and keep the closest:
         (its name, its result, each start's final distance). The result's `chamfer_before` is
-        the first start's (the answer the loop was asked to improve), its seconds all runs'."""
-        runs = {name: self.run(target, c, reference) for name, c in starts.items()}
+        the first start's (the answer the loop was asked to improve), its seconds all runs'.
+        `scan_frame`: as in `run`."""
+        runs = {name: self.run(target, c, reference, scan_frame) for name, c in starts.items()}
         name = min(runs, key=lambda k: runs[k].chamfer_after)  # ties: the first start
         best = runs[name]
         best.chamfer_before = next(iter(runs.values())).chamfer_before

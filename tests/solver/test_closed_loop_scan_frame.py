@@ -1,0 +1,68 @@
+"""The closed loop against the scan itself: `ClosedLoop.run(scan_frame=True)` and the scan's own
+points that `prepare_scan(dense=...)` keeps for it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from smnet_cli.preprocess.cloud import prepare_scan
+from smnet_cli.solver.closed_loop import ClosedLoop
+from smnet_cli.solver.forward import ForwardModel
+
+RECORD = {"normalize": "sphere", "scale": "per-cloud", "percentile": 99.0, "voxel": 0.05}
+
+
+def _toy(n=1200, a=16, seed=0):
+    """A sphere whose nodes bulge radially around each actuator's centre."""
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    cent = rng.normal(size=(a, 3))
+    cent /= np.linalg.norm(cent, axis=1, keepdims=True)
+    w = np.exp(-((p[None] - cent[:, None]) ** 2).sum(-1) / 0.1)  # (A, n)
+    return ForwardModel(p.astype(np.float32), (0.05 * w[..., None] * p[None]).astype(np.float32))
+
+
+def test_the_scan_frame_ignores_where_the_scan_sits_and_how_big_it_is():
+    fm = _toy()
+    truth = np.random.default_rng(1).uniform(-0.8, 0.8, fm.n_actuators)
+    scan = fm.shape(truth).astype(np.float64)  # (n, 3) a shape the device can take
+    loop = ClosedLoop(fm, RECORD, (-1.0, 1.0))
+    a = loop.run(scan, None, scan_frame=True)
+    b = loop.run(3.0 * scan + np.array([0.4, -2.0, 7.0]), None, scan_frame=True)
+    np.testing.assert_allclose(a.commands, b.commands, atol=1e-8)
+    assert a.chamfer_after < 0.05 * a.chamfer_before  # from rest to (nearly) the shape
+    assert np.abs(a.commands - truth).mean() < 0.1
+
+
+def test_best_of_in_the_scan_frame_keeps_the_closer_start():
+    fm = _toy()
+    scan = fm.shape(np.full(fm.n_actuators, 0.7)).astype(np.float64)
+    loop = ClosedLoop(fm, RECORD, (-1.0, 1.0))
+    starts = {"network": np.full(fm.n_actuators, -1.0), "zero": None}
+    name, res, finals = loop.best_of(scan, starts, scan_frame=True)
+    assert res.chamfer_after == min(finals.values()) and finals[name] == res.chamfer_after
+
+
+def test_dense_points_are_the_scan_itself_and_leave_the_prepared_cloud_alone():
+    rng = np.random.default_rng(2)
+    body = rng.normal(size=(900, 3))
+    body /= np.linalg.norm(body, axis=1, keepdims=True)
+    strays = np.array([[4.0, 0.0, 0.0], [0.0, -5.0, 1.0]])
+    scan = np.vstack([body, strays])
+    record = {**RECORD, "points": 512, "fixed_order": False}
+    plain, _ = prepare_scan(scan, record, seed=0, return_info=True)
+    q, info = prepare_scan(scan, record, seed=0, return_info=True, dense=1000)
+    np.testing.assert_array_equal(q, plain)  # the network's input is unchanged
+    d = info["dense_points"]
+    assert len(d) == len(scan)  # under the cap: every point, the strays too (as judged)
+    _, cleaned = prepare_scan(
+        scan, record, seed=0, return_info=True, dense=1000, remove_outliers=True
+    )
+    r = np.linalg.norm(cleaned["dense_points"] - cleaned["dense_points"].mean(axis=0), axis=1)
+    assert r.max() < 1.5 * np.median(r)  # --remove-outliers takes them from it too
+    big = np.vstack([body] * 3)
+    a = prepare_scan(big, record, seed=0, return_info=True, dense=1000)[1]["dense_points"]
+    b = prepare_scan(big, record, seed=0, return_info=True, dense=1000)[1]["dense_points"]
+    assert len(a) == 1000  # a larger scan: the cap, drawn at random
+    np.testing.assert_array_equal(a, b)  # seeded
