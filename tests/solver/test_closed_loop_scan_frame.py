@@ -9,18 +9,14 @@ from smnet_cli.preprocess.cloud import prepare_scan
 from smnet_cli.solver.closed_loop import ClosedLoop
 from smnet_cli.solver.forward import ForwardModel
 
+from helpers.toy_device import toy_device
+
 RECORD = {"normalize": "sphere", "scale": "per-cloud", "percentile": 99.0, "voxel": 0.05}
 
 
-def _toy(n=1200, a=16, seed=0):
-    """A sphere whose nodes bulge radially around each actuator's centre."""
-    rng = np.random.default_rng(seed)
-    p = rng.normal(size=(n, 3))
-    p /= np.linalg.norm(p, axis=1, keepdims=True)
-    cent = rng.normal(size=(a, 3))
-    cent /= np.linalg.norm(cent, axis=1, keepdims=True)
-    w = np.exp(-((p[None] - cent[:, None]) ** 2).sum(-1) / 0.1)  # (A, n)
-    return ForwardModel(p.astype(np.float32), (0.05 * w[..., None] * p[None]).astype(np.float32))
+def _toy(n=1200, a=16):
+    rest, _, basis = toy_device(n, a)
+    return ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
 
 
 def test_the_scan_frame_ignores_where_the_scan_sits_and_how_big_it_is():

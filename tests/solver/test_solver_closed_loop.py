@@ -12,17 +12,7 @@ from smnet_cli.solver.forward import BLOCK, ForwardModel
 from smnet_cli.solver.refine import chamfer, refine, sphere_frame
 from smnet_cli.solver.surrogate import fit_forward
 
-
-def _toy_device(n=1500, a=24, seed=0):
-    """A sphere whose nodes bulge radially around each actuator's centre (Gaussian footprint)."""
-    rng = np.random.default_rng(seed)
-    p = rng.normal(size=(n, 3))
-    p /= np.linalg.norm(p, axis=1, keepdims=True)
-    cent = rng.normal(size=(a, 3))
-    cent /= np.linalg.norm(cent, axis=1, keepdims=True)
-    w = np.exp(-((p[None] - cent[:, None]) ** 2).sum(-1) / 0.1)  # (A, n)
-    basis = (w[..., None] * p[None]) * 0.05  # (A, n, 3)
-    return p, cent, basis
+from helpers.toy_device import toy_device
 
 
 def _raw(path, rest, cent, basis, trials=300, quad=0.0, seed=1):
@@ -38,7 +28,7 @@ def _raw(path, rest, cent, basis, trials=300, quad=0.0, seed=1):
 
 
 def test_linear_fit_recovers_the_basis(tmp_path):
-    rest, cent, basis = _toy_device()
+    rest, cent, basis = toy_device()
     _raw(tmp_path / "raw.h5", rest, cent, basis)
     model, report = fit_forward(tmp_path / "raw.h5", method="linear", test=0.2)
     assert np.allclose(model.basis, basis, atol=1e-5)  # float32 storage of the displacements
@@ -47,7 +37,7 @@ def test_linear_fit_recovers_the_basis(tmp_path):
 
 
 def test_quadratic_fit_beats_linear_on_a_nonlinear_device(tmp_path):
-    rest, cent, basis = _toy_device(a=12)
+    rest, cent, basis = toy_device(a=12)
     _raw(tmp_path / "raw.h5", rest, cent, basis, trials=400, quad=0.5)
     model, report = fit_forward(tmp_path / "raw.h5", method="quadratic", test=0.2, neighbours=3)
     assert report.r2 > 0.9999
@@ -60,7 +50,7 @@ def test_quadratic_fit_beats_linear_on_a_nonlinear_device(tmp_path):
 def test_fit_forward_refuses_too_few_trials(tmp_path):
     from smnet_cli.errors import InputError
 
-    rest, cent, basis = _toy_device(a=24)
+    rest, cent, basis = toy_device(a=24)
     _raw(tmp_path / "raw.h5", rest, cent, basis, trials=20)
     with pytest.raises(InputError, match="cannot determine"):
         fit_forward(tmp_path / "raw.h5")
@@ -69,7 +59,7 @@ def test_fit_forward_refuses_too_few_trials(tmp_path):
 def test_fit_forward_linear_hint_does_not_propose_linear(tmp_path):
     from smnet_cli.errors import InputError
 
-    rest, cent, basis = _toy_device(a=24)
+    rest, cent, basis = toy_device(a=24)
     _raw(tmp_path / "raw.h5", rest, cent, basis, trials=20)
     with pytest.raises(InputError) as exc:
         fit_forward(tmp_path / "raw.h5", method="linear")
@@ -81,7 +71,7 @@ def test_fit_forward_linear_hint_does_not_propose_linear(tmp_path):
 
 @pytest.mark.parametrize("test", ["5000", "-1", "300", "2.5"])
 def test_fit_forward_refuses_a_test_count_out_of_range(tmp_path, cli, test):
-    rest, cent, basis = _toy_device()
+    rest, cent, basis = toy_device()
     _raw(tmp_path / "raw.h5", rest, cent, basis)
     out = tmp_path / "fwd.npz"
     code, _, err = cli("fit-forward", tmp_path / "raw.h5", "-o", out, "--test", test)
@@ -91,7 +81,7 @@ def test_fit_forward_refuses_a_test_count_out_of_range(tmp_path, cli, test):
 
 
 def test_fit_forward_cli(tmp_path, cli):
-    rest, cent, basis = _toy_device()
+    rest, cent, basis = toy_device()
     _raw(tmp_path / "raw.h5", rest, cent, basis)
     out = tmp_path / "fwd.npz"
     code, stdout, _ = cli("fit-forward", tmp_path / "raw.h5", "-o", out, "--json")
@@ -110,7 +100,7 @@ def _target(model, c, m, seed=0):
 
 
 def test_refine_recovers_true_commands_from_a_perturbed_start():
-    rest, _, basis = _toy_device()
+    rest, _, basis = toy_device()
     model = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
     rng = np.random.default_rng(3)
     truth = rng.uniform(-0.9, 0.9, basis.shape[0])
@@ -123,7 +113,7 @@ def test_refine_recovers_true_commands_from_a_perturbed_start():
 
 
 def test_refine_respects_bounds_and_reports_unreachable_targets():
-    rest, _, basis = _toy_device()
+    rest, _, basis = toy_device()
     model = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
     # a target the device cannot reach: one actuator at 3 (outside [-1, 1]). A uniform command on
     # every actuator would not do: in the normalised frame a uniform bulge is only a change of scale.
@@ -142,7 +132,7 @@ def test_refine_respects_bounds_and_reports_unreachable_targets():
 
 
 def test_refine_never_worse_than_its_start():
-    rest, _, basis = _toy_device()
+    rest, _, basis = toy_device()
     model = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
     rng = np.random.default_rng(5)
     target = _target(model, rng.uniform(-1, 1, basis.shape[0]), 700) + rng.normal(0, 0.01, (700, 3))
@@ -192,7 +182,7 @@ class _ProductSpy(np.ndarray):
 def test_forward_displacement_takes_products_of_one_shape_so_shards_are_bit_identical():
     # BLAS picks its kernel and summation order by the batch's shape: on some machines a
     # 2-trial shard then differed from the same trials of the full run by 4e-9 (issue 14)
-    rest, _, basis = _toy_device(a=24)
+    rest, _, basis = toy_device(a=24)
     rng = np.random.default_rng(3)
     quad = rng.normal(scale=0.01, size=(5, *rest.shape))
     pairs = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [8, 9]])
@@ -213,7 +203,7 @@ def test_forward_displacement_takes_products_of_one_shape_so_shards_are_bit_iden
 def test_fast_refine_ends_where_the_reference_method_does(seed):
     """The assembled normal equations, box_qp and the predicted-decrease stop change the cost,
     not the answer: the same distance as the method first written, within its looser tolerance."""
-    rest, _, basis = _toy_device()
+    rest, _, basis = toy_device()
     model = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
     rng = np.random.default_rng(seed)
     truth = rng.uniform(-1.5, 1.5, basis.shape[0])  # partly out of range: bounds become active

@@ -10,8 +10,8 @@ from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import lsq_linear
 
 from smnet_cli.solver.boxqp import box_qp
-from smnet_cli.solver.gram import LinearGram, weighted_gram
-from smnet_cli.solver.refine import gauss_newton_step, response_stats, weighted_residual
+from smnet_cli.solver.gram import LinearGram, response_stats, weighted_gram
+from smnet_cli.solver.refine import gauss_newton_step, weighted_residual
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -104,6 +104,7 @@ def test_precomputed_response_stats_equal_the_per_call_ones():
     rng = np.random.default_rng(4)
     basis = rng.normal(size=(6, 30, 3))
     d_mu, j_max = response_stats(basis)
+    np.testing.assert_allclose(d_mu, basis.mean(axis=1), atol=1e-15)
     g_mu, g_max = LinearGram(basis, rng.normal(size=(30, 3))).response_stats
     np.testing.assert_allclose(g_mu, d_mu, atol=1e-15)
     assert g_max == j_max == np.abs(basis).max()

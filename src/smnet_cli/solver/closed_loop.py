@@ -70,10 +70,8 @@ def record_frames(record: dict[str, Any]):
 
 def record_frame_jacobian(record: dict[str, Any]):
     """The derivative frame's closed form: (points (n, 3), responses (A, n, 3), their
-    `refine.response_stats` or None) -> (d centre (A, 3), d scale (A,)); zero for a fixed (rest)
+    `gram.response_stats` or None) -> (d centre (A, 3), d scale (A,)); zero for a fixed (rest)
     transform."""
-    from smnet_cli.solver.refine import cloud_transform_jacobian
-
     if record.get("scale") == "rest":
         return lambda y, jac, stats=None: (np.zeros((len(jac), 3)), np.zeros(len(jac)))
     robust = record.get("scale") == "robust"

@@ -26,6 +26,16 @@ from scipy.linalg.blas import dsyrk
 REBUILD = 64  # incremental count-Gram updates between full rebuilds
 
 
+def response_stats(jac: np.ndarray) -> tuple[np.ndarray, float]:
+    """The parts of `cloud_transform_jacobian` that do not depend on the shape: the responses'
+    mean over the nodes (A, 3) and their largest |coordinate|. jac: (A, n, 3). Constant for a
+    linear model, computed once per `LinearGram`: ~6 of the ~7 ms per call."""
+    # a matmul with the weights is ~10x faster than jac.mean(axis=1) at this size
+    d_mu = np.full(jac.shape[1], 1.0 / jac.shape[1]) @ jac
+    # without (A, n, 3) temporaries (memory-bound at this size)
+    return d_mu, max(float(jac.max()), -float(jac.min()))
+
+
 def weighted_gram(by_node: np.ndarray, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
     """sum_r w_r J_r^T J_r over the nodes `rows` (r,) with weights w (r,), any sign: (A, A).
     by_node: (n, 3, A). A symmetric rank-k update per sign (BLAS syrk on rows scaled by
@@ -51,8 +61,7 @@ class LinearGram:
         self.flat = np.ascontiguousarray(jac.reshape(self.a, -1))  # (A, 3n)
         self.by_node = np.ascontiguousarray(jac.transpose(1, 2, 0))  # (n, 3, A) rows per node
         self.g0 = self.flat @ self.flat.T  # (A, A) every row once
-        # the frame derivative's shape-independent parts (refine.response_stats), once
-        self.response_stats = (jac.mean(axis=1), float(np.abs(jac).max()))  # (A, 3), float
+        self.response_stats = response_stats(jac)  # the frame derivative's constant parts
         self.counts = np.zeros(self.n)  # the match counts Gc was built for
         self.gc = np.zeros((self.a, self.a))
         self._updates = 0  # incremental updates since Gc was last built from scratch

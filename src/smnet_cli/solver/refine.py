@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from smnet_cli.solver.boxqp import box_qp
 from smnet_cli.solver.forward import ForwardModel
-from smnet_cli.solver.gram import LinearGram
+from smnet_cli.solver.gram import LinearGram, response_stats
 
 FrameFn = Callable[[np.ndarray], tuple[np.ndarray, float]]
 # (points (n, 3), responses (A, n, 3), their `response_stats` or None) -> (d centre / dc (A, 3),
@@ -63,16 +63,6 @@ def _percentile_step(values: np.ndarray, perturbed, reach: float, pct: float, h:
     moved = np.sort(perturbed(np.flatnonzero(inside)), axis=1)  # (A, C)
     v_lo, v_hi = moved[:, lo - below], moved[:, hi - below]
     return (v_lo + frac * (v_hi - v_lo) - base) / h
-
-
-def response_stats(jac: np.ndarray) -> tuple[np.ndarray, float]:
-    """The parts of `cloud_transform_jacobian` that do not depend on the shape: the responses'
-    mean over the nodes (A, 3) and their largest |coordinate|. jac: (A, n, 3). Constant for a
-    linear model, whose refine computes them once (`LinearGram`): ~6 of the ~7 ms per call."""
-    # a matmul with the weights is ~10x faster than jac.mean(axis=1) at this size
-    d_mu = np.full(jac.shape[1], 1.0 / jac.shape[1]) @ jac
-    # without (A, n, 3) temporaries (memory-bound at this size)
-    return d_mu, max(float(jac.max()), -float(jac.min()))
 
 
 def cloud_transform_jacobian(
