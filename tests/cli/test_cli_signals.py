@@ -196,10 +196,20 @@ def test_a_signal_after_the_commit_still_leaves_no_output(cli, tmp_path, monkeyp
 
 
 @pytest.mark.torch
+def _last_epoch(metrics) -> float:
+    """The epoch of metrics.csv's last row (0 when there is none yet)."""
+    try:
+        rows = metrics.read_text().splitlines()[1:]
+    except OSError:
+        return 0.0
+    return float(rows[-1].split(",")[0]) if rows else 0.0
+
+
 def test_a_stopped_training_keeps_its_finished_epochs_for_resume(tmp_path):
     """`smnet train` stopped mid-run (SLURM's SIGTERM, Ctrl-C) after an epoch: the run folder
     stays (config, metrics, best.pt, last.pt), so `--resume` continues it. The stop used to remove
-    every file the command had committed, hours of training with them."""
+    every file the command had committed, hours of training with them; and, with --eval-every,
+    the metrics.csv (and best.pt) rewritten by an evaluation inside the next epoch."""
     pytest.importorskip("torch")
 
     def smnet(*args, **kw):
@@ -238,6 +248,8 @@ def test_a_stopped_training_keeps_its_finished_epochs_for_resume(tmp_path):
         str(tmp_path / "runs"),
         "--name",
         "x",
+        "--eval-every",
+        "0.003",  # minutes: test rows inside epochs too
     ]
     proc = subprocess.Popen(
         cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
@@ -250,7 +262,13 @@ def test_a_stopped_training_keeps_its_finished_epochs_for_resume(tmp_path):
             if (run / "last.pt").is_file():
                 break
             time.sleep(0.05)
-        time.sleep(0.5)  # inside the next epoch
+        for line in proc.stdout:  # an evaluation inside the next epoch (a fractional row)
+            if line.startswith("epoch 1.") or line.startswith("epoch 2/"):
+                break
+        for _ in range(300):  # the line comes first, then metrics.csv with that row
+            if _last_epoch(run / "metrics.csv") > 1:
+                break
+            time.sleep(0.05)
         proc.send_signal(signal.SIGTERM)
         rest, _ = proc.communicate(timeout=120)
     finally:
@@ -258,6 +276,7 @@ def test_a_stopped_training_keeps_its_finished_epochs_for_resume(tmp_path):
             proc.kill()
     assert proc.returncode == 143 and "Terminated" in rest, rest
     assert {"config.json", "metrics.csv", "best.pt", "last.pt"} <= {p.name for p in run.iterdir()}
+    assert _last_epoch(run / "metrics.csv") > 1  # rows measured after the checkpoint stay too
     r = smnet("train", "--resume", run, "--epochs", "3", "--threads", "1")
     assert r.returncode == 0, r.stderr
     assert "epoch 3/3" in r.stderr + r.stdout
