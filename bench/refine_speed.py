@@ -4,12 +4,12 @@ method it replaced, side by side on the same scans (issue 12: at most 0.25 s per
     OMP_NUM_THREADS=1 python bench/refine_speed.py [--scans DIR] [--mechs thermal pneumatic ionic3d]
 
 For every cube scan in the folder (default: the repository's example scans) and every mechanism,
-the loop as `invert --refine --match prepared` runs it (from the network's answer and from zero
+the loop as `invert --refine --against prepared` runs it (from the network's answer and from zero
 commands, the closer kept), timed with `reference=True` (the explicit Jacobian every iteration,
 BVLS, no early stop) and without (the linear model's assembled normal equations, `box_qp`, the
 predicted-decrease stop), interleaved, `--repeat` times each (median). Both must end at the same distance; the table
 prints both, their ratio, and the fast path's seconds against the 0.25 s target. The `scan s`
-column times invert's default, the same loop against the scan's own points (`--match scan`).
+column times invert's default, the same loop against the scan's own points (`--against scan`).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def setup(mech: str):
 
 def starts_for(pred, scan: Path, dense: bool = False):
     """(the prepared scan (N, 3), the starts) or with `dense` also the scan's own points, as
-    `invert` prepares them for its default `--match scan`."""
+    `invert` prepares them for its default `--against scan`."""
     from smnet_cli.io.scans import read_scan
     from smnet_cli.runtime.scan import prepare
 
@@ -102,7 +102,7 @@ def main(argv=None) -> int:
         f"speed-up median {statistics.median(ratios):.1f}x (min {min(ratios):.1f}x)"
     )
     print(
-        f"against the scan itself (invert's default --match scan): median "
+        f"against the scan itself (invert's default --against scan): median "
         f"{statistics.median(scan_all):.3f} s, max {max(scan_all):.3f} s, "
         f"{sum(f <= 0.25 for f in scan_all)}/{len(scan_all)} cases at most 0.25 s"
     )

@@ -115,17 +115,17 @@ def test_a_forward_npz_of_objects_or_junk_is_refused_clearly(cli, setup, tmp_pat
     assert expected in err
 
 
-def test_match_picks_the_cloud_the_loop_matches_and_refuses_others(cli, setup, tmp_path):
+def test_against_picks_the_cloud_the_loop_matches_and_refuses_others(cli, setup, tmp_path):
     k, d, fwd, _ = setup
     matched = {}
     for m in ("scan", "prepared"):
         out_csv = tmp_path / f"{m}.csv"
-        args = ["--refine", "--forward", fwd, "--match", m, "-o", out_csv, "--json"]
+        args = ["--refine", "--forward", fwd, "--against", m, "-o", out_csv, "--json"]
         code, out, err = cli("invert", d / "t0.ply", "--model", k["onnx"], *args)
         assert code == 0, err
         r = json.loads(out)["scans"][0]["refine"]
         assert r["chamfer_after"] <= r["chamfer_before"]
-        matched[m] = r["matched"]
+        matched[m] = r["against"]
     assert matched == {"scan": "scan", "prepared": "prepared"}
-    code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--refine", "--match", "x")
-    assert code == 2 and "--match 'x'" in err
+    code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--refine", "--against", "x")
+    assert code == 2 and "--against 'x'" in err

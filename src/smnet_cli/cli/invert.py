@@ -172,10 +172,10 @@ def invert(
             "the closest result is kept ('network' alone is about twice as fast).",
         ),
     ] = "network,zero",
-    match: Annotated[
+    against: Annotated[
         str,
         typer.Option(
-            "--match",
+            "--against",
             help="With --refine or --method optimize, what the closed loop matches: scan (its "
             "own points, centred and scaled to a largest norm of 1; stray points count, so "
             "--remove-outliers if it has them) or prepared (the model's voxel-averaged cloud of "
@@ -228,7 +228,7 @@ def invert(
     with bounded least-squares steps until the Chamfer distance stops falling; --json reports it
     before and after. --method optimize runs the same loop from zero commands without the network.
     Both match the scan's own points, centred and scaled to a largest norm of 1: the cloud a user
-    compares the result with (--match prepared: the model's prepared cloud).
+    compares the result with (--against prepared: the model's prepared cloud).
 
     Example:
 
@@ -258,8 +258,8 @@ def invert(
         raise UsageError(f"--starts {starts!r}: a comma-separated list of network and zero")
     if orient not in ("given", "auto"):
         raise UsageError(f"--orient {orient!r}: use given or auto")
-    if match not in ("scan", "prepared"):
-        raise UsageError(f"--match {match!r}: use scan or prepared")
+    if against not in ("scan", "prepared"):
+        raise UsageError(f"--against {against!r}: use scan or prepared")
     if output is not None:
         check_output(output, force)
     opts = Options(
@@ -276,7 +276,7 @@ def invert(
         refine=refine,
         starts=start_list,
         orient=orient,
-        match=match,
+        against=against,
         plot=plot,
     )
     check_outputs(opts, sources)

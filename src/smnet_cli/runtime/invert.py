@@ -44,7 +44,9 @@ class Options:
     refine: bool = False  # closed-loop refinement of the network's answer
     starts: tuple[str, ...] = ("network", "zero")  # where --refine starts; the closest is kept
     orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
-    match: str = "scan"  # the closed loop matches: scan (its own points) | prepared (the model's)
+    against: str = (
+        "scan"  # what the closed loop matches: scan (its own points) | prepared (the model's)
+    )
     plot: Path | None = None  # folder for a PNG per scan (target, shape reached, distance)
 
     @property
@@ -118,7 +120,7 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     # the closed loop's target: up to twice the model's points of the scan itself (2,048 of
     # ~4,700 left pneumatic's sculpted targets 5% further than 4,096 did)
     n_model = int(pred.meta.preprocess.get("points") or 2048)
-    dense = 2 * n_model if o.closed_loop and o.match == "scan" else 0
+    dense = 2 * n_model if o.closed_loop and o.against == "scan" else 0
     for start in range(0, len(sources), max(1, o.batch_size)):
         chunk = list(enumerate(sources))[start : start + o.batch_size]
         preps, items, times, names = [], [], [], []
@@ -209,7 +211,7 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
     """The closed loop for scan b, in place on commands[b]: --refine from every start in
     o.starts (the network's answer, zero commands), keeping the closest; --method optimize
     from zero (or from the orientation search's answer). Against the scan's own points in its
-    unit frame (`ClosedLoop.run(scan_frame=True)`), or with --match prepared the model's cloud."""
+    unit frame (`ClosedLoop.run(scan_frame=True)`), or with --against prepared the model's cloud."""
     scan = prep.dense is not None
     target = prep.dense if scan else prep.points
     if o.method == "optimize":
@@ -221,7 +223,7 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
         name, res, finals = loop.best_of(target, starts, scan_frame=scan)
         out = {**res.to_dict(), "start": name, "starts": finals}
     commands[b] = res.commands
-    return {**out, "matched": "scan" if scan else "prepared"}
+    return {**out, "against": "scan" if scan else "prepared"}
 
 
 def _orient(pred: Predictor, loop, points: np.ndarray, o: Options):
