@@ -62,6 +62,13 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def _sigint_default() -> None:
+    """In the child: SIGINT as a terminal gives it. A suite started in the background of a
+    script (`cmd &`, nohup) inherits SIGINT ignored, and smnet keeps an ignored signal ignored,
+    as POSIX tools do, so the stop under test would never arrive."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def stop_at_random(args: list[str], folder: Path, sig: int, delay: float, group: bool) -> None:
     """Run `smnet ARGS`, send `sig` `delay` seconds after its handlers are in place (to the
     whole process group, as a terminal's Ctrl-C, when `group`), check the exit and the folder."""
@@ -72,6 +79,7 @@ def stop_at_random(args: list[str], folder: Path, sig: int, delay: float, group:
         text=True,
         env=ENV,
         start_new_session=group,
+        preexec_fn=_sigint_default,
     )
     deadline = time.monotonic() + 60
     while not _handlers_installed(proc.pid):
