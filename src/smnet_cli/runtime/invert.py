@@ -44,9 +44,8 @@ class Options:
     refine: bool = False  # closed-loop refinement of the network's answer
     starts: tuple[str, ...] = ("network", "zero")  # where --refine starts; the closest is kept
     orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
-    against: str = (
-        "scan"  # what the closed loop matches: scan (its own points) | prepared (the model's)
-    )
+    # what the closed loop matches: scan (its own points) | prepared (the model's cloud)
+    against: str = "scan"
     plot: Path | None = None  # folder for a PNG per scan (target, shape reached, distance)
 
     @property
@@ -102,6 +101,8 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     check_model_usable(pred)
     if o.method not in ("network", "optimize"):
         raise SmnetError(f"--method {o.method!r}: use network or optimize")
+    if o.against not in ("scan", "prepared"):
+        raise SmnetError(f"--against {o.against!r}: use scan or prepared")
     forward = loop = None
     if o.reproduce is not None or o.closed_loop or o.orient == "auto" or o.plot is not None:
         from smnet_cli.runtime.reproduce import load_forward_for
