@@ -15,7 +15,9 @@ not depend on them) and its ONNX export, and writes a scan of ~5,000 points (the
 - one fresh `smnet invert` process on one scan (start-up, imports and session creation included).
 
 The paper's figure to beat: 1.42 s per shape for SMNet on an RTX 3090 (Extended Data Table 4).
-Figures from a shared CPU are noisy: compare rows of one run.
+Every row is the network's answer alone (`--no-refine`); the closed loop that `invert` adds by
+default is timed by `bench/refine_speed.py`. Figures from a shared CPU are noisy: compare rows of
+one run.
 """
 
 from __future__ import annotations
@@ -144,7 +146,12 @@ def bench_model(name, ckpt, onnx, scan: Path, folder: Path, reps: int, n_batch: 
     scans = [str(scan)] * n_batch
     with open(os.devnull, "w") as f:
         t0 = time.perf_counter()
-        invert_scans(pred, scans, CommandWriter(f, pred.meta.device_spec), Options(batch_size=32))
+        invert_scans(
+            pred,
+            scans,
+            CommandWriter(f, pred.meta.device_spec),
+            Options(batch_size=32, refine=False),
+        )
         t_batch = time.perf_counter() - t0
     return {"ort": t_ort, "torch": t_torch, "batch": t_batch, "stages": stage}
 
@@ -163,6 +170,7 @@ def cold_process(onnx: Path, scan: Path, folder: Path) -> float:
         str(folder / "cold.csv"),
         "--force",
         "-q",
+        "--no-refine",
     ]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, env=env)

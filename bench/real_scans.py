@@ -5,10 +5,10 @@ held-out sculpted targets per mechanism (`smnet targets --write-ply`, a seed no 
 runs `smnet invert` four ways, pushes the commands through the device's shipped forward model and
 prints the ratio of `evaluation.targets.rest_ratio` (1.0 = no better than the rest shape):
 
-    network   the shipped model alone
+    network   the shipped model alone (--no-refine)
     orient    the network with --orient auto (the device's symmetries tried, the closest kept;
               the target is judged as so turned: every built-in device is symmetric)
-    refine    --refine (from the network's answer and from zero, the closer kept)
+    refine    --refine, invert's default (from the network's answer and from zero, the closer kept)
     optimize  --method optimize (from zero commands, no network)
     best      the best of the four per case
 
@@ -19,6 +19,12 @@ invert is a subprocess with one thread, as a user runs it. Run:
     python bench/real_scans.py --scans DIR --targets 0
     python bench/real_scans.py --mechs thermal --targets 30 --seed 424242
     python bench/real_scans.py --mechs pneumatic --model pneumatic=candidate.onnx
+    python bench/real_scans.py --mechs thermal --fea      # judged through the nonlinear FEA
+
+`--fea` judges the thermal cube's answers through its geometrically nonlinear FEA (`thermal-nl`,
+the device the shipped thermal model was trained on; needs the sim extra) instead of the linear
+basis that `invert` refines through; where the FEA does not converge at an answer, that case is
+`nan` and counted.
 """
 
 from __future__ import annotations
@@ -35,8 +41,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 METHODS = {
-    "network": [],
-    "orient": ["--orient", "auto"],
+    "network": ["--no-refine"],
+    "orient": ["--orient", "auto", "--no-refine"],
     "refine": ["--refine"],
     "optimize": ["--method", "optimize"],
 }
@@ -105,6 +111,31 @@ def cases(args, tmp: Path) -> list[tuple[str, str, Path]]:
     return out
 
 
+class Judge:
+    """The ratio of an answer: the device's shape at the commands through the forward model, or
+    with `fea` (thermal only) through the nonlinear FEA, where a non-converged solve is nan."""
+
+    def __init__(self, fm, mech: str, fea: bool):
+        self.fm, self.nl, self.failed = fm, None, 0
+        if fea and mech == "thermal":
+            from smnet_cli.sim.thermal_nl import ThermalNL
+
+            self.nl = ThermalNL(per_cell=2)
+
+    def ratio(self, target: np.ndarray, commands: np.ndarray) -> float:
+        from smnet_cli.errors import SmnetError
+        from smnet_cli.evaluation.targets import rest_ratio
+
+        if self.nl is None:
+            return rest_ratio(target, self.fm.shape(commands), self.fm.rest)
+        try:
+            d, _ = self.nl.surface(commands)  # (n_out, 3) displacement at nl.rest
+        except SmnetError:  # Newton did not converge at these commands
+            self.failed += 1
+            return float("nan")
+        return rest_ratio(target, self.nl.rest + d, self.nl.rest)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scans", type=Path, default=REPO / "examples" / "scans")
@@ -118,6 +149,9 @@ def main() -> None:
         metavar="MECH=FILE",
         help="judge this ONNX model (smnet export) for MECH instead of the shipped one",
     )
+    ap.add_argument(
+        "--fea", action="store_true", help="judge thermal through its nonlinear FEA (thermal-nl)"
+    )
     args = ap.parse_args()
     for item in args.model:
         mech, sep, path = item.partition("=")
@@ -126,7 +160,6 @@ def main() -> None:
         MODELS[mech] = str(Path(path).resolve())
 
     from smnet_cli.devices import get_device
-    from smnet_cli.evaluation.targets import rest_ratio
     from smnet_cli.io.scans import read_scan
     from smnet_cli.solver.bases import load_forward
     from smnet_cli.solver.orient import rotate
@@ -139,16 +172,19 @@ def main() -> None:
         + ")"
     )
     table: dict[tuple[str, str], dict[str, float]] = {}
+    judges: dict[str, Judge] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, mech, scan in cases(args, Path(tmp)):
-            fm = load_forward(get_device(mech).name)
+            if mech not in judges:
+                judges[mech] = Judge(load_forward(get_device(mech).name), mech, args.fea)
+            judge = judges[mech]
             target = read_scan(scan)
             ratios, secs = {}, {}
             for name, flags in METHODS.items():
                 c, s, turn = invert(scan, mech, flags, Path(tmp) / "c.csv")
                 secs[name] = s
                 seen = target if turn is None else rotate(target, turn)
-                ratios[name] = float("nan") if c is None else rest_ratio(seen, fm.shape(c), fm.rest)
+                ratios[name] = float("nan") if c is None else judge.ratio(seen, c)
             if all(np.isnan(v) for v in ratios.values()):
                 continue  # refused (e.g. a plate scan for a cube device)
             ratios["best"] = float(np.nanmin(list(ratios.values())))
@@ -174,6 +210,11 @@ def main() -> None:
                     + "  ".join(f"{m} {np.nanmean([r[m] for r in sub]):.3f}" for m in sub[0])
                     + f"  (worst network {np.nanmax([r['network'] for r in sub]):.3f}; {len(sub)} cases)"
                 )
+    for mech, judge in judges.items():
+        if judge.nl is not None:
+            print(
+                f"{mech}: judged through the nonlinear FEA; {judge.failed} answers did not converge"
+            )
 
 
 if __name__ == "__main__":

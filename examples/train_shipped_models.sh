@@ -7,9 +7,10 @@
 # Sizes and budgets, as shipped (override with the environment): trials 5200 for thermal, 4200 for
 # ionic3d, 2200 for pneumatic and ionic2d (200 of them test), or TRIALS for all; EPOCHS=10, except
 # thermal, which trains for THERMAL_BUDGET=25 minutes (--time-budget; bench/equal_budget.sh);
-# WORK=shipwork; points per cloud 2048 (ionic3d 1536, ionic2d 1024: their FEA surfaces have only
+# WORK=shipwork; TRAIN_SEED=0 (another seed measures the spread of a retrained model); points per cloud 2048 (ionic3d 1536, ionic2d 1024: their FEA surfaces have only
 # 2168 and 1369 nodes), or POINTS for all. The thermal model learns the geometrically nonlinear variant
 # (thermal-nl, the FEA solved per sample, ~0.3 CPU s each); the others their linear bases.
+# SHIP=0 leaves the package's models and manifest as they are (the ONNX file stays in WORK).
 # Needs the train and sim extras: pip install -e '.[train,sim]'.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -38,10 +39,11 @@ ship() {
         smnet train --resume "$run" --threads 1
     else
         smnet train "$train" --model anchored "${budget[@]}" --threads 1 \
-            --project "$WORK/runs" --name "$dev" --seed 0
+            --project "$WORK/runs" --name "$dev" --seed "${TRAIN_SEED:-0}"
     fi
     smnet eval "$run/best.pt" "$train" -o "$run/eval" --force --json > "$run/eval.json"
     smnet export "$run/best.pt" -o "$WORK/$dev.onnx" --force
+    [ "${SHIP:-1}" = 0 ] && return    # SHIP=0: train and export only, the package untouched
     python examples/ship_model.py "$dev" "$WORK/$dev.onnx" "$run" "$run/eval" \
         --data "smnet simulate $sim -n $trials --seed 1; preprocess --points $points --test 200$note"
 }

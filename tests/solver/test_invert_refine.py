@@ -37,7 +37,7 @@ def test_refine_lowers_the_chamfer_distance_and_approaches_the_truth(cli, setup,
     k, d, fwd, truth = setup
     base, ref = tmp_path / "net.csv", tmp_path / "ref.csv"
     scans = [d / "t0.ply", d / "t1.ply"]
-    code, _, err = cli("invert", *scans, "--model", k["onnx"], "-o", base, "--wide")
+    code, _, err = cli("invert", *scans, "--model", k["onnx"], "-o", base, "--wide", "--no-refine")
     assert code == 0, err
     code, out, err = cli(
         "invert",
@@ -94,7 +94,8 @@ def test_bad_method_and_stray_forward_are_usage_errors(cli, setup, tmp_path):
     k, d, fwd, _ = setup
     code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--method", "magic")
     assert code == 2 and "--method" in err
-    code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--forward", fwd)
+    args = ("--forward", fwd, "--no-refine")
+    code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], *args)
     assert code == 2 and "--forward only applies" in err
 
 

@@ -141,13 +141,15 @@ def invert(
         ),
     ] = None,
     refine: Annotated[
-        bool,
+        bool | None,
         typer.Option(
-            "--refine",
-            help="Closed loop: refine the network's commands through "
-            "the forward model until the Chamfer distance to the scan stops falling.",
+            "--refine/--no-refine",
+            help="Closed loop: refine the network's commands through the forward model until "
+            "the Chamfer distance to the scan stops falling (default: wherever the device has a "
+            "forward model; --no-refine: the network's answer alone, ~2x faster).",
+            show_default=False,
         ),
-    ] = False,
+    ] = None,
     method: Annotated[
         str,
         typer.Option(
@@ -168,7 +170,7 @@ def invert(
         str,
         typer.Option(
             "--starts",
-            help="With --refine: where the closed loop starts, comma-separated (network, zero); "
+            help="Where the refining closed loop starts, comma-separated (network, zero); "
             "the closest result is kept ('network' alone is about twice as fast).",
         ),
     ] = "network,zero",
@@ -176,7 +178,7 @@ def invert(
         str,
         typer.Option(
             "--against",
-            help="With --refine or --method optimize, what the closed loop matches: scan (its "
+            help="What the closed loop (refine, --method optimize) matches: scan (its "
             "own points, centred and scaled to a largest norm of 1; stray points count, so "
             "--remove-outliers if it has them) or prepared (the model's voxel-averaged cloud of "
             "N points).",
@@ -223,10 +225,13 @@ def invert(
     --orient auto is for a target with no marked faces (a clay model): each of the device's
     symmetries is tried and the one whose answer the forward model brings closest is kept.
 
-    With --refine, each answer is checked and improved through the device's forward model (or a
-    surrogate from smnet fit-forward, --forward): nearest-neighbour matches with the scan alternate
-    with bounded least-squares steps until the Chamfer distance stops falling; --json reports it
-    before and after. --method optimize runs the same loop from zero commands without the network.
+    Each answer is then checked and improved through the device's forward model (or a surrogate
+    from smnet fit-forward, --forward): nearest-neighbour matches with the scan alternate with
+    bounded least-squares steps until the Chamfer distance stops falling, from the network's
+    answer and from zero commands, the closer kept; --json reports it before and after. On shapes
+    no training saw this comes 1.1-3x closer than the network alone; --no-refine skips it (a
+    device with no forward model is not refined). --method optimize runs the loop from zero
+    commands without the network.
     Both match the scan's own points, centred and scaled to a largest norm of 1: the cloud a user
     compares the result with (--against prepared: the model's prepared cloud).
 
@@ -249,9 +254,10 @@ def invert(
         raise UsageError("no scans given", hint="smnet invert SCAN... --mech NAME (or --list FILE)")
     if method not in ("network", "optimize"):
         raise UsageError(f"--method {method!r}: use network or optimize")
-    if forward is not None and reproduce is None and not refine and method == "network":
+    if forward is not None and reproduce is None and refine is False and method == "network":
         raise UsageError(
-            "--forward only applies with --reproduce DIR, --refine or --method optimize"
+            "--forward only applies with --reproduce DIR, refining (not --no-refine) or "
+            "--method optimize"
         )
     start_list = tuple(x.strip() for x in starts.split(",") if x.strip())
     if not start_list or not set(start_list) <= {"network", "zero"}:

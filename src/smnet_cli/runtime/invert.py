@@ -6,7 +6,10 @@
 
 Each batch of `batch_size` scans is read, prepared (`runtime.scan`), given its structure and sent
 through the model in one session call; rows are written as each batch completes, so memory stays
-flat for thousands of scans. A scan's `time_s` is its own read + prepare + structure time plus its
+flat for thousands of scans. By default each answer is then refined through the device's forward
+model (the closed loop, `solver.closed_loop`), wherever the device has one: on targets no training
+saw it comes 1.1-3 times closer than the network alone (docs/results.md); `refine=False` keeps the
+network's answer. A scan's `time_s` is its own read + prepare + structure time plus its
 share of the batch's model call. With `reproduce`, the forward model's shape at the commands is
 written as PLY next to the prepared scan, with the metrics of `runtime.reproduce`.
 """
@@ -16,7 +19,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +27,7 @@ import numpy as np
 
 from smnet_cli.errors import InputError, SmnetError
 from smnet_cli.io.commands.writer import CommandWriter
-from smnet_cli.log import progress, warn
+from smnet_cli.log import info, progress, warn
 from smnet_cli.runtime.predict import Predictor
 from smnet_cli.runtime.scan import prepare
 
@@ -41,7 +44,8 @@ class Options:
     forward: str | None = None  # forward model (.npz or device name) for reproduce/refine
     force: bool = False
     method: str = "network"  # network | optimize (closed loop from zero commands, no network)
-    refine: bool = False  # closed-loop refinement of the network's answer
+    # closed-loop refinement of the network's answer; None: wherever the device has a forward model
+    refine: bool | None = None
     starts: tuple[str, ...] = ("network", "zero")  # where --refine starts; the closest is kept
     orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
     # what the closed loop matches: scan (its own points) | prepared (the model's cloud)
@@ -50,7 +54,7 @@ class Options:
 
     @property
     def closed_loop(self) -> bool:
-        return self.refine or self.method == "optimize"
+        return bool(self.refine) or self.method == "optimize"
 
 
 def reproduce_names(sources: Sequence[str]) -> list[str]:
@@ -104,7 +108,12 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     if o.against not in ("scan", "prepared"):
         raise SmnetError(f"--against {o.against!r}: use scan or prepared")
     forward = loop = None
-    if o.reproduce is not None or o.closed_loop or o.orient == "auto" or o.plot is not None:
+    if o.refine is None:  # by default, refine wherever there is a forward model to refine with
+        forward = _forward_if_any(pred, o) if o.method == "network" else None
+        o = replace(o, refine=forward is not None)
+    if forward is None and (
+        o.reproduce is not None or o.closed_loop or o.orient == "auto" or o.plot is not None
+    ):
         from smnet_cli.runtime.reproduce import load_forward_for
 
         forward = load_forward_for(pred.meta, o.forward)
@@ -206,6 +215,23 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
         _write_metrics(o.reproduce / "reproduce.csv", metrics_rows, o.force)
     # in the order the scans were given (a skipped scan is recorded before its batch's answers)
     return [r for _, r in sorted(results, key=lambda ir: ir[0])]
+
+
+def _forward_if_any(pred: Predictor, o: Options):
+    """The forward model that the default refinement uses, or None (with a note) for a device
+    that has none: a lab's device, unless --forward gives its surrogate."""
+    from smnet_cli.runtime.reproduce import load_forward_for
+
+    if o.forward is not None:  # asked for by name: a file that fails to load is an error
+        return load_forward_for(pred.meta, o.forward)
+    try:
+        return load_forward_for(pred.meta)
+    except InputError:
+        info(
+            f"{pred.meta.device_name} has no forward model: the network's answers are not "
+            "refined (smnet fit-forward makes one; pass it with --forward)"
+        )
+        return None
 
 
 def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
