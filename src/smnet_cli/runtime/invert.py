@@ -100,6 +100,7 @@ def invert_scans(
 
 
 def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -> list[dict]:
+    import smnet_cli.preprocess.cloud  # noqa: F401  before any clock: scipy.spatial takes 0.4 s
     from smnet_cli.io.scans import read_scan
 
     check_model_usable(pred)
