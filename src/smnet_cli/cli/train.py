@@ -127,6 +127,16 @@ def train(
         int | None,
         typer.Option("--limit-train", min=1, help="Use only N training samples (learning curves)."),
     ] = None,
+    bn_clouds: Annotated[
+        int,
+        typer.Option(
+            "--bn-clouds",
+            min=0,
+            help="Recompute BatchNorm's statistics at the current weights over the first N "
+            "training clouds before every evaluation and checkpoint (0: keep the running "
+            "averages, which trail the weights).",
+        ),
+    ] = 128,
     time_budget: Annotated[
         float | None,
         typer.Option(
@@ -253,6 +263,7 @@ def train(
             device=device,
             threads=threads,
             limit_train=limit_train,
+            bn_clouds=bn_clouds,
             time_budget=time_budget,
             eval_every=eval_every,
             workers=workers,

@@ -41,7 +41,8 @@ from smnet_cli.evaluation import plots
 from smnet_cli.evaluation.evaluate import predict
 from smnet_cli.evaluation.metrics import Accumulator, scores
 from smnet_cli.log import info, warn
-from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache
+from smnet_cli.models.norms import recompute_batchnorm
+from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache, iter_batches
 from smnet_cli.training import distributed, optim, runs, shape
 from smnet_cli.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from smnet_cli.training.predictor import TorchPredictor
@@ -73,6 +74,9 @@ class TrainOptions:
     forward: str | None = None  # the forward model for the shape loss (default: the device's)
     targets: str | None = None  # a training set without labels (smnet targets), shape loss only
     cache_dir: str | None = None
+    # BatchNorm's statistics recomputed at the current weights over this many training clouds
+    # before every evaluation and checkpoint (0: the running averages; models/norms.py says why)
+    bn_clouds: int = 128
     project: str = "runs"
     name: str = "exp"
 
@@ -364,6 +368,7 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, ckpt
         o=o, out=out, seed=seed, model=model, opt=opt, sched=sched, predictor=predictor,
         test=test, base=base, history=history, state=state, objective=objective,
         held_out=None if targets is None else Samples(*targets, targets[0].indices("test")),
+        bn_set=Samples(data, cache, train_idx[: max(0, o.bn_clouds)]), device=device,
     )  # fmt: skip
 
     def record(at: float, acc: Accumulator, done_epochs: int | None, final: bool = False) -> None:
@@ -436,12 +441,22 @@ def _agree(dist, device, clock: _Clock) -> tuple[bool, bool]:
     return bool(flags[0]), bool(flags[1])
 
 
+def _bn_batches(ctx, o):
+    """The first --bn-clouds training clouds in batches of the training size, as tensors (a
+    trailing batch of one cloud is left out: BatchNorm cannot take its statistics)."""
+    for i, batch, _ in iter_batches(ctx.bn_set, o.model, o.batch_size):
+        if len(i) > 1:
+            yield {n: torch.as_tensor(batch[n]).to(ctx.device) for n in ctx.model.input_names}
+
+
 def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
     """Rank 0: evaluate, append the metrics row, write best.pt (if better), last.pt (at an
     epoch's end), metrics.csv and the learning curve. `ctx`: the run's fixed parts (_fit)."""
     o, out, opt, history, state = ctx.o, ctx.out, ctx.opt, ctx.history, ctx.state
     t1 = time.perf_counter()
     bs = max(o.batch_size, 16)
+    if len(ctx.bn_set):  # the statistics eval mode, best.pt and last.pt will use
+        recompute_batchnorm(ctx.model, _bn_batches(ctx, o))
     ev = predict(ctx.predictor, ctx.test, bs)
     te = scores(ev.y_true, ev.y_pred)
     shaped = {}  # the shape ratio on held-out samples: what a shape-loss run is chosen by
