@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -123,6 +125,19 @@ def test_malformed_csv_and_sectionwise(ing):
     sec = (ing / "comsol_5x_sectionwise_2d.txt").read_text()
     with pytest.raises(ReadError, match="expected 6 values"):
         comsol.read_sectionwise(sec.rsplit("\n", 2)[0] + "\n", "s.txt")
+
+
+@pytest.mark.parametrize("field", ["Nodes", "Dimension"])
+def test_a_non_ascii_digit_in_a_header_count_is_no_crash(ing, field):
+    """'²' is a digit to str.isdigit() but not to int(): a corrupt count (found by the fuzz test
+    below) is read as no count, never a ValueError."""
+    sec = (ing / "comsol_5x_sectionwise_2d.txt").read_text()
+    bad = re.sub(rf"(% {field}:\s+)(\d)", r"\1²\2", sec, count=1)
+    assert bad != sec
+    try:
+        comsol.read_sectionwise(bad.encode(), "s.txt")
+    except SmnetError:
+        pass
 
 
 @settings(

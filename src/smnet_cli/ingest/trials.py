@@ -182,7 +182,7 @@ def _work(item: tuple[int, str]):
 
 # -- trial ids ----------------------------------------------------------------------------------
 def natural_key(p: Path | str) -> list:
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", str(p))]
+    return [int(t) if t.isdecimal() else t.lower() for t in re.split(r"(\d+)", str(p))]
 
 
 def trial_ids(files: list[Path]) -> list[str]:

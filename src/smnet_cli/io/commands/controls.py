@@ -199,8 +199,8 @@ def match_rows(
     if ctl.ids is not None:
         return _match_ids(ctl, names, stems, keys, pattern is not None)
     if pattern is not None:
-        if not all(k.isdigit() for k in keys):
-            bad = next(k for k in keys if not k.isdigit())
+        if not all(k.isdecimal() for k in keys):
+            bad = next(k for k in keys if not k.isdecimal())
             raise UsageError(
                 f"--match captured {bad!r}, not a row number",
                 hint="capture the trial number, e.g. --match 'trial_(\\d+)'",
@@ -220,7 +220,7 @@ def _match_ids(ctl, names, stems, keys, by_pattern):
         if ident in exact:
             raise ReadError(f"trial id {ident!r} appears twice", ctl.path, int(ctl.lines[k]))
         exact[ident] = k
-        if ident.isdigit():
+        if ident.isdecimal():
             ints.setdefault(int(ident), k)
     rows = np.full(len(names), -1)
     for t, (name, stem, key) in enumerate(zip(names, stems, keys, strict=True)):
@@ -231,7 +231,7 @@ def _match_ids(ctl, names, stems, keys, by_pattern):
                 if by_pattern
                 else (_LAST_INT.search(stem).group(1) if _LAST_INT.search(stem) else None)
             )
-            if num is not None and num.isdigit():
+            if num is not None and num.isdecimal():
                 r = ints.get(int(num))
         rows[t] = -1 if r is None else r
     return rows, f"by the id column {ctl.id_column!r}"

@@ -387,7 +387,7 @@ def select_frame(blocks: list[Block], path, step: str | None = None, frame: str 
         chosen = steps[-1]
     elif any(s.lower() == step.lower() for s in steps):
         chosen = next(s for s in steps if s.lower() == step.lower())
-    elif step.lstrip("-").isdigit() and -len(steps) <= int(step) <= len(steps) and int(step) != 0:
+    elif step.lstrip("-").isdecimal() and -len(steps) <= int(step) <= len(steps) and int(step) != 0:
         chosen = steps[int(step) - 1 if int(step) > 0 else int(step)]
     else:
         raise ReadError(
@@ -403,7 +403,7 @@ def select_frame(blocks: list[Block], path, step: str | None = None, frame: str 
     want = frame.strip()
     for x in in_step:
         num = _INT.search(x[1])
-        if (num and want.lstrip("-").isdigit() and int(num.group()) == int(want)) or x[1] == want:
+        if (num and want.lstrip("-").isdecimal() and int(num.group()) == int(want)) or x[1] == want:
             return x
     avail = ", ".join(repr(x[1]) for x in in_step)
     raise ReadError(

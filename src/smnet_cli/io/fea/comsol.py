@@ -132,7 +132,7 @@ def _numbers(text: str, path, first_line: int, ncols: int | None, sep: str = " "
 
 def _coord_count(cols: list[Column], meta: dict[str, str], path, line: int) -> int:
     dim = meta.get("dimension", "").strip()
-    if dim.isdigit():
+    if dim.isdecimal():
         return int(dim)
     n = 0
     while n < len(cols) and cols[n].name.lower() in _COORD_NAMES and cols[n].tag is None:
@@ -284,7 +284,7 @@ def read_spreadsheet(data, path="<text>", solution=None, strict=False, length_un
 
 def _finish(path, meta, cols, vals, col_line, solution, strict, length_unit):
     nodes = meta.get("nodes", "").strip()
-    if nodes.isdigit() and int(nodes) != vals.shape[0]:
+    if nodes.isdecimal() and int(nodes) != vals.shape[0]:
         raise ReadError(
             f"the header says {nodes} nodes, found {vals.shape[0]} rows (truncated export?)",
             path,
