@@ -146,7 +146,7 @@ def invert(
             "--refine/--no-refine",
             help="Closed loop: refine the network's commands through the forward model until "
             "the Chamfer distance to the scan stops falling (default: wherever the device has a "
-            "forward model; --no-refine: the network's answer alone, ~2x faster).",
+            "forward model; --no-refine: the network's answer alone, in milliseconds).",
             show_default=False,
         ),
     ] = None,

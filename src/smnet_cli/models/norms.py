@@ -59,8 +59,10 @@ def recompute_batchnorm(model: nn.Module, batches: Iterable[dict[str, torch.Tens
         m.reset_running_stats()
         m.momentum = None  # a cumulative average over the batches, not an exponential one
     model.train()
+    # dropout on a GPU draws from that GPU's generator: fork it too, or training would change
+    cuda = sorted({p.device.index or 0 for p in model.parameters() if p.device.type == "cuda"})
     try:
-        with torch.no_grad(), torch.random.fork_rng(devices=[]):
+        with torch.no_grad(), torch.random.fork_rng(devices=cuda):
             for x in itertools.chain([first], batches):
                 model(**x)
     finally:
