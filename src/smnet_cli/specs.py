@@ -63,6 +63,8 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_features": 1024,
         "head": [512, 256],
         "norm": "batch",  # or layer: no batch statistics (models/norms.py)
+        "input": "ones",  # or rest_offset: ones + offset from the rest surface (kp_feat)
+        "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
     },
     "smnet-s": {
         "grid": 0.02,
@@ -79,6 +81,8 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_features": 256,
         "head": [128, 64],
         "norm": "batch",  # or layer: no batch statistics (models/norms.py)
+        "input": "ones",  # or rest_offset: ones + offset from the rest surface (kp_feat)
+        "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
     },
     "smnet-xs": {
         "grid": 0.02,
@@ -95,6 +99,8 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_features": 128,
         "head": [64, 32],
         "norm": "batch",  # or layer: no batch statistics (models/norms.py)
+        "input": "ones",  # or rest_offset: ones + offset from the rest surface (kp_feat)
+        "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
     },
     "kpconv": {
         "grid": 0.02,

@@ -58,7 +58,10 @@ def test_forward_signature_is_the_structure_order(name):
 
     cfg = resolve_config(name, {k: v for k, v in TINY.items() if k in SPECS[name].defaults})
     model = build_model(name, cfg, 3)
-    assert list(inspect.signature(model.forward).parameters) == model.input_names
+    params = list(inspect.signature(model.forward).parameters)
+    # SMNet's optional last argument, kp_feat, is an input only with input=rest_offset
+    assert params[: len(model.input_names)] == model.input_names
+    assert set(params[len(model.input_names) :]) <= {"kp_feat"}
     assert model.input_names == structure.input_names(name, cfg)
     assert list(structure.compute(name, cfg, cloud(120))) == model.input_names
 

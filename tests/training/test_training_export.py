@@ -206,3 +206,18 @@ def test_shipped_models_record_no_absolute_path():
     assert names, "no shipped models"
     for name in names:
         assert _abs_paths(MODELS_DIR / f"{name}.onnx") == [], name
+
+
+@pytest.mark.slow
+def test_export_parity_smnet_with_rest_offsets(trainset, tmp_path):
+    # input=rest_offset adds a 32nd graph input (kp_feat); the runtime computes it from the config
+    from helpers.runtime_kit import TINY
+
+    from smnet_cli.runtime import load_model
+
+    cfg = {**TINY["smnet-xs"], "input": "rest_offset"}
+    ckpt = hand_checkpoint(tmp_path / "m.pt", trainset, "smnet-xs", config=cfg)
+    report = export_model(ckpt, tmp_path / "m.onnx")
+    assert report["max_abs_diff"] <= 1e-4
+    pred = load_model(tmp_path / "m.onnx")
+    assert pred.meta.input_names[-1] == "kp_feat" and pred.meta.config["rest"]

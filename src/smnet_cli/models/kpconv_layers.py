@@ -159,6 +159,7 @@ class KPConvUNet(nn.Module):
     copies the nearest coarse feature up (1-NN), concatenates the skip, Linear + BN(0.2) +
     LReLU(0.2) down to w * 2^(l-1); the head is Linear w->out + BN(0.1) + LReLU(0.2).
     `decoder=False` keeps only the encoder (the `kpconv` baseline pools its deepest level).
+    `in_features` 4: the constant plus a (P0, 3) `kp_feat` per point (SMNet's input=rest_offset).
     """
 
     def __init__(
@@ -170,13 +171,14 @@ class KPConvUNet(nn.Module):
         out_features: int = 6,
         kernel_seed: int = 0,
         decoder: bool = True,
+        in_features: int = 1,
     ):
         super().__init__()
         self.levels = levels
         seeds = iter(range(1000))
         g = [grid * 2**lvl for lvl in range(levels)]
         enc = [
-            SimpleBlock(1, width, g[0] * extent, (kernel_seed, next(seeds))),
+            SimpleBlock(in_features, width, g[0] * extent, (kernel_seed, next(seeds))),
             ResnetBBlock(width, 2 * width, g[0] * extent, (kernel_seed, next(seeds)), False),
         ]
         self.enc_widths = [2 * width]
@@ -211,6 +213,8 @@ class KPConvUNet(nn.Module):
         # points (P0, 3) stacked clouds; t holds the per-level arrays named by input_names()
         pts = [points] + [t[f"kp_pts{lvl}"] for lvl in range(1, self.levels)]  # (P_l, 3)
         x = points.new_ones((points.shape[0], 1))  # (P0, 1) the paper's constant input feature
+        if t.get("kp_feat") is not None:  # input=rest_offset: (P0, 3) offsets from the rest surface
+            x = torch.cat([x, t["kp_feat"]], dim=1)  # (P0, 4)
         nbr0 = t["kp_nbr0"]
         x = self.encoder[0](pts[0], pts[0], x, nbr0)
         x = self.encoder[1](pts[0], pts[0], x, nbr0)  # (P0, 2w)

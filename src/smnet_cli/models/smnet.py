@@ -1,13 +1,15 @@
 """SMNet as the paper trained it, and its compact presets (`smnet-s`, `smnet-xs`).
 
-KPConv U-Net (input: a column of ones) -> 6 features per point -> PointNet++ U-Net on
+KPConv U-Net (input: a column of ones; or, `input=rest_offset`, ones and each point's offset from
+the rest surface) -> 6 features per point -> PointNet++ U-Net on
 (xyz, features) -> 1024 features per point -> mean over each cloud's points -> MLP head
 (1024-512-256-A, ReLU). Full size: 14.07M + 2.81M + 0.71M = 17.60M parameters for 216 outputs
 (shared/SMNET_ARCHITECTURE.md). The presets keep every layer and shrink the widths and the
 PointNet++ centroid counts (docs/models-architecture.md).
 
 Inputs are the stacked-batch arrays of `structure.pointnet2.SMNET`, one keyword per array: the
-ONNX exporter needs a plain signature, so the 31 names are spelled out below.
+ONNX exporter needs a plain signature, so the 31 names are spelled out below (32 with
+`input=rest_offset`'s per-point offsets from the rest surface, `kp_feat`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from torch import nn
 
 from smnet_cli.models.kpconv_layers import KPConvUNet
 from smnet_cli.models.pointnet2_layers import PointNet2UNet
+from smnet_cli.structure import kpconv as kp_structure
 from smnet_cli.structure import pointnet2 as pn_structure
 
 
@@ -51,6 +54,7 @@ class SMNet(nn.Module):
             extent=float(config["kp_extent"]),
             out_features=int(config["kp_features"]),
             kernel_seed=int(config["kernel_seed"]),
+            in_features=1 + 3 * len(kp_structure.feature_names(config)),  # kp_feat: 3 per point
         )
         self.centroids = [int(c) for c in config["centroids"]]
         self.pointnet2 = PointNet2UNet(
@@ -67,7 +71,8 @@ class SMNet(nn.Module):
                 kp_nbr0, kp_nbr1, kp_nbr2, kp_nbr3, kp_nbr4,
                 kp_pool1, kp_pool2, kp_pool3, kp_pool4, kp_up1, kp_up2, kp_up3, kp_up4,
                 pn_center1, pn_center2, pn_center3, pn_group1, pn_group2, pn_group3,
-                pn_up0_idx, pn_up0_w, pn_up1_idx, pn_up1_w, pn_up2_idx, pn_up2_w, seg0):
+                pn_up0_idx, pn_up0_w, pn_up1_idx, pn_up1_w, pn_up2_idx, pn_up2_w, seg0,
+                kp_feat=None):
         # fmt: on
         t = {k: v for k, v in locals().items() if k != "self"}  # the arrays by name
         feats = self.kpconv(points, t)  # (P0, 6) per input point

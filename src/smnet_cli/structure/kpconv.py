@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from smnet_cli.errors import InputError
+from smnet_cli.errors import InputError, SmnetError, UsageError
 from smnet_cli.geometry.neighbors import SupportIndex
 from smnet_cli.geometry.sampling import voxel_mean
 
@@ -85,6 +85,53 @@ def level_targets(levels: int = LEVELS) -> dict[str, str]:
     out.update({f"kp_pool{lvl}": row[lvl - 1] for lvl in range(1, levels)})
     out.update({f"kp_up{lvl}": row[lvl] for lvl in range(1, levels)})
     return out
+
+
+# --- the U-Net's input feature: the paper's constant, or each point's offset from the rest shape -----
+# Deformations are a few per cent of a normalised cloud, so from a constant input the first KPConv
+# sees them only as tiny shifts of its neighbours against its kernel points; the offset from the
+# nearest rest-surface point hands that signal to the first layer at full scale.
+INPUTS = ("ones", "rest_offset")
+
+
+def input_kind(config: dict[str, Any]) -> str:
+    kind = str(config.get("input", "ones"))
+    if kind not in INPUTS:
+        raise UsageError(
+            f"option input={kind!r} is not one of {', '.join(INPUTS)}",
+            hint="input=ones (the paper's) or input=rest_offset (offset from the rest surface)",
+        )
+    return kind
+
+
+def feature_names(config: dict[str, Any]) -> list[str]:
+    """The extra input array of the U-Net, after the structure arrays ([] for the paper's ones)."""
+    return ["kp_feat"] if input_kind(config) == "rest_offset" else []
+
+
+def rest_offsets(points: np.ndarray, config: dict[str, Any]) -> np.ndarray:
+    """(N, 3) float32: each point minus its nearest rest-surface point, in units of the grid."""
+    if config.get("rest") is None:
+        raise SmnetError(
+            "input=rest_offset needs the rest surface in the config ('rest', R x 3)",
+            hint="train fills it from the training set's /rest_points (structure.prepare_config)",
+        )
+    rest = np.asarray(config["rest"], dtype=np.float32).reshape(-1, 3)  # (R, 3)
+    nearest = SupportIndex(rest).knn(points, 1)[0][:, 0]  # (N,)
+    return ((points - rest[nearest]) / float(_opt(config, "grid"))).astype(np.float32)
+
+
+def prepare_rest(config: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
+    """Store the training set's rest surface in the config when the input needs it (train time)."""
+    if input_kind(config) == "rest_offset" and config.get("rest") is None:
+        rest = info.get("rest_points")
+        if rest is None or not len(rest):
+            raise UsageError(
+                "input=rest_offset: the training set has no /rest_points",
+                hint="re-run smnet preprocess (it writes the rest surface), or use input=ones",
+            )
+        config["rest"] = np.round(np.asarray(rest, dtype=np.float64), 5).tolist()
+    return config
 
 
 def stack_batch(

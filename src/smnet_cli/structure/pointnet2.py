@@ -14,7 +14,8 @@ fewer than S_l points repeats its FPS order cyclically (duplicate centroids chan
 no interpolation). `collate` stacks clouds like `structure.kpconv` (indices offset per cloud).
 
 `SMNET` (registered as "smnet_cli.structure.pointnet2:SMNET") is SMNet's structure: the KPConv
-U-Net arrays, these arrays, and `seg0`, the cloud id of each input point for the final mean.
+U-Net arrays, these arrays, and `seg0`, the cloud id of each input point for the final mean;
+with `input=rest_offset`, also `kp_feat` (N, 3), each point's offset from the rest surface.
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ def collate(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 
 
 def _smnet_input_names(config: dict[str, Any]) -> list[str]:
-    return ["points", *kpconv.level_names(), *level_names(), "seg0"]
+    return ["points", *kpconv.level_names(), *level_names(), "seg0", *kpconv.feature_names(config)]
 
 
 def _smnet_compute(config: dict[str, Any], points: np.ndarray, device_spec: dict | None = None):
@@ -123,6 +124,8 @@ def _smnet_compute(config: dict[str, Any], points: np.ndarray, device_spec: dict
     pts = kpconv.check_points(points, "smnet")
     out = {"points": pts, **kpconv.kpconv_levels(pts, config), **pointnet2_levels(pts, config)}
     out["seg0"] = np.zeros(len(pts), dtype=np.int64)  # (N,) cloud id of each point
+    if kpconv.feature_names(config):
+        out["kp_feat"] = kpconv.rest_offsets(pts, config)  # (N, 3)
     return {name: out[name] for name in _smnet_input_names(config)}  # forward() order
 
 
@@ -132,5 +135,8 @@ def _smnet_collate(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 
 
 SMNET = SimpleNamespace(
-    input_names=_smnet_input_names, compute=_smnet_compute, collate=_smnet_collate
+    input_names=_smnet_input_names,
+    compute=_smnet_compute,
+    collate=_smnet_collate,
+    prepare_config=kpconv.prepare_rest,
 )
