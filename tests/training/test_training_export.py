@@ -211,9 +211,9 @@ def test_shipped_models_record_no_absolute_path():
 @pytest.mark.slow
 def test_export_parity_smnet_with_rest_offsets(trainset, tmp_path):
     # input=rest_offset adds a 32nd graph input (kp_feat); the runtime computes it from the config
-    from helpers.runtime_kit import TINY
-
     from smnet_cli.runtime import load_model
+
+    from helpers.runtime_kit import TINY
 
     cfg = {**TINY["smnet-xs"], "input": "rest_offset"}
     ckpt = hand_checkpoint(tmp_path / "m.pt", trainset, "smnet-xs", config=cfg)
