@@ -63,7 +63,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_features": 1024,
         "head": [512, 256],
         "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-        "input": "ones",  # or rest_offset: ones + offset from the rest surface (kp_feat)
+        "input": "ones",  # or xyz: ones + coordinates; rest_offset: ones + offset from rest
         "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
     },
     "smnet-s": {
@@ -81,7 +81,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_features": 256,
         "head": [128, 64],
         "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-        "input": "ones",  # or rest_offset: ones + offset from the rest surface (kp_feat)
+        "input": "ones",  # or xyz: ones + coordinates; rest_offset: ones + offset from rest
         "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
     },
     "smnet-xs": {
@@ -99,7 +99,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_features": 128,
         "head": [64, 32],
         "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-        "input": "ones",  # or rest_offset: ones + offset from the rest surface (kp_feat)
+        "input": "ones",  # or xyz: ones + coordinates; rest_offset: ones + offset from rest
         "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
     },
     "kpconv": {

@@ -159,7 +159,8 @@ class KPConvUNet(nn.Module):
     copies the nearest coarse feature up (1-NN), concatenates the skip, Linear + BN(0.2) +
     LReLU(0.2) down to w * 2^(l-1); the head is Linear w->out + BN(0.1) + LReLU(0.2).
     `decoder=False` keeps only the encoder (the `kpconv` baseline pools its deepest level).
-    `in_features` 4: the constant plus a (P0, 3) `kp_feat` per point (SMNet's input=rest_offset).
+    `xyz`: the constant and each point's coordinates (4 inputs, SMNet's input=xyz); else
+    `in_features` 4 reads the constant and a (P0, 3) `kp_feat` (SMNet's input=rest_offset).
     """
 
     def __init__(
@@ -172,9 +173,11 @@ class KPConvUNet(nn.Module):
         kernel_seed: int = 0,
         decoder: bool = True,
         in_features: int = 1,
+        xyz: bool = False,
     ):
         super().__init__()
-        self.levels = levels
+        self.levels, self.xyz = levels, xyz
+        in_features = 4 if xyz else in_features
         seeds = iter(range(1000))
         g = [grid * 2**lvl for lvl in range(levels)]
         enc = [
@@ -213,7 +216,9 @@ class KPConvUNet(nn.Module):
         # points (P0, 3) stacked clouds; t holds the per-level arrays named by input_names()
         pts = [points] + [t[f"kp_pts{lvl}"] for lvl in range(1, self.levels)]  # (P_l, 3)
         x = points.new_ones((points.shape[0], 1))  # (P0, 1) the paper's constant input feature
-        if t.get("kp_feat") is not None:  # input=rest_offset: (P0, 3) offsets from the rest surface
+        if self.xyz:  # input=xyz: the coordinates, so that features know where they are
+            x = torch.cat([x, points], dim=1)  # (P0, 4)
+        elif t.get("kp_feat") is not None:  # input=rest_offset: (P0, 3) offsets per point
             x = torch.cat([x, t["kp_feat"]], dim=1)  # (P0, 4)
         nbr0 = t["kp_nbr0"]
         x = self.encoder[0](pts[0], pts[0], x, nbr0)

@@ -1,7 +1,7 @@
 """SMNet as the paper trained it, and its compact presets (`smnet-s`, `smnet-xs`).
 
-KPConv U-Net (input: a column of ones; or, `input=rest_offset`, ones and each point's offset from
-the rest surface) -> 6 features per point -> PointNet++ U-Net on
+KPConv U-Net (input: a column of ones; `input=xyz`: ones and the coordinates; `input=rest_offset`:
+ones and each point's offset from the rest surface) -> 6 features per point -> PointNet++ U-Net on
 (xyz, features) -> 1024 features per point -> mean over each cloud's points -> MLP head
 (1024-512-256-A, ReLU). Full size: 14.07M + 2.81M + 0.71M = 17.60M parameters for 216 outputs
 (shared/SMNET_ARCHITECTURE.md). The presets keep every layer and shrink the widths and the
@@ -54,7 +54,8 @@ class SMNet(nn.Module):
             extent=float(config["kp_extent"]),
             out_features=int(config["kp_features"]),
             kernel_seed=int(config["kernel_seed"]),
-            in_features=1 + 3 * len(kp_structure.feature_names(config)),  # kp_feat: 3 per point
+            in_features=kp_structure.feature_width(config),  # ones, then xyz or kp_feat
+            xyz=kp_structure.input_kind(config) == "xyz",
         )
         self.centroids = [int(c) for c in config["centroids"]]
         self.pointnet2 = PointNet2UNet(

@@ -87,11 +87,13 @@ def level_targets(levels: int = LEVELS) -> dict[str, str]:
     return out
 
 
-# --- the U-Net's input feature: the paper's constant, or each point's offset from the rest shape -----
-# Deformations are a few per cent of a normalised cloud, so from a constant input the first KPConv
-# sees them only as tiny shifts of its neighbours against its kernel points; the offset from the
-# nearest rest-surface point hands that signal to the first layer at full scale.
-INPUTS = ("ones", "rest_offset")
+# --- the U-Net's input feature: the paper's constant, the point's coordinates, or its rest offset --
+# KPConv and the first set abstraction see only relative positions, so from the paper's constant
+# *where* a deformation is reaches the network only through the coarsest level's global pooling,
+# and which actuator moved is a question of where: `xyz` hands each point's coordinates to the
+# first layer (docs/results.md, "SMNet on thermal-nl"). `rest_offset` gives the offset from the
+# nearest rest-surface point instead (measured: it does not make SMNet learn; kept to compare).
+INPUTS = ("ones", "xyz", "rest_offset")
 
 
 def input_kind(config: dict[str, Any]) -> str:
@@ -99,13 +101,19 @@ def input_kind(config: dict[str, Any]) -> str:
     if kind not in INPUTS:
         raise UsageError(
             f"option input={kind!r} is not one of {', '.join(INPUTS)}",
-            hint="input=ones (the paper's) or input=rest_offset (offset from the rest surface)",
+            hint="input=ones (the paper's), xyz (ones and the coordinates) or rest_offset",
         )
     return kind
 
 
+def feature_width(config: dict[str, Any]) -> int:
+    """Input features per point of the U-Net: 1 (ones), 4 (ones and xyz, or ones and the offset)."""
+    return 1 if input_kind(config) == "ones" else 4
+
+
 def feature_names(config: dict[str, Any]) -> list[str]:
-    """The extra input array of the U-Net, after the structure arrays ([] for the paper's ones)."""
+    """The extra input array of the U-Net after the structure arrays: `kp_feat` for rest_offset
+    (xyz are the `points` themselves, so they need none)."""
     return ["kp_feat"] if input_kind(config) == "rest_offset" else []
 
 
@@ -128,7 +136,7 @@ def prepare_rest(config: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]
         if rest is None or not len(rest):
             raise UsageError(
                 "input=rest_offset: the training set has no /rest_points",
-                hint="re-run smnet preprocess (it writes the rest surface), or use input=ones",
+                hint="re-run smnet preprocess (it writes the rest surface), or use input=xyz",
             )
         config["rest"] = np.round(np.asarray(rest, dtype=np.float64), 5).tolist()
     return config

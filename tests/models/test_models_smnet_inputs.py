@@ -1,4 +1,4 @@
-"""SMNet's `input=rest_offset`: each point's offset from the rest surface as the U-Net's input."""
+"""SMNet's `input` option: the paper's constant, the coordinates (`xyz`), or the offset from rest."""
 
 from __future__ import annotations
 
@@ -88,3 +88,34 @@ def test_wrong_settings_are_clear_errors():
         structure.prepare_config("smnet-xs", cfg, {"rest_points": None})
     with pytest.raises(SmnetError, match="needs the rest surface"):
         structure.compute("smnet-xs", cfg, REST[:100])
+
+
+def test_input_xyz_needs_no_rest_and_sees_where_the_cloud_is():
+    # the constant input is blind to a shift of the whole cloud (KPConv sees relative positions);
+    # with input=xyz the first layer reads the coordinates, so a shift changes the features
+    cfg = resolve_config("smnet-xs", {**TINY["smnet-xs"], "input": "xyz"})
+    cfg = structure.prepare_config("smnet-xs", cfg, {"rest_points": None})
+    assert cfg["rest"] is None and "kp_feat" not in structure.input_names("smnet-xs", cfg)
+    outs = {}
+    for kind in ("ones", "xyz"):
+        c = resolve_config("smnet-xs", {**TINY["smnet-xs"], "input": kind})
+        torch.manual_seed(0)
+        model = build_model("smnet-xs", c, 3)
+        assert model.kpconv.encoder[0].conv.weight.shape[1] == (4 if kind == "xyz" else 1)
+        with torch.no_grad():
+            for name in model.modules():  # statistics of one batch, then eval mode
+                if isinstance(name, torch.nn.BatchNorm1d):
+                    name.momentum = None
+            clouds = [REST[:200], REST[200:]]
+            b = structure.collate("smnet-xs", [structure.compute("smnet-xs", c, p) for p in clouds])
+            model.train()(**{n: torch.from_numpy(b[n]) for n in model.input_names})
+            model.eval()
+            feats = []
+            for shift in (0.0, 0.64):  # a whole number of every level's voxels
+                one = structure.compute("smnet-xs", c, REST[:200] + shift)
+                t = {
+                    k: torch.from_numpy(v) for k, v in structure.collate("smnet-xs", [one]).items()
+                }
+                feats.append(model.kpconv(t["points"], t))  # (200, 6)
+        outs[kind] = float((feats[0] - feats[1]).abs().max())
+    assert outs["ones"] < 1e-3 and outs["xyz"] > 100 * outs["ones"], outs
