@@ -209,15 +209,18 @@ def test_shipped_models_record_no_absolute_path():
 
 
 @pytest.mark.slow
-def test_export_parity_smnet_with_rest_offsets(trainset, tmp_path):
-    # input=rest_offset adds a 32nd graph input (kp_feat); the runtime computes it from the config
+@pytest.mark.parametrize("inp", ["xyz", "rest_offset"])
+def test_export_parity_smnet_inputs(inp, trainset, tmp_path):
+    # input=xyz reuses the points; rest_offset adds a 32nd graph input (kp_feat) that the runtime
+    # computes from the config's rest surface
     from smnet_cli.runtime import load_model
 
     from helpers.runtime_kit import TINY
 
-    cfg = {**TINY["smnet-xs"], "input": "rest_offset"}
+    cfg = {**TINY["smnet-xs"], "input": inp}
     ckpt = hand_checkpoint(tmp_path / "m.pt", trainset, "smnet-xs", config=cfg)
     report = export_model(ckpt, tmp_path / "m.onnx")
     assert report["max_abs_diff"] <= 1e-4
     pred = load_model(tmp_path / "m.onnx")
-    assert pred.meta.input_names[-1] == "kp_feat" and pred.meta.config["rest"]
+    assert pred.meta.config["input"] == inp
+    assert (pred.meta.input_names[-1] == "kp_feat") == (inp == "rest_offset")
