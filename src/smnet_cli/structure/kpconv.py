@@ -91,8 +91,9 @@ def level_targets(levels: int = LEVELS) -> dict[str, str]:
 # KPConv and the first set abstraction see only relative positions, so from the paper's constant
 # *where* a deformation is reaches the network only through the coarsest level's global pooling,
 # and which actuator moved is a question of where: `xyz` hands each point's coordinates to the
-# first layer (docs/results.md, "SMNet on thermal-nl"). `rest_offset` gives the offset from the
-# nearest rest-surface point instead (measured: it does not make SMNet learn; kept to compare).
+# first layer; `rest_offset` the offset from the nearest rest-surface point instead (deformation,
+# not place). Measured (docs/results.md, "SMNet on thermal-nl"): a mean over the cloud can read the
+# commands from located features and not from offsets; neither made smnet-s learn in 50 CPU minutes.
 INPUTS = ("ones", "xyz", "rest_offset")
 
 
