@@ -110,6 +110,13 @@ def forget_committed() -> None:
     _COMMITTED.clear()
 
 
+def keep_committed(path: str | os.PathLike) -> None:
+    """Keep `path` whatever happens to the command later: a finished artefact that stands on its
+    own (a structure cache), which a stop during the work that uses it must not take away."""
+    p = Path(path)
+    _COMMITTED[:] = [c for c in _COMMITTED if c != p]
+
+
 def remove_committed() -> None:
     """Remove the outputs this command committed (it was stopped before it could finish)."""
     while _COMMITTED:

@@ -44,6 +44,18 @@ _TABLE: list[tuple[str, str, str]] = [
     ("kpconv", "smnet_cli.models.kpconv_net:build", "smnet_cli.structure.kpconv"),
     ("pointnet2", "smnet_cli.models.pointnet2_net:build", "smnet_cli.structure.pointnet2"),
 ]
+# SMNet's options beside its widths, the same for every preset (docs/models-architecture.md)
+_SMNET_OPTIONS: dict[str, Any] = {
+    "norm": "batch",  # or layer: no batch statistics (models/norms.py)
+    "input": "ones",  # or xyz: ones + coordinates; rest_offset: ones + offset from rest
+    "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
+    "pool_norm": "none",  # or batch: standardise the cloud means before the head
+    "readout": "mean",  # or anchors: one token per actuator (models/readouts.py)
+    "readout_k": 32,  # points per actuator token (readout=anchors)
+    "anchors": None,  # (A, 3) normalised frame, filled by prepare_config (readout=anchors)
+    "normals": None,
+    "offset_scale": None,
+}
 # name -> default config; resolved configs are stored in checkpoints and ONNX metadata
 _DEFAULTS: dict[str, dict[str, Any]] = {
     # SMNet (shared/SMNET_ARCHITECTURE.md) and its CPU presets: same layers, smaller widths and
@@ -62,9 +74,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_width": 1.0,
         "pn_features": 1024,
         "head": [512, 256],
-        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-        "input": "ones",  # or xyz: ones + coordinates; rest_offset: ones + offset from rest
-        "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
+        **_SMNET_OPTIONS,
     },
     "smnet-s": {
         "grid": 0.02,
@@ -80,9 +90,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_width": 0.25,
         "pn_features": 256,
         "head": [128, 64],
-        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-        "input": "ones",  # or xyz: ones + coordinates; rest_offset: ones + offset from rest
-        "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
+        **_SMNET_OPTIONS,
     },
     "smnet-xs": {
         "grid": 0.02,
@@ -98,9 +106,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
         "pn_width": 0.125,
         "pn_features": 128,
         "head": [64, 32],
-        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-        "input": "ones",  # or xyz: ones + coordinates; rest_offset: ones + offset from rest
-        "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
+        **_SMNET_OPTIONS,
     },
     "kpconv": {
         "grid": 0.02,

@@ -259,32 +259,78 @@ def test_a_stopped_training_keeps_its_finished_epochs_for_resume(tmp_path):
         "--eval-every",
         "0.003",  # minutes: test rows inside epochs too
     ]
-    proc = subprocess.Popen(
-        cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
-    try:
+
+    def ready(proc):
         for line in proc.stdout:  # the first finished epoch
             if line.startswith("epoch 1/"):
                 break
-        for _ in range(300):  # the line comes first, then the epoch's checkpoint
-            if (run / "last.pt").is_file():
-                break
-            time.sleep(0.05)
+        _wait_for(lambda: (run / "last.pt").is_file())  # the line first, then its checkpoint
         for line in proc.stdout:  # an evaluation inside the next epoch (a fractional row)
             if line.startswith("epoch 1.") or line.startswith("epoch 2/"):
                 break
-        for _ in range(300):  # the line comes first, then metrics.csv with that row
-            if _last_epoch(run / "metrics.csv") > 1:
-                break
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 143 and "Terminated" in rest, rest
+        # the line comes first, then metrics.csv with that row
+        _wait_for(lambda: _last_epoch(run / "metrics.csv") > 1)
+
+    rest = _terminated(cmd, ready)
+    assert "Terminated" in rest, rest
     assert {"config.json", "metrics.csv", "best.pt", "last.pt"} <= {p.name for p in run.iterdir()}
     assert _last_epoch(run / "metrics.csv") > 1  # rows measured after the checkpoint stay too
     r = smnet("train", "--resume", run, "--epochs", "3", "--threads", "1")
     assert r.returncode == 0, r.stderr
     assert "epoch 3/3" in r.stderr + r.stdout
+
+
+def test_a_training_stopped_inside_its_first_epoch_keeps_its_scored_rows_and_cache(tmp_path):
+    """An epoch of a large set can take an hour on a CPU: a stop inside the first one, after an
+    evaluation (--eval-every), keeps the run folder (config, metrics.csv, best.pt) and the
+    structure cache it computed, which used to go with the stopped command's outputs."""
+    pytest.importorskip("torch")
+
+    def smnet(*args):
+        cmd = [sys.executable, "-m", "smnet_cli", *map(str, args)]
+        return subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
+
+    assert (
+        smnet("simulate", "pneumatic", "-n", "60", "-q", "-o", tmp_path / "raw.h5").returncode == 0
+    )
+    r = smnet("preprocess", tmp_path / "raw.h5", "-o", tmp_path / "t.h5", "--points", "256", "-q")
+    assert r.returncode == 0, r.stderr
+    run = tmp_path / "runs" / "anchored" / "x"
+    cmd = [sys.executable, "-m", "smnet_cli", "train", str(tmp_path / "t.h5"), "--model"]
+    cmd += ["anchored", "--batch-size", "1", "--epochs", "500", "--threads", "1", "--project"]
+    cmd += [str(tmp_path / "runs"), "--name", "x", "--eval-every", "0.003"]
+
+    def ready(proc):
+        for line in proc.stdout:  # an evaluation inside the first epoch: "epoch 0.x/500"
+            if line.startswith("epoch 0."):
+                break
+        _wait_for(lambda: (run / "best.pt").is_file())  # the line comes first, then best.pt
+
+    rest = _terminated(cmd, ready)
+    assert "Terminated" in rest, rest
+    names = {p.name for p in run.iterdir()}
+    assert {"config.json", "metrics.csv", "best.pt"} <= names and "last.pt" not in names
+    assert len(list((tmp_path / "t.smnet-cache").glob("anchored-*.h5"))) == 1
+
+
+def _wait_for(done, tries=300):
+    for _ in range(tries):
+        if done():
+            return
+        time.sleep(0.05)
+
+
+def _terminated(cmd, ready):
+    """Start `cmd`, wait for ready(proc), send SIGTERM; return the rest of its output."""
+    proc = subprocess.Popen(
+        cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        ready(proc)
+        proc.send_signal(signal.SIGTERM)
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, rest
+    return rest

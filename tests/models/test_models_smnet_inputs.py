@@ -67,7 +67,8 @@ def test_the_model_reads_the_offsets_and_they_change_its_answer():
     torch.manual_seed(0)
     model = build_model("smnet-xs", cfg, 3).eval()
     assert model.input_names[-1] == "kp_feat"
-    assert list(inspect.signature(model.forward).parameters) == model.input_names
+    params = list(inspect.signature(model.forward).parameters)
+    assert params[: len(model.input_names)] == model.input_names and params[-1] == "an_idx"
     assert model.input_names == structure.input_names("smnet-xs", cfg)
     clouds = [REST[:200] * 1.02, REST[200:] * 0.99]
     batch = structure.collate("smnet-xs", [structure.compute("smnet-xs", cfg, c) for c in clouds])

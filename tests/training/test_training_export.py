@@ -224,3 +224,19 @@ def test_export_parity_smnet_inputs(inp, trainset, tmp_path):
     pred = load_model(tmp_path / "m.onnx")
     assert pred.meta.config["input"] == inp
     assert (pred.meta.input_names[-1] == "kp_feat") == (inp == "rest_offset")
+
+
+@pytest.mark.slow
+def test_export_parity_smnet_anchor_readout(trainset, tmp_path):
+    # readout=anchors adds an_idx, which the runtime computes from the config's anchors
+    from smnet_cli.runtime import load_model
+
+    from helpers.runtime_kit import TINY
+
+    cfg = {**TINY["smnet-xs"], "readout": "anchors", "readout_k": 8}
+    ckpt = hand_checkpoint(tmp_path / "m.pt", trainset, "smnet-xs", config=cfg)
+    report = export_model(ckpt, tmp_path / "m.onnx")
+    assert report["max_abs_diff"] <= 1e-4
+    pred = load_model(tmp_path / "m.onnx")
+    assert pred.meta.input_names[-1] == "an_idx"
+    assert len(pred.meta.config["anchors"]) == pred.meta.n_actuators

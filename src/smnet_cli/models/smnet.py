@@ -3,13 +3,15 @@
 KPConv U-Net (input: a column of ones; `input=xyz`: ones and the coordinates; `input=rest_offset`:
 ones and each point's offset from the rest surface) -> 6 features per point -> PointNet++ U-Net on
 (xyz, features) -> 1024 features per point -> mean over each cloud's points -> MLP head
-(1024-512-256-A, ReLU). Full size: 14.07M + 2.81M + 0.71M = 17.60M parameters for 216 outputs
+(1024-512-256-A, ReLU). `pool_norm=batch` standardises the cloud means across the batch before
+the head (not the paper's; docs/results.md, "SMNet on thermal-nl"). Full size: 14.07M + 2.81M + 0.71M = 17.60M parameters for 216 outputs
 (shared/SMNET_ARCHITECTURE.md). The presets keep every layer and shrink the widths and the
 PointNet++ centroid counts (docs/models-architecture.md).
 
 Inputs are the stacked-batch arrays of `structure.pointnet2.SMNET`, one keyword per array: the
-ONNX exporter needs a plain signature, so the 31 names are spelled out below (32 with
-`input=rest_offset`'s per-point offsets from the rest surface, `kp_feat`).
+ONNX exporter needs a plain signature, so the 31 names are spelled out below (with
+`input=rest_offset`, the per-point offsets from the rest surface, `kp_feat`; with
+`readout=anchors`, each actuator's nearest points, `an_idx`).
 """
 
 from __future__ import annotations
@@ -21,8 +23,10 @@ from torch import nn
 
 from smnet_cli.models.kpconv_layers import KPConvUNet
 from smnet_cli.models.pointnet2_layers import PointNet2UNet
+from smnet_cli.models.readouts import AnchorReadout
 from smnet_cli.structure import kpconv as kp_structure
 from smnet_cli.structure import pointnet2 as pn_structure
+from smnet_cli.structure.anchored import anchors_of
 
 
 def regression_head(cin: int, hidden: list[int], n_out: int) -> nn.Sequential:
@@ -40,6 +44,13 @@ def segment_mean(x: torch.Tensor, seg: torch.Tensor, n_clouds: int) -> torch.Ten
     sums = x.new_zeros((n_clouds, x.shape[1])).index_add(0, seg, x)  # (B, C)
     counts = x.new_zeros((n_clouds,)).index_add(0, seg, x.new_ones((x.shape[0],)))  # (B,)
     return sums / counts.clamp(min=1.0).unsqueeze(1)
+
+
+def pool_norm(kind: str, width: int) -> nn.Module:
+    """What the cloud means pass through before the head. The paper: nothing. `batch`: a
+    BatchNorm over the clouds of the batch, so the head sees how clouds differ, not what the
+    device's clouds share (the rest shape)."""
+    return nn.BatchNorm1d(width) if kind == "batch" else nn.Identity()
 
 
 class SMNet(nn.Module):
@@ -65,7 +76,14 @@ class SMNet(nn.Module):
             width=float(config["pn_width"]),
             out_features=int(config["pn_features"]),
         )
-        self.head = regression_head(int(config["pn_features"]), list(config["head"]), n_actuators)
+        c = int(config["pn_features"])
+        self.readout = pn_structure.readout_kind(config)
+        if self.readout == "anchors":  # one token per actuator (models/readouts.py)
+            anchors, normals = anchors_of(config)
+            self.head = AnchorReadout(c, anchors, normals, list(config["head"]))
+        else:  # the paper's: the mean over each cloud's points, then an MLP
+            self.pool_norm = pool_norm(config.get("pool_norm", "none"), c)
+            self.head = regression_head(c, list(config["head"]), n_actuators)
 
     # fmt: off
     def forward(self, points, kp_pts1, kp_pts2, kp_pts3, kp_pts4,
@@ -73,13 +91,15 @@ class SMNet(nn.Module):
                 kp_pool1, kp_pool2, kp_pool3, kp_pool4, kp_up1, kp_up2, kp_up3, kp_up4,
                 pn_center1, pn_center2, pn_center3, pn_group1, pn_group2, pn_group3,
                 pn_up0_idx, pn_up0_w, pn_up1_idx, pn_up1_w, pn_up2_idx, pn_up2_w, seg0,
-                kp_feat=None):
+                kp_feat=None, an_idx=None):
         # fmt: on
         t = {k: v for k, v in locals().items() if k != "self"}  # the arrays by name
         feats = self.kpconv(points, t)  # (P0, 6) per input point
         y = self.pointnet2(points, feats, t)  # (P0, 1024)
+        if self.readout == "anchors":
+            return self.head(y, an_idx)  # (B, A)
         n_clouds = pn_center1.shape[0] // self.centroids[0]  # S_1 centroids per cloud
-        return self.head(segment_mean(y, seg0, n_clouds))  # (B, A)
+        return self.head(self.pool_norm(segment_mean(y, seg0, n_clouds)))  # (B, A)
 
 
 def build(config: dict[str, Any], n_actuators: int, device_spec: dict | None = None) -> SMNet:

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from smnet_cli import structure
+from smnet_cli.atomic import keep_committed
 from smnet_cli.errors import InputError
 from smnet_cli.structure import cache as _cache
 
@@ -150,6 +151,7 @@ def ensure_cache(
         meta = {"model": model_name, "config": config, "trainset": str(data.path), "key": key}
         with progress(f"{model_name} structures", data.n_samples) as advance:
             _cache.build(path, data.n_samples, data.points, compute, meta, jobs, advance)
+        keep_committed(path)  # complete and reusable: a later stop of the training keeps it
     elif not path.is_file() and wait_for:
         import time
 

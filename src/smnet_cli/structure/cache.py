@@ -46,9 +46,14 @@ def fingerprint(path: str | os.PathLike, attrs: dict[str, Any]) -> dict[str, Any
     }
 
 
+# Options of the layers, not of the neighbourhoods: models that differ only in them share a cache.
+LAYER_ONLY = ("head", "norm", "pool_norm", "kp_width", "kp_features", "pn_width", "pn_features")
+
+
 def cache_key(model_name: str, config: dict[str, Any], ident: dict[str, Any]) -> str:
+    structural = {k: v for k, v in config.items() if k not in LAYER_ONLY}
     blob = json.dumps(
-        {"model": model_name, "config": config, "data": ident, "v": CACHE_VERSION},
+        {"model": model_name, "config": structural, "data": ident, "v": CACHE_VERSION},
         sort_keys=True,
         default=str,
     )

@@ -15,7 +15,9 @@ no interpolation). `collate` stacks clouds like `structure.kpconv` (indices offs
 
 `SMNET` (registered as "smnet_cli.structure.pointnet2:SMNET") is SMNet's structure: the KPConv
 U-Net arrays, these arrays, and `seg0`, the cloud id of each input point for the final mean;
-with `input=rest_offset`, also `kp_feat` (N, 3), each point's offset from the rest surface.
+with `input=rest_offset`, also `kp_feat` (N, 3), each point's offset from the rest surface;
+with `readout=anchors`, also `an_idx` (A, K) int64, the K points nearest each actuator's anchor
+(the anchors are placed as for the `anchored` model, structure/anchored.py).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 from smnet_cli.errors import UsageError
 from smnet_cli.geometry.neighbors import SupportIndex
 from smnet_cli.geometry.sampling import farthest_point_sampling
-from smnet_cli.structure import kpconv
+from smnet_cli.structure import anchored, kpconv
 
 DEFAULTS = {"centroids": [2048, 1024, 512], "radii": [0.2, 0.4, 0.8], "samples": [64, 32, 16]}
 LEVELS = 3  # set abstraction levels, fixed like the KPConv levels (forward() names each array)
@@ -115,8 +117,33 @@ def collate(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 # --- SMNet: KPConv U-Net arrays + PointNet++ U-Net arrays + seg0 ----------------------------------
 
 
+READOUTS = ("mean", "anchors")
+POOL_NORMS = ("none", "batch")  # what the cloud means pass through before the head (readout=mean)
+
+
+def readout_kind(config: dict[str, Any]) -> str:
+    """The read-out, checked with `pool_norm` here so a wrong value stops train before any work."""
+    kind, norm = str(config.get("readout", "mean")), str(config.get("pool_norm", "none"))
+    if kind not in READOUTS:
+        raise UsageError(
+            f"option readout={kind!r} is not one of {', '.join(READOUTS)}",
+            hint="readout=mean (the paper's) or anchors (one token per actuator)",
+        )
+    if norm not in POOL_NORMS:
+        raise UsageError(
+            f"option pool_norm={norm!r} is not one of {', '.join(POOL_NORMS)}",
+            hint="pool_norm=none (the paper's) or batch (standardise the cloud means)",
+        )
+    return kind
+
+
+def _readout_names(config: dict[str, Any]) -> list[str]:
+    return ["an_idx"] if readout_kind(config) == "anchors" else []
+
+
 def _smnet_input_names(config: dict[str, Any]) -> list[str]:
-    return ["points", *kpconv.level_names(), *level_names(), "seg0", *kpconv.feature_names(config)]
+    extra = [*kpconv.feature_names(config), *_readout_names(config)]
+    return ["points", *kpconv.level_names(), *level_names(), "seg0", *extra]
 
 
 def _smnet_compute(config: dict[str, Any], points: np.ndarray, device_spec: dict | None = None):
@@ -126,17 +153,25 @@ def _smnet_compute(config: dict[str, Any], points: np.ndarray, device_spec: dict
     out["seg0"] = np.zeros(len(pts), dtype=np.int64)  # (N,) cloud id of each point
     if kpconv.feature_names(config):
         out["kp_feat"] = kpconv.rest_offsets(pts, config)  # (N, 3)
+    if _readout_names(config):
+        out["an_idx"] = anchored.compute({**config, "k": config["readout_k"]}, pts)["knn_idx"]
     return {name: out[name] for name in _smnet_input_names(config)}  # forward() order
 
 
 def _smnet_collate(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    targets = {**kpconv.level_targets(), **level_targets()}
+    targets = {**kpconv.level_targets(), **level_targets(), "an_idx": "points"}
     return kpconv.stack_batch(items, targets, clouds=("seg0",))
+
+
+def _smnet_prepare(config: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
+    """The rest surface (input=rest_offset) and the anchors (readout=anchors), at train time."""
+    config = kpconv.prepare_rest(config, info)
+    return anchored.prepare_config(config, info) if _readout_names(config) else config
 
 
 SMNET = SimpleNamespace(
     input_names=_smnet_input_names,
     compute=_smnet_compute,
     collate=_smnet_collate,
-    prepare_config=kpconv.prepare_rest,
+    prepare_config=_smnet_prepare,
 )

@@ -354,8 +354,7 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, ckpt
         "n_params": n_params,
     }
     predictor = TorchPredictor(model, device, o.model, cfg)
-    # resumable: the run folder holds a last.pt (a resumed run's from the start)
-    state = {"last_plot": time.monotonic(), "best": best, "resumable": ckpt is not None}
+    state = {"last_plot": time.monotonic(), "best": best}
     clock.spent = clock.last_row = float(sum(r["train_s"] for r in history))
     # from the history alone (not the running clock), so every rank starts from the same rate
     clock.agreed = 0.0 if clock.budget is None else min(1.0, clock.spent / clock.budget)
@@ -525,12 +524,11 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
             },
         )
     runs.write_metrics(out / "metrics.csv", history)
-    # once an epoch's last.pt exists the run folder is a resumable state: a stop signal (Ctrl-C,
-    # SLURM's SIGTERM) must keep it for --resume, with the rows and best.pt that evaluations
-    # inside later epochs rewrote, not remove it with the outputs a stopped command leaves behind
-    state["resumable"] = state["resumable"] or done_epochs is not None
-    if state["resumable"]:
-        forget_committed()
+    # once a row is scored the run folder is a result (best.pt, metrics.csv; with an epoch's
+    # last.pt also a state for --resume): a stop signal (Ctrl-C, SLURM's SIGTERM) must keep it,
+    # not remove it with the outputs a stopped command leaves behind. An epoch of a large set
+    # can take an hour on a CPU, so the evaluations inside it (--eval-every) count too.
+    forget_committed()
     # The plot costs ~0.1 s: redraw it at most once a minute, and after the last epoch.
     if final or time.monotonic() - state["last_plot"] > 60:
         plots.learning_curve(

@@ -56,12 +56,12 @@ def missing_parents(project: str | os.PathLike, model: str) -> list[Path]:
 
 
 def remove_unstarted(run_dir: Path, made: list[Path]) -> None:
-    """Remove a run folder whose run never finished an epoch (no last.pt), and the folders of
-    `made` (created for it) once empty: a failed start leaves nothing behind."""
+    """Remove a run folder whose run never scored a row (no best.pt or last.pt), and the folders
+    of `made` (created for it) once empty: a failed start leaves nothing behind."""
     import shutil
 
     run_dir = Path(run_dir)
-    if not run_dir.is_dir() or any(run_dir.rglob("last.pt")):
+    if not run_dir.is_dir() or any(run_dir.rglob("last.pt")) or any(run_dir.rglob("best.pt")):
         return
     with interrupts.deferred(check_after=False):  # a second Ctrl-C must not leave half of it
         shutil.rmtree(run_dir, ignore_errors=True)
