@@ -5,6 +5,8 @@ and report seconds per epoch against the paper's RTX 3090 (Extended Data Table 4
         --report $OUT/gpu_smnet.json          # what fits 15 device minutes with room to spare
     python bench/gpu_smnet.py --minutes 4 --total-minutes 10    # the 20,000 samples
     python bench/gpu_smnet.py --tiny          # every stage on a CPU in ~10-15 s (the test)
+    python bench/gpu_smnet.py -c readout=anchors --optimizer adamw --lr 1e-3 --scheduler none \
+        --minutes 4 --total-minutes 10       # the setting in which smnet-s learns on a CPU
 
 Without an installed smnet-cli it runs from the source tree (src/ goes on the path, also for the
 `python -m smnet_cli` it starts); it needs torch and h5py, not scikit-fem, trimesh or open3d.
@@ -72,6 +74,7 @@ except ImportError:  # a bare GPU machine: the source tree, not an installed pac
     )
 
 from smnet_cli.atomic import atomic_open, check_folder, check_output  # noqa: E402
+from smnet_cli.cli.train import parse_config  # noqa: E402
 from smnet_cli.errors import OutputExistsError, SmnetError, UsageError  # noqa: E402
 
 PAPER_EPOCH_S = {"ionic3d": 2053.36, "thermal": 1801.73, "pneumatic": 1803.01}
@@ -113,6 +116,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     add("--workers", type=int, help="DataLoader workers (default 4)")
     add("--threads", type=int, help="torch CPU threads (0: torch's default)")
     add("--seed", type=int, default=0)
+    add("--config", "-c", action="append", default=[], help="model option key=value, as train's")
+    add("--optimizer", help="as train's (default: the model's, the paper's SGD for smnet)")
+    add("--lr", type=float, help="as train's")
+    add("--scheduler", help="as train's")
     add("--out", type=Path, default=REPO / "bench_out" / "gpu_smnet", help="work folder")
     add("--report", type=Path, help="report JSON (default OUT/report.json)")
     add("--force", action="store_true", help="overwrite the report; use a foreign --out")
@@ -132,6 +139,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         if getattr(a, k) is not None and getattr(a, k) <= 0:
             raise UsageError(f"--{k.replace('_', '-')} {getattr(a, k)}: must be positive")
     a.report = a.report or a.out / "report.json"
+    a.config = parse_config(a.config)  # e.g. readout=anchors (docs/results.md)
     return a
 
 
@@ -220,7 +228,7 @@ def structures(a, train_h5: Path) -> dict:
     from smnet_cli.structure.batches import TrainData, ensure_cache
 
     data = TrainData.open(train_h5)
-    cfg = structure.prepare_config(a.model, resolve_config(a.model, {}), data.info())
+    cfg = structure.prepare_config(a.model, resolve_config(a.model, a.config), data.info())
     ensure_cache(data, a.model, cfg, None, a.jobs)
     return {"n_points": int(data.points(0).shape[0]), "n_samples": int(data.n_samples)}
 
@@ -239,6 +247,7 @@ def train(a, train_h5: Path, minutes: float) -> tuple[Path, dict, float | None]:
         data=str(train_h5), model=a.model, epochs=a.epochs, batch_size=a.batch_size,
         device=a.device, threads=a.threads, workers=a.workers, jobs=a.jobs,
         time_budget=minutes, eval_every=a.eval_every, project=str(a.out / "runs"), seed=a.seed,
+        config=dict(a.config), optimizer=a.optimizer, lr=a.lr, scheduler=a.scheduler,
     )  # fmt: skip
     summary = fit(opts)
     peak = torch.cuda.max_memory_allocated() / 2**30 if cuda else None
@@ -341,7 +350,8 @@ def run(a) -> dict:
     speed = summarise(rows, n_train)
     stages["total"] = round(time.perf_counter() - t0, 2)
     return {
-        "mech": a.mech, "model": a.model, "n_train": n_train, "n_test": a.test,
+        "mech": a.mech, "model": a.model, "config": a.config, "optimizer": a.optimizer,
+        "n_train": n_train, "n_test": a.test,
         "n_points": shape["n_points"], "fixed_order": True, "batch_size": a.batch_size,
         "n_params": summary["repeats"][0]["n_params"], "train_minutes_cap": round(minutes, 3),
         "data_reused": reused, "run": str(run_dir), "env": env,

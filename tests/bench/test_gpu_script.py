@@ -115,6 +115,21 @@ def test_defaults_are_the_papers_and_tiny_flags_give_way(gpu):
     assert (t.model, t.samples, t.device, t.points) == ("smnet", 12, "cpu", 256)
 
 
+def test_model_options_and_the_optimizer_reach_training(tmp_path):
+    # the located read-out with AdamW is the setting in which smnet-s learns (docs/results.md)
+    work = tmp_path / "work"
+    args = ["--tiny", "--out", str(work), "-c", "readout=anchors", "--optimizer", "adamw"]
+    args += ["--lr", "1e-3", "--scheduler", "none", "--epochs", "1"]
+    r = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((work / "report.json").read_text())
+    assert rep["config"] == {"readout": "anchors"} and rep["optimizer"] == "adamw"
+    (cfg_file,) = (work / "runs" / "smnet-xs").glob("*/config.json")
+    run_cfg = json.loads(cfg_file.read_text())
+    assert run_cfg["model_config"]["readout"] == "anchors"
+    assert (run_cfg["options"]["optimizer"], run_cfg["options"]["lr"]) == ("adamw", 1e-3)
+
+
 def test_cuda_absent_is_one_line_before_any_work(gpu, tmp_path, capsys, monkeypatch):
     import torch
 
