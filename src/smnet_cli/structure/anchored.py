@@ -123,8 +123,10 @@ def prepare_config(config: dict[str, Any], info: dict[str, Any]) -> dict[str, An
     if config.get("anchors") is None:
         if not acts:
             raise SmnetError(
-                "the anchored model needs the device's actuator table (device_spec.actuators)",
-                hint="use a training set made from a device with an actuator table",
+                "the anchored model and readout=anchors need the device's actuator table "
+                "(device_spec.actuators)",
+                hint="use a training set made from a device with an actuator table "
+                "(smnet simulate, or smnet ingest --mech DEVICE)",
             )
         centres = np.array([a["centre"] for a in acts], dtype=np.float64)  # (A, 3) rest frame
         normals = np.array([a["normal"] for a in acts], dtype=np.float64)  # (A, 3)
