@@ -527,14 +527,15 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
     # once a row is scored the run folder is a result (best.pt, metrics.csv; with an epoch's
     # last.pt also a state for --resume): a stop signal (Ctrl-C, SLURM's SIGTERM) must keep it,
     # not remove it with the outputs a stopped command leaves behind. An epoch of a large set
-    # can take an hour on a CPU, so the evaluations inside it (--eval-every) count too.
-    forget_committed()
+    # can take an hour on a CPU, so the evaluations inside it (--eval-every) count too; the
+    # plot of those rows stays with them.
     # The plot costs ~0.1 s: redraw it at most once a minute, and after the last epoch.
     if final or time.monotonic() - state["last_plot"] > 60:
         plots.learning_curve(
             history, out / "learning_curve.png", title=f"{o.model} ({out.name}, seed {ctx.seed})"
         )
         state["last_plot"] = time.monotonic()
+    forget_committed()
 
 
 class _Clock:
