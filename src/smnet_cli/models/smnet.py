@@ -4,8 +4,9 @@ KPConv U-Net (input: a column of ones; `input=xyz`: ones and the coordinates; `i
 ones and each point's offset from the rest surface) -> 6 features per point -> PointNet++ U-Net on
 (xyz, features) -> 1024 features per point -> mean over each cloud's points -> MLP head
 (1024-512-256-A, ReLU). `pool_norm=batch` standardises the cloud means across the batch before
-the head (not the paper's; docs/results.md, "SMNet on thermal-nl"). Full size: 14.07M + 2.81M + 0.71M = 17.60M parameters for 216 outputs
-(shared/SMNET_ARCHITECTURE.md). The presets keep every layer and shrink the widths and the
+the head (not the paper's; not yet measured in training). `readout=anchors` replaces the mean and
+the head by one token per actuator (models/readouts.py; docs/results.md). Full size: 14.07M +
+2.81M + 0.71M = 17.60M parameters for 216 outputs (shared/SMNET_ARCHITECTURE.md). The presets keep every layer and shrink the widths and the
 PointNet++ centroid counts (docs/models-architecture.md).
 
 Inputs are the stacked-batch arrays of `structure.pointnet2.SMNET`, one keyword per array: the
