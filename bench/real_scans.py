@@ -20,6 +20,7 @@ invert is a subprocess with one thread, as a user runs it. Run:
     python bench/real_scans.py --mechs thermal --targets 30 --seed 424242
     python bench/real_scans.py --mechs pneumatic --model pneumatic=candidate.onnx
     python bench/real_scans.py --mechs thermal --fea      # judged through the nonlinear FEA
+    python bench/real_scans.py --methods network refine --extra 'pose=--pose similarity'
 
 `--fea` judges the thermal cube's answers through its geometrically nonlinear FEA (`thermal-nl`,
 the device the shipped thermal model was trained on; needs the sim extra) instead of the linear
@@ -152,7 +153,30 @@ def main() -> None:
     ap.add_argument(
         "--fea", action="store_true", help="judge thermal through its nonlinear FEA (thermal-nl)"
     )
+    ap.add_argument(
+        "--methods",
+        nargs="+",
+        default=list(METHODS),
+        help=f"the methods to run (default: {' '.join(METHODS)}; network must be one)",
+    )
+    ap.add_argument(
+        "--extra",
+        action="append",
+        default=[],
+        metavar="LABEL=FLAGS",
+        help="one more method: these invert flags, e.g. 'pose=--pose similarity --trim 0.1'",
+    )
     args = ap.parse_args()
+    for item in args.extra:
+        label, sep, flags = item.partition("=")
+        if not sep or not label:
+            raise SystemExit(f"--extra {item!r}: expected LABEL=FLAGS")
+        METHODS[label] = flags.split()
+        args.methods.append(label)
+    if "network" not in args.methods or not set(args.methods) <= set(METHODS):
+        raise SystemExit(f"--methods: among {' '.join(METHODS)}, network included")
+    for name in [m for m in METHODS if m not in args.methods]:
+        del METHODS[name]
     for item in args.model:
         mech, sep, path = item.partition("=")
         if not sep or not Path(path).is_file():

@@ -132,5 +132,30 @@ def test_cli_preprocess(cli, raw, tmp_path):
     assert code == 2 and "exists" in stderr
     code, _, stderr = cli("preprocess", raw, "-o", tmp_path / "v.h5", "--voxel", "big")
     assert code == 2 and "--voxel" in stderr
+    code, _, stderr = cli("preprocess", raw, "-o", tmp_path / "s.h5", "--scan-like", "2")
+    assert code == 2 and "--scan-like" in stderr and not (tmp_path / "s.h5").exists()
     code, _, stderr = cli("preprocess", tmp_path / "nope.h5", "-o", tmp_path / "n.h5")
     assert code == 1 and "no such file" in stderr
+
+
+def test_scan_like_prepares_a_seeded_share_of_the_training_split_as_scans(raw, tmp_path):
+    clean, rec0, split, _ = _read(
+        preprocess_dataset(raw, tmp_path / "c.h5", seed=2, test=6)["output"]
+    )
+    a = preprocess_dataset(raw, tmp_path / "a.h5", seed=2, test=6, scan_like=0.5)
+    b = preprocess_dataset(raw, tmp_path / "b.h5", seed=2, test=6, scan_like=0.5, jobs=2, chunk=5)
+    pa, rec, split_a, _ = _read(a["output"])
+    pb, _, _, _ = _read(b["output"])
+    np.testing.assert_array_equal(pa, pb)  # seeded per sample, whatever the jobs and chunks
+    np.testing.assert_array_equal(split, split_a)
+    assert rec["scan_like"]["fraction"] == 0.5 and rec["scan_like"]["split"] == "train"
+    assert a["scan_like"] == rec["scan_like"] and "scan_like" not in rec0
+    changed = ~np.all(pa == clean, axis=(1, 2))  # (T,) the samples prepared as scans
+    assert changed.sum() == rec["scan_like"]["samples"] and 0 < changed.sum() < 18
+    assert not changed[split == 1].any()  # the test split as the FEA gave it
+    assert pa.shape == clean.shape and np.isfinite(pa).all()
+    with pytest.raises(UsageError, match="fixed-order"):
+        preprocess_dataset(raw, tmp_path / "f.h5", fixed_order=True, scan_like=0.5)
+    with pytest.raises(UsageError, match="--scan-like"):
+        preprocess_dataset(raw, tmp_path / "g.h5", scan_like=1.5)
+    assert not (tmp_path / "f.h5").exists() and not (tmp_path / "g.h5").exists()

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from smnet_cli.devices import get_device
+from smnet_cli.geometry.scanner import Realism, scan_like, surface_normals
 from smnet_cli.io.datasets.raw import RawDataset
 from smnet_cli.io.scans import read_scan
-from smnet_cli.sim.scanner import Realism, scan_like
-from smnet_cli.sim.targets import KINDS, LETTERS, Sculptor, reach, surface_normals
+from smnet_cli.sim.targets import KINDS, LETTERS, Sculptor, reach
 from smnet_cli.solver.bases import load_forward
 
 

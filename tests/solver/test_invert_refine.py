@@ -130,3 +130,27 @@ def test_against_picks_the_cloud_the_loop_matches_and_refuses_others(cli, setup,
     assert matched == {"scan": "scan", "prepared": "prepared"}
     code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--refine", "--against", "x")
     assert code == 2 and "--against 'x'" in err
+
+
+def test_pose_fits_a_turned_scan_and_bad_poses_are_usage_errors(cli, setup, tmp_path):
+    k, d, fwd, truth = setup
+    fm = ForwardModel.load(fwd)
+    t = np.radians(4.0)  # the scan 4 degrees off about z
+    turn = np.array([[np.cos(t), -np.sin(t), 0], [np.sin(t), np.cos(t), 0], [0, 0, 1]])
+    write_ply(tmp_path / "turned.ply", fm.shape(truth[0]) @ turn.T)
+    err = {}
+    for pose in ("frame", "similarity"):
+        out_csv = tmp_path / f"{pose}.csv"
+        args = ["--forward", fwd, "--pose", pose, "--wide", "-o", out_csv, "--json"]
+        code, out, e = cli("invert", tmp_path / "turned.ply", "--model", k["onnx"], *args)
+        assert code == 0, e
+        assert json.loads(out)["scans"][0]["refine"]["pose"] == pose
+        err[pose] = np.abs(_commands(out_csv)[0] - truth[0]).mean()
+    assert err["similarity"] < 0.7 * err["frame"]  # the frame rule leaves the turn to the commands
+    base = ["invert", d / "t0.ply", "--model", k["onnx"], "--forward", fwd]
+    code, _, e = cli(*base, "--pose", "affine")
+    assert code == 2 and "--pose 'affine'" in e
+    code, _, e = cli(*base, "--trim", "0.05")
+    assert code == 2 and "--trim needs --pose" in e
+    code, _, e = cli(*base[:4], "--pose", "rigid", "--no-refine")
+    assert code == 2 and "drop --no-refine" in e

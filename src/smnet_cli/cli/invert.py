@@ -184,6 +184,25 @@ def invert(
             "N points).",
         ),
     ] = "scan",
+    pose: Annotated[
+        str,
+        typer.Option(
+            "--pose",
+            help="What of the scan's pose the closed loop fits with the commands: frame (none: "
+            "its centroid and largest norm place it), shift-scale, or similarity (a small turn "
+            "too), robust to a scanner's noise, missing face and uneven density.",
+        ),
+    ] = "frame",
+    trim: Annotated[
+        float | None,
+        typer.Option(
+            "--trim",
+            min=0.0,
+            help="With --pose shift-scale or similarity: pairs of points further apart than "
+            "this (the scan's unit frame, largest norm 1) are cut from the closed loop's "
+            "distance, so a face the scanner missed or a stray point pulls nothing.",
+        ),
+    ] = None,
     orient: Annotated[
         str,
         typer.Option(
@@ -266,6 +285,14 @@ def invert(
         raise UsageError(f"--orient {orient!r}: use given or auto")
     if against not in ("scan", "prepared"):
         raise UsageError(f"--against {against!r}: use scan or prepared")
+    if pose not in ("frame", "rigid", "shift-scale", "similarity"):
+        raise UsageError(f"--pose {pose!r}: use frame, rigid, shift-scale or similarity")
+    if pose != "frame" and refine is False and method == "network":
+        raise UsageError(f"--pose {pose} fits the closed loop's pose: drop --no-refine")
+    if trim is not None and pose == "frame":
+        raise UsageError("--trim needs --pose rigid, shift-scale or similarity")
+    if trim is not None and trim <= 0:
+        raise UsageError(f"--trim {trim}: a distance > 0 (the scan's unit frame, e.g. 0.05)")
     if output is not None:
         check_output(output, force)
     opts = Options(
@@ -283,6 +310,8 @@ def invert(
         starts=start_list,
         orient=orient,
         against=against,
+        pose=pose,
+        trim=trim,
         plot=plot,
     )
     check_outputs(opts, sources)

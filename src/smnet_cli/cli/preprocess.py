@@ -91,6 +91,17 @@ def preprocess(
             "and mlp baselines).",
         ),
     ] = False,
+    scan_like: Annotated[
+        float,
+        typer.Option(
+            "--scan-like",
+            min=0.0,
+            max=1.0,
+            help="Fraction of the training samples resampled as a scanner exports them (noise, "
+            "holes, uneven density, often a missing face, strays, a small turn) and prepared as "
+            "smnet invert prepares a scan; seeded, recorded; the test split stays clean.",
+        ),
+    ] = 0.0,
     test: Annotated[
         str, typer.Option("--test", help="Test samples: a count (100) or a fraction (0.1).")
     ] = "0.1",
@@ -129,6 +140,7 @@ def preprocess(
         jobs=jobs,
         chunk=chunk,
         force=force,
+        scan_like=scan_like,
     )
     info(
         f"{summary['samples']} samples ({summary['train']} train / {summary['test']} test), "

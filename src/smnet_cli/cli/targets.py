@@ -81,9 +81,9 @@ def targets(
     from smnet_cli.devices import get_device
     from smnet_cli.devices.catalog import BUILTIN, VARIANTS
     from smnet_cli.errors import UsageError
-    from smnet_cli.sim.scanner import scan_like
+    from smnet_cli.geometry.scanner import scan_like, surface_normals
     from smnet_cli.sim.simulator import make_simulator
-    from smnet_cli.sim.targets import surface_normals, write_targets
+    from smnet_cli.sim.targets import write_targets
     from smnet_cli.solver.bases import load_forward
 
     if clean and write_ply is None:

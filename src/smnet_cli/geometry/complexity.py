@@ -18,7 +18,7 @@ paper's scale"):
   texture through: 0.1 mm of noise on a 60 mm cube was worth 2 to 5, one shape scored 29 at 3,000
   points and 65 at 100,000, and the clay of the paper's demo 1 scored 28 to 41 (Table 5: 0.81).
   3.5 spacings is the narrowest kernel, in half-spacing steps, at which both the noise of
-  `sim.scanner.Realism` (0.3 mm on a 60 mm cube, 2,000 points) adds less than a tenth of Table
+  `geometry.scanner.Realism` (0.3 mm on a 60 mm cube, 2,000 points) adds less than a tenth of Table
   5's smallest figure (0.68), and a device's shape moves by at most 0.1 between 2,048 points and
   its 3,458 FEA nodes (3.0: 0.12 and 0.19). It halves a ripple of about 12 spacings, two actuator
   pitches of the paper's 6 x 6 faces (the finest pattern such a face can form); finer detail

@@ -129,6 +129,26 @@ def process_cloud(
 # Scans
 
 
+def scan_sample(
+    points: np.ndarray, normals: np.ndarray, record: dict[str, Any], index: int
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """A training sample as `smnet invert` would see a scan of it: (points (N, 3) float32,
+    centre (3,), scale). The canonical surface points (K, 3), with outward normals (K, 3), are
+    resampled as a scanner exports them (`geometry.scanner.scan_like` with the record's
+    `scan_like.realism`, seeded by (seed, index, 3)), then prepared by `prepare_scan`."""
+    from dataclasses import fields
+
+    from smnet_cli.geometry.scanner import Realism, scan_like
+
+    given = record["scan_like"]["realism"]
+    r = Realism(**{f.name: tuple(given[f.name]) if f.name == "points" else given[f.name]
+                   for f in fields(Realism)})  # fmt: skip
+    seed = int(record["seed"])
+    pts = scan_like(points, normals, np.random.default_rng([seed, int(index), 3]), r)
+    out, info = prepare_scan(pts, record, seed=seed * 1_000_003 + int(index), return_info=True)
+    return out, np.asarray(info["centre"]), float(info["scale"])
+
+
 def prepare_scan(
     points: np.ndarray,
     record: dict[str, Any],

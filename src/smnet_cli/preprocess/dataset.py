@@ -34,6 +34,7 @@ from smnet_cli.preprocess.cloud import (
     normalise_cloud,
     process_cloud,
     sample_rng,
+    scan_sample,
 )
 
 
@@ -152,6 +153,31 @@ def _canonical_chunk(path, start, stop, rec, surf) -> np.ndarray:
     return pos @ R.T + t
 
 
+def _scan_plan(ds, rec, surf, split, fraction: float):
+    """(which samples are prepared as scans (n,) bool, the rest surface's outward normals (K, 3)
+    or None); records the choice in `rec["scan_like"]`. A seeded draw among the training split."""
+    scan = np.zeros(len(split), dtype=bool)
+    if not fraction:
+        return scan, None
+    from dataclasses import asdict
+
+    from smnet_cli.geometry.scanner import Realism, surface_normals
+
+    draw = np.random.default_rng([int(rec["seed"]), 3]).random(len(split))
+    scan = (split == SPLIT_TRAIN) & (draw < fraction)
+    fr = rec["frame"]
+    rest = ds.rest[surf] @ np.asarray(fr["R"]).T + np.asarray(fr["t"])  # (K, 3) canonical
+    rec["scan_like"] = {
+        "fraction": float(fraction),
+        "split": "train",
+        "samples": int(scan.sum()),
+        "realism": {
+            k: list(v) if isinstance(v, tuple) else v for k, v in asdict(Realism()).items()
+        },
+    }
+    return scan, surface_normals(rest, rec.get("device_kind"))
+
+
 def _count_chunk(args) -> list[int]:
     path, start, stop, rec, surf = args
     can = _canonical_chunk(path, start, stop, rec, surf)
@@ -159,9 +185,14 @@ def _count_chunk(args) -> list[int]:
 
 
 def _process_chunk(args):
-    path, start, stop, rec, surf = args
+    path, start, stop, rec, surf, scan, normals = args
     can = _canonical_chunk(path, start, stop, rec, surf)
-    out = [process_cloud(c, rec, sample_rng(rec["seed"], start + i)) for i, c in enumerate(can)]
+    out = [
+        scan_sample(c, normals, rec, start + i)
+        if scan[i]
+        else process_cloud(c, rec, sample_rng(rec["seed"], start + i))
+        for i, c in enumerate(can)
+    ]
     pts = np.stack([o[0] for o in out])  # (b, N, 3)
     return start, pts, np.stack([o[1] for o in out]), np.array([o[2] for o in out])
 
@@ -197,9 +228,15 @@ def preprocess_dataset(
     jobs: int = 1,
     chunk: int = 64,
     force: bool = False,
+    scan_like: float = 0.0,
 ) -> dict[str, Any]:
     """Write a training set from a raw dataset; returns a JSON-able summary (progress bars go to
-    `smnet_cli.log`)."""
+    `smnet_cli.log`). `scan_like`: the fraction of training samples prepared as scans of
+    themselves (`preprocess.scan_sample`); the test split stays as the FEA gave it."""
+    if not 0.0 <= scan_like <= 1.0:
+        raise UsageError(f"--scan-like {scan_like}: a fraction in [0, 1]")
+    if scan_like and fixed_order:
+        raise UsageError("--scan-like resamples the surface: it cannot keep --fixed-order")
     check_output(out_path, force)
     try:
         return _run(
@@ -218,6 +255,7 @@ def preprocess_dataset(
             jobs,
             chunk,
             force,
+            scan_like,
         )
     finally:
         while _OPEN:  # files opened by the in-process (jobs=1) path
@@ -240,6 +278,7 @@ def _run(
     jobs,
     chunk,
     force,
+    scan_like,
 ) -> dict[str, Any]:
     with RawDataset(raw_path) as ds:
         n_trials = ds.n_trials
@@ -271,11 +310,12 @@ def _run(
             }
         elif not fixed_order:
             rec["points"] = int(rec["points"])
-        tasks = [(p, s, e, rec, surf) for p, s, e, _, _ in tasks]
         split = np.full(n_trials, SPLIT_TRAIN, dtype=np.uint8)
         split[np.random.default_rng([int(seed), 1]).choice(n_trials, n_test, replace=False)] = (
             SPLIT_TEST
         )
+        scan, normals = _scan_plan(ds, rec, surf, split, scan_like)
+        tasks = [(p, s, e, rec, surf, scan[s:e], normals) for p, s, e, _, _ in tasks]
         rec["test"] = {"requested": str(test), "count": n_test}
         sha = sha256_file(raw_path)
         rec["source"] = {"path": path, "sha256": sha}
@@ -320,5 +360,6 @@ def _run(
         "surface": rec["surface"],
         "frame": rec["frame"]["mode"],
         "fixed_order": bool(fixed_order),
+        "scan_like": rec.get("scan_like"),
         "seed": int(seed),
     }

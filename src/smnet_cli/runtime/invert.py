@@ -50,6 +50,9 @@ class Options:
     orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
     # what the closed loop matches: scan (its own points) | prepared (the model's cloud)
     against: str = "scan"
+    # what of the scan's pose the loop fits: frame (the frame rule's) | shift-scale | similarity
+    pose: str = "frame"
+    trim: float | None = None  # with a fitted pose: pairs further apart are cut (unit frame)
     plot: Path | None = None  # folder for a PNG per scan (target, shape reached, distance)
 
     @property
@@ -108,6 +111,8 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
         raise SmnetError(f"--method {o.method!r}: use network or optimize")
     if o.against not in ("scan", "prepared"):
         raise SmnetError(f"--against {o.against!r}: use scan or prepared")
+    if o.pose not in ("frame", "rigid", "shift-scale", "similarity"):
+        raise SmnetError(f"--pose {o.pose!r}: use frame, rigid, shift-scale or similarity")
     forward = loop = None
     if o.refine is None:  # by default, refine wherever there is a forward model to refine with
         forward = _forward_if_any(pred, o) if o.method == "network" else None
@@ -121,7 +126,9 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
     if o.closed_loop or o.orient == "auto":
         from smnet_cli.solver.closed_loop import ClosedLoop
 
-        loop = ClosedLoop(forward, pred.meta.preprocess, pred.meta.command_range)
+        loop = ClosedLoop(
+            forward, pred.meta.preprocess, pred.meta.command_range, pose=o.pose, trim=o.trim
+        )
     if o.reproduce is not None:
         plys = reproduce_paths(o.reproduce, sources)
         metrics_rows: list[dict[str, Any]] = []
@@ -251,7 +258,7 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
         name, res, finals = loop.best_of(target, starts, scan_frame=scan)
         out = {**res.to_dict(), "start": name, "starts": finals}
     commands[b] = res.commands
-    return {**out, "against": "scan" if scan else "prepared"}
+    return {**out, "against": "scan" if scan else "prepared", "pose": o.pose}
 
 
 def _orient(pred: Predictor, loop, points: np.ndarray, o: Options):

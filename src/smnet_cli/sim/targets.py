@@ -16,6 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from smnet_cli.geometry.scanner import surface_normals
+
 KINDS = ("bump", "ridge", "stroke", "letter", "twist", "bend", "taper")
 AMPLITUDE = (0.3, 2.0)  # times the device's reach
 
@@ -33,19 +35,6 @@ LETTERS: dict[str, list[list[tuple[float, float]]]] = {
     "C": [[(1, 0.9), (0.5, 1), (0.05, 0.7), (0.05, 0.3), (0.5, 0), (1, 0.1)]],
     "S": [[(1, 0.9), (0.5, 1), (0.05, 0.75), (0.95, 0.25), (0.5, 0), (0, 0.1)]],
 }
-
-
-def surface_normals(rest: np.ndarray, kind: str) -> np.ndarray:
-    """(n, 3) outward normals: a cube's face normal (its largest coordinate off the centre), a
-    plate's +z."""
-    if kind == "plate":
-        return np.broadcast_to([0.0, 0.0, 1.0], rest.shape).copy()
-    x = rest - rest.mean(axis=0)
-    x = x / (np.abs(x).max(axis=0) + 1e-30)  # (n, 3) in [-1, 1] per axis
-    axis = np.argmax(np.abs(x), axis=1)
-    n = np.zeros_like(rest)
-    n[np.arange(len(rest)), axis] = np.sign(x[np.arange(len(rest)), axis])
-    return n
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.free_pose import refine_free_pose
 from smnet_cli.solver.gram import LinearGram
 from smnet_cli.solver.refine import (
     RefineResult,
@@ -92,15 +93,21 @@ class ClosedLoop:
         record: dict[str, Any],
         command_range: tuple[float, float],
         max_iter: int = 20,
+        pose: str = "frame",
+        trim: float | None = None,
     ):
         """`record`: the preprocessing record the scans were prepared with (a model's
-        `meta.preprocess`); `command_range`: the bounds of every command."""
+        `meta.preprocess`); `command_range`: the bounds of every command; `pose`: "frame" puts
+        the forward shape in the scan's frame by the frame rule, "shift-scale" or "similarity"
+        fits that much of its pose too (`solver.free_pose`), with pairs further apart than `trim`
+        (the target's unit) cut from the distance."""
         self.fm = canonical_forward(fm, record)
         self.frame, self.grad_frame = record_frames(record)
         self.frame_jac = record_frame_jacobian(record)
         lo, hi = command_range
         self.bounds = (float(lo), float(hi))
         self.max_iter = max_iter
+        self.pose, self.trim = pose, trim
         self._gram = None  # a linear model's normal-equation parts, built on first use
 
     def run(
@@ -126,6 +133,18 @@ class ClosedLoop:
             target = (target - mu) / s
             frame = grad_frame = sphere_frame
             frame_jac = _unit_frame_jacobian
+        if self.pose != "frame" and not reference:
+            return refine_free_pose(
+                self.fm,
+                target,
+                start,
+                self.bounds,
+                frame,
+                self.pose,
+                self.max_iter,
+                gram=self.gram(),
+                trim=self.trim,
+            )
         return refine(
             self.fm,
             target,

@@ -126,3 +126,18 @@ class LinearGram:
         pg = np.r_[g.sum(axis=0), (g * y).sum()]  # (4,) P^T g
         b = (jr[:, 0] - dm @ pg) / s
         return h, b
+
+    def pose_equations(self, g, cols, w, counts, m, dropped, a, r):
+        """H (A, A), b (A,) and C = J^T W P (A, K) for jn = a R J (`solver.free_pose`): g (n, 3)
+        weighted residual, cols (n, 3, K) the pose's columns P, w (n,) the rows' weights,
+        counts (n,) target points matched per node of the m target points, dropped: the nodes
+        whose backward rows are cut (beyond the truncation), a R the pose's scale and turn.
+        |R J_j|^2 = |J_j|^2, so the Gram is the frame loop's; g and P turn back."""
+        side = np.concatenate([g[..., None], w[:, None, None] * cols], axis=2)  # (n, 3, 1+K)
+        side = np.einsum("ji,njk->nik", r, side)  # R^T per node
+        jr = self.flat @ side.reshape(3 * self.n, -1)  # (A, 1+K) one pass over the basis
+        g0 = self.g0
+        if len(dropped):
+            g0 = g0 - weighted_gram(self.by_node, dropped, np.ones(len(dropped)))
+        jwj = g0 / self.n + self._count_gram(counts) / m
+        return a * a * jwj, a * jr[:, 0], a * jr[:, 1:]

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
@@ -130,6 +131,13 @@ class RefineResult:
     seconds: float
     converged: bool
     history: list[float] = field(default_factory=list)
+    pose: Any = None  # `free_pose.Similarity` fitted with the commands (a fitted-pose loop only)
+
+    @classmethod
+    def of_loop(cls, commands, history, best, iterations, t0, converged, pose=None):
+        """A loop's result: it began at history[0], kept `best` at `commands`, started at t0."""
+        return cls(commands, history[0], best, iterations, time.perf_counter() - t0, converged,
+                   history, pose)  # fmt: skip
 
     def to_dict(self) -> dict:
         return {
@@ -345,12 +353,4 @@ def refine(
         if not improved:
             converged = True
             break
-    return RefineResult(
-        commands=best_c,
-        chamfer_before=history[0],
-        chamfer_after=best,
-        iterations=iterations,
-        seconds=time.perf_counter() - t0,
-        converged=converged,
-        history=history,
-    )
+    return RefineResult.of_loop(best_c, history, best, iterations, t0, converged)

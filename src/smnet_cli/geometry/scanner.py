@@ -3,8 +3,9 @@
 `scan_like(points, normals, rng)` resamples a surface cloud as a scanner exports it: a few
 thousand points at uneven density, Gaussian noise, holes, often a missing face (the one it stood
 on), a few stray points, and a small rotation and offset. Every effect is drawn from `rng`, so a
-seed reproduces the scan; `Realism` sets the strengths (0 turns an effect off). Used to write
-test scans (`smnet targets --write-ply`) and as a training-time augmentation.
+seed reproduces the scan; `Realism` sets the strengths (0 turns an effect off);
+`surface_normals` gives a device's outward normals for it. Used to write test scans (`smnet
+targets --write-ply`) and to prepare training samples as scans (`smnet preprocess --scan-like`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,23 @@ class Realism:
     strays: float = 0.005  # fraction of stray points
     rotation_deg: float = 5.0  # at most this rotation about a random axis
     offset: float = 0.02  # at most this offset, fraction of the size
+
+
+def surface_normals(rest: np.ndarray, kind: str | None) -> np.ndarray:
+    """(n, 3) outward normals: a cube's face normal (its largest coordinate off the centre), a
+    plate's +z, any other surface's local plane normal turned away from its centroid."""
+    if kind == "plate":
+        return np.broadcast_to([0.0, 0.0, 1.0], rest.shape).copy()
+    if kind != "cube":
+        from smnet_cli.geometry.normals import pca_normals
+
+        return pca_normals(rest)
+    x = rest - rest.mean(axis=0)
+    x = x / (np.abs(x).max(axis=0) + 1e-30)  # (n, 3) in [-1, 1] per axis
+    axis = np.argmax(np.abs(x), axis=1)
+    n = np.zeros_like(rest)
+    n[np.arange(len(rest)), axis] = np.sign(x[np.arange(len(rest)), axis])
+    return n
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
