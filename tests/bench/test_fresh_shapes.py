@@ -14,7 +14,7 @@ def test_fresh_shapes_scores_the_network_and_the_default_on_clean_and_scan_like_
     # (shapes, method) -> R2, MAE, ratio to the rest shape
     got = {(r[1], r[2]): (float(r[3]), float(r[4]), float(r[5])) for r in rows}
     assert set(got) == {
-        (k, m) for k in ("clean", "scan-like") for m in ("network", "default", "pose")
+        (k, m) for k in ("clean", "scan-like") for m in ("truth", "network", "default", "pose")
     }
     assert got[("clean", "default")][0] > 0.99  # the loop through the basis that made them
     assert got[("clean", "default")][1] < got[("clean", "network")][1]
