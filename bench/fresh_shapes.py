@@ -18,6 +18,7 @@ shape.
     python bench/fresh_shapes.py --mechs thermal pneumatic ionic3d -n 50
     python bench/fresh_shapes.py --mechs ionic3d --model ionic3d=candidate.onnx
     python bench/fresh_shapes.py --extra 'pose=--pose similarity --trim 0.05'
+    python bench/fresh_shapes.py -n 30 --effects --extra 'sim=--pose similarity'   # per effect
 
 The thermal model learned the nonlinear FEA (thermal-nl) while `smnet reproduce --mech thermal`
 is the linear basis: its rows measure the model on shapes of another device than it saw.
@@ -65,7 +66,26 @@ def write_commands(path: Path, names: list[str], commands: np.ndarray) -> None:
         w.writerows([f"s{i:05d}", *(f"{v:.6f}" for v in row)] for i, row in enumerate(commands))
 
 
-def scan_like_folder(src: Path, dst: Path, mech: str, seed: int) -> None:
+# --effects: one scanner effect at a time on top of the resampling itself (its point count and
+# the jitter within the surface), then all of them
+EFFECTS = ("resampled", "noise", "density", "holes", "missing_face", "strays", "rotation_deg",
+           "offset", "all")  # fmt: skip
+
+
+def realism(effect: str):
+    """The `Realism` of one --effects row: every effect off but `effect` ("all": the default)."""
+    from smnet_cli.geometry.scanner import Realism
+
+    if effect == "all":
+        return Realism()
+    off = dict(noise=0.0, density=0.0, holes=0, missing_face=0.0, strays=0.0, rotation_deg=0.0,
+               offset=0.0)  # fmt: skip
+    if effect != "resampled":
+        off.pop(effect)
+    return Realism(**off)
+
+
+def scan_like_folder(src: Path, dst: Path, mech: str, seed: int, effect: str = "all") -> None:
     """Every PLY of `src` resampled as a scanner exports it, seeded by (seed, shape index)."""
     from smnet_cli.devices import get_device
     from smnet_cli.geometry.scanner import scan_like, surface_normals
@@ -78,7 +98,8 @@ def scan_like_folder(src: Path, dst: Path, mech: str, seed: int) -> None:
     dst.mkdir()
     for i, p in enumerate(sorted(src.glob("*.ply"))):
         pts = read_scan(p)  # (n, 3): reproduce writes the nodes in the rest shape's order
-        write_ply(dst / p.name, scan_like(pts, normals, np.random.default_rng([seed, i, 1])))
+        rng = np.random.default_rng([seed, i, 1])
+        write_ply(dst / p.name, scan_like(pts, normals, rng, realism(effect)))
 
 
 def invert_folder(folder: Path, flags: list[str], model: list[str], out: Path):
@@ -122,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="only the clean surface nodes")  # fmt: skip
     ap.add_argument("--model", action="append", default=[], metavar="MECH=FILE",
                     help="judge this ONNX model for MECH instead of the shipped one")  # fmt: skip
+    ap.add_argument("--effects", action="store_true",
+                    help="one scanner effect at a time (then all) instead of clean and scan-like")  # fmt: skip
     ap.add_argument("--extra", action="append", default=[], metavar="LABEL=FLAGS",
                     help="one more method: these invert flags, e.g. "
                     "'pose=--pose similarity --trim 0.05'")  # fmt: skip
@@ -136,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     from smnet_cli.evaluation.metrics import mae, r2
 
     print(
-        f"{'device':9s} {'shapes':10s} {'method':10s} {'R2':>7s} {'MAE':>7s} {'ratio':>7s} "
+        f"{'device':9s} {'shapes':12s} {'method':10s} {'R2':>7s} {'MAE':>7s} {'ratio':>7s} "
         f"{'s/scan':>7s}"
     )
     for mech in args.mechs:
@@ -147,20 +170,24 @@ def main(argv: list[str] | None = None) -> int:
             write_commands(tmp / "c.csv", names, truth)
             smnet("reproduce", str(tmp / "c.csv"), "--mech", mech, "-o", f"{tmp / 'clean'}/")
             kinds = ["clean"]
-            if args.scan_like:
+            if args.effects:
+                for e in EFFECTS:
+                    scan_like_folder(tmp / "clean", tmp / e, mech, args.seed, e)
+                kinds += list(EFFECTS)
+            elif args.scan_like:
                 scan_like_folder(tmp / "clean", tmp / "scan-like", mech, args.seed)
                 kinds.append("scan-like")
             for kind in kinds:
                 # the commands that made the shapes: the ratio a perfect answer gets on these scans
                 print(
-                    f"{mech:9s} {kind:10s} {'truth':10s} {1.0:7.4f} {0.0:7.4f} "
+                    f"{mech:9s} {kind:12s} {'truth':10s} {1.0:7.4f} {0.0:7.4f} "
                     f"{ratios(tmp / kind, mech, truth):7.3f} {0.0:7.3f}",
                     flush=True,
                 )
                 for method, flags in METHODS.items():
                     got, s = invert_folder(tmp / kind, flags, model, tmp / "a.csv")
                     print(
-                        f"{mech:9s} {kind:10s} {method:10s} {r2(truth, got):7.4f} "
+                        f"{mech:9s} {kind:12s} {method:10s} {r2(truth, got):7.4f} "
                         f"{mae(truth, got):7.4f} {ratios(tmp / kind, mech, got):7.3f} {s:7.3f}",
                         flush=True,
                     )

@@ -21,3 +21,12 @@ def test_fresh_shapes_scores_the_network_and_the_default_on_clean_and_scan_like_
     assert all(mae < 1.0 and ratio >= 0 for _, mae, ratio in got.values())
     assert got[("clean", "default")][2] < 1e-3  # the shape itself, reached
     assert got[("clean", "truth")][2] < 1e-9 < got[("scan-like", "truth")][2]
+
+
+def test_effects_are_one_at_a_time_then_all():
+    mod = load_script(REPO / "bench" / "fresh_shapes.py", "bench_fresh_shapes_fx")
+    r = mod.realism("holes")
+    assert r.holes > 0 and r.noise == 0 and r.missing_face == 0 and r.rotation_deg == 0
+    base = mod.realism("resampled")
+    assert base.noise == base.density == base.strays == base.offset == 0 and base.holes == 0
+    assert mod.realism("all") == type(r)()  # the realism of `smnet targets --write-ply`
