@@ -50,7 +50,8 @@ class Options:
     orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
     # what the closed loop matches: scan (its own points) | prepared (the model's cloud)
     against: str = "scan"
-    # what of the scan's pose the loop fits: frame (the frame rule's) | shift-scale | similarity
+    # what of the scan's pose the loop fits: frame (none: the frame rule places it) | rigid |
+    # shift-scale | similarity (`solver.free_pose.POSES`)
     pose: str = "frame"
     trim: float | None = None  # with a fitted pose: pairs further apart are cut (unit frame)
     plot: Path | None = None  # folder for a PNG per scan (target, shape reached, distance)
@@ -111,7 +112,7 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
         raise SmnetError(f"--method {o.method!r}: use network or optimize")
     if o.against not in ("scan", "prepared"):
         raise SmnetError(f"--against {o.against!r}: use scan or prepared")
-    if o.pose not in ("frame", "rigid", "shift-scale", "similarity"):
+    if o.pose not in ("frame", "rigid", "shift-scale", "similarity"):  # free_pose.POSES + frame
         raise SmnetError(f"--pose {o.pose!r}: use frame, rigid, shift-scale or similarity")
     forward = loop = None
     if o.refine is None:  # by default, refine wherever there is a forward model to refine with

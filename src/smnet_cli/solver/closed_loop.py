@@ -98,8 +98,8 @@ class ClosedLoop:
     ):
         """`record`: the preprocessing record the scans were prepared with (a model's
         `meta.preprocess`); `command_range`: the bounds of every command; `pose`: "frame" puts
-        the forward shape in the scan's frame by the frame rule, "shift-scale" or "similarity"
-        fits that much of its pose too (`solver.free_pose`), with pairs further apart than `trim`
+        the forward shape in the scan's frame by the frame rule, "rigid", "shift-scale" or
+        "similarity" fits that much of its pose too (`solver.free_pose`), with pairs further apart than `trim`
         (the target's unit) cut from the distance."""
         self.fm = canonical_forward(fm, record)
         self.frame, self.grad_frame = record_frames(record)
