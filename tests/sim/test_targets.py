@@ -159,3 +159,14 @@ def test_a_device_file_needs_its_forward_model(cli, tmp_path, fixtures):
     with RawDataset(tmp_path / "g.h5") as ds:
         assert ds.n_trials == 2 and ds.meta.device == "gripper"
         assert np.allclose(ds.rest, fm.rest)
+
+
+def test_surface_normals_of_an_unknown_kind_point_outward():
+    # a lab's device (kind unknown): local plane normals turned away from the centroid
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(800, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)  # a unit sphere: the normal is the point
+    n = surface_normals(p * 0.03, None)
+    assert n.shape == p.shape
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-9)
+    assert (n * p).sum(axis=1).min() > 0.9
