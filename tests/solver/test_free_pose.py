@@ -73,8 +73,10 @@ def test_a_turned_rescaled_shape_is_recovered_with_its_pose_where_the_frame_rule
     assert err["similarity"] < 0.03  # uniform commands: mean |c| 0.5
     assert np.abs(frame.commands - c).mean() > 3 * err["similarity"]
     assert err["shift-scale"] > err["similarity"]  # the turn is left to the commands
-    pose = got["similarity"].pose
-    assert abs(pose.a * s / 1.015 - 1.0) < 0.01  # the scale it found, about the scan's
+    fit = got["similarity"].to_dict()["pose_fit"]
+    assert abs(fit["turn_deg"] - 3.0) < 0.3  # the turn it found, the scan's
+    # the frame rule scales by the stray 1% past the corner; the fitted scale does not follow it
+    assert abs(fit["scale_vs_frame"] - 1 / 1.01) < 0.006
     assert got["similarity"].chamfer_after <= got["similarity"].chamfer_before
 
 

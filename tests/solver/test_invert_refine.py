@@ -144,7 +144,8 @@ def test_pose_fits_a_turned_scan_and_bad_poses_are_usage_errors(cli, setup, tmp_
         args = ["--forward", fwd, "--pose", pose, "--wide", "-o", out_csv, "--json"]
         code, out, e = cli("invert", tmp_path / "turned.ply", "--model", k["onnx"], *args)
         assert code == 0, e
-        assert json.loads(out)["scans"][0]["refine"]["pose"] == pose
+        r = json.loads(out)["scans"][0]["refine"]
+        assert r["pose"] == pose and ("pose_fit" in r) == (pose != "frame")
         err[pose] = np.abs(_commands(out_csv)[0] - truth[0]).mean()
     assert err["similarity"] < 0.7 * err["frame"]  # the frame rule leaves the turn to the commands
     base = ["invert", d / "t0.ply", "--model", k["onnx"], "--forward", fwd]

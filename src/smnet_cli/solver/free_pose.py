@@ -62,6 +62,16 @@ class Similarity:
         self.a, self.t, self.r = float(a), np.asarray(t, dtype=np.float64), r
         self.r = np.eye(3) if r is None else np.asarray(r, dtype=np.float64)
 
+    def describe(self, frame_scale: float) -> dict:
+        """What was fitted, for --json: the turn (degrees), the scale against the frame rule's
+        (`frame_scale`, the largest norm of the shape it maps; 1 = the rule's), the shift."""
+        cos = (float(np.trace(self.r)) - 1.0) / 2.0
+        return {
+            "turn_deg": float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))),
+            "scale_vs_frame": self.a * frame_scale,
+            "shift": self.t.tolist(),
+        }
+
     def apply(self, y_raw: np.ndarray) -> np.ndarray:
         return self.a * y_raw @ self.r.T + self.t  # (n, 3)
 
@@ -175,4 +185,5 @@ def refine_free_pose(
         if not improved:
             converged = True
             break
-    return RefineResult.of_loop(best_c, history, best, iterations, t0, converged, best_sim)
+    fitted = best_sim.describe(frame(shape(best_c).astype(np.float64))[1])
+    return RefineResult.of_loop(best_c, history, best, iterations, t0, converged, fitted)

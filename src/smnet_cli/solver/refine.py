@@ -20,7 +20,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
@@ -131,7 +130,7 @@ class RefineResult:
     seconds: float
     converged: bool
     history: list[float] = field(default_factory=list)
-    pose: Any = None  # `free_pose.Similarity` fitted with the commands (a fitted-pose loop only)
+    pose: dict | None = None  # the pose fitted with the commands (`free_pose`), for --json
 
     @classmethod
     def of_loop(cls, commands, history, best, iterations, t0, converged, pose=None):
@@ -149,6 +148,7 @@ class RefineResult:
             "iterations": self.iterations,
             "seconds": round(self.seconds, 4),
             "converged": self.converged,
+            **({} if self.pose is None else {"pose_fit": self.pose}),
         }
 
 
