@@ -150,11 +150,10 @@ def main(argv: list[str] | None = None) -> int:
                     "'pose=--pose similarity --trim 0.05'")  # fmt: skip
     args = ap.parse_args(argv)
     models = dict(m.split("=", 1) for m in args.model)
-    for item in args.extra:
-        label, sep, flags = item.partition("=")
-        if not sep or not label:
-            raise SystemExit(f"--extra {item!r}: expected LABEL=FLAGS")
-        METHODS[label] = flags.split()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from real_scans import extra_methods  # the same LABEL=FLAGS rule as bench/real_scans.py
+
+    METHODS.update(extra_methods(args.extra))
 
     from smnet_cli.evaluation.metrics import mae, r2
 

@@ -87,6 +87,17 @@ def invert(scan: Path, mech: str, method: list[str], out: Path):
     return commands, summary["time_s"], None if turn is None else np.array(turn)
 
 
+def extra_methods(items: list[str]) -> dict[str, list[str]]:
+    """--extra LABEL=FLAGS items -> {label: invert flags}."""
+    out = {}
+    for item in items:
+        label, sep, flags = item.partition("=")
+        if not sep or not label:
+            raise SystemExit(f"--extra {item!r}: expected LABEL=FLAGS")
+        out[label] = flags.split()
+    return out
+
+
 def cases(args, tmp: Path) -> list[tuple[str, str, Path]]:
     """(label, mechanism, scan path) for every scan x mechanism, then the held-out targets."""
     scans = sorted(args.scans.glob("*.ply")) if args.scans.is_dir() else [args.scans]
@@ -167,11 +178,8 @@ def main() -> None:
         help="one more method: these invert flags, e.g. 'pose=--pose similarity --trim 0.1'",
     )
     args = ap.parse_args()
-    for item in args.extra:
-        label, sep, flags = item.partition("=")
-        if not sep or not label:
-            raise SystemExit(f"--extra {item!r}: expected LABEL=FLAGS")
-        METHODS[label] = flags.split()
+    for label, flags in extra_methods(args.extra).items():
+        METHODS[label] = flags
         args.methods.append(label)
     if "network" not in args.methods or not set(args.methods) <= set(METHODS):
         raise SystemExit(f"--methods: among {' '.join(METHODS)}, network included")

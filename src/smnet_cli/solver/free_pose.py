@@ -153,19 +153,17 @@ def refine_free_pose(
             b = jf.T @ g.ravel()  # (A,)
             c_mat = np.einsum("ani,nik->ak", jn, w[:, None, None] * cols)  # (A, K) J^T W P
         # eliminate the similarity: the commands' step sees J projected off the pose columns
-        qi_c = np.linalg.solve(q, c_mat.T)  # (K, A)
+        qi = np.linalg.solve(q, np.c_[c_mat.T, pg])  # (K, A + 1): q^-1 [C^T, P^T g] at once
+        qi_c, qi_pg = qi[:, :-1], qi[:, -1]
         h_red = h - c_mat @ qi_c
         b_red = b - qi_c.T @ pg
         proposal = bounded_step(0.5 * (h_red + h_red.T), b_red, c, bounds, damping)
         dc = proposal - c
         x = np.zeros(7)  # the similarity's change for this step, on its free parts
-        x[free] = np.linalg.solve(q, pg) - qi_c @ dc
+        x[free] = qi_pg - qi_c @ dc
         # the joint linearised decrease (commands and similarity): when even the model of this
         # step promises less than `tol`, no backtracking would find more
-        if (
-            2.0 * float(b_red @ dc) - float(dc @ (h_red @ dc)) + float(pg @ np.linalg.solve(q, pg))
-            <= tol * best
-        ):
+        if 2.0 * float(b_red @ dc) - float(dc @ (h_red @ dc)) + float(pg @ qi_pg) <= tol * best:
             converged = True
             break
         step, cd = 1.0, np.inf
