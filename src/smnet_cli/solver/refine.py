@@ -9,7 +9,8 @@ prepared scan, in the normalised frame) over commands inside the range. Each out
 3. a bounded Gauss-Newton step: the residuals are linear in c for a linear model (linearised for a
    quadratic one); its normal equations (`solver.gram` for a linear model) are minimised inside
    the command range (`solver.boxqp`), with a small damping term that keeps the step near the
-   current commands;
+   current commands; tried stretched first when the last step gained more than its linearised
+   model promised (`relax`);
 until the Chamfer distance stops improving. The best iterate is returned, so the result is never
 worse than the start. A target the device cannot reach converges to the nearest reachable shape and
 the remaining distance says how far it is.
@@ -29,6 +30,10 @@ from scipy.spatial import cKDTree
 from smnet_cli.solver.boxqp import box_qp
 from smnet_cli.solver.forward import ForwardModel
 from smnet_cli.solver.gram import LinearGram, response_stats
+
+# over-relaxation (`refine(relax=True)`): a longer step is tried first when the last one gained
+# more than RELAX_AT times what its linearised model promised, at most RELAX_MAX times as long
+RELAX_AT, RELAX_MAX = 1.25, 3.0
 
 FrameFn = Callable[[np.ndarray], tuple[np.ndarray, float]]
 # (points (n, 3), responses (A, n, 3), their `response_stats` or None) -> (d centre / dc (A, 3),
@@ -260,6 +265,7 @@ def refine(
     damping: float = 1e-3,
     gram: LinearGram | None = None,
     reference: bool = False,
+    relax: bool = True,
 ) -> RefineResult:
     """Refine commands so that the normalised forward shape matches `target` (M, 3).
 
@@ -274,6 +280,15 @@ def refine(
     `bench/refine_speed.py` times the fast path against. `tol` is a relative improvement; 1e-3
     stops ~30% sooner than 1e-4 did, at distances 0.13% larger on average over the 18 example
     scan and device pairs (at most 0.9%).
+
+    `relax` (not with `reference`): over-relaxation. A step's linearised model holds the
+    correspondences fixed, so where they re-match closer after the step (ICP's slow tail: the
+    thermal cube on the demo1 scans gained 1.6-2.0x the predicted decrease, step after step, for
+    16-20 iterations) the full step undershoots. When the last step gained more than RELAX_AT
+    times its prediction, the step stretched by that ratio (at most RELAX_MAX, clipped to the
+    range) is tried first and kept only if it is closer than the current commands; otherwise
+    the plain step and its halvings follow as before. Where the model predicts well (ratio ~1)
+    nothing changes.
     """
     grad_frame = grad_frame or frame
     t0 = time.perf_counter()
@@ -307,6 +322,8 @@ def refine(
 
     best, state = evaluate(c)
     best_c = c.copy()
+    relax = relax and not reference
+    gain = 0.0  # the last step's decrease over its linearised model's
     history = [best]
     converged = False
     iterations = 0
@@ -332,18 +349,25 @@ def refine(
         dc = proposal - c
         # the linearised Chamfer's decrease, 2 b.dc - dc.H dc: when even the model of this step
         # promises less than `tol`, no backtracking would find more; stop without evaluating
-        if not reference and 2.0 * float(b @ dc) - float(dc @ (h @ dc)) <= tol * best:
+        promised = 2.0 * float(b @ dc) - float(dc @ (h @ dc))
+        if not reference and promised <= tol * best:
             converged = True
             break
+        cd = np.inf
+        if relax and gain > RELAX_AT:
+            c_try = np.clip(c + min(gain, RELAX_MAX) * dc, *bounds)
+            cd, state_try = evaluate(c_try)
         # backtracking: correspondences and the frame change with c, so a full step can overshoot
-        step, cd = 1.0, np.inf
-        for _ in range(5):
-            c_try = c + step * (proposal - c)
+        step = 1.0
+        for _ in range(5 if cd >= history[-1] else 0):
+            c_try = c + step * dc
             cd, state_try = evaluate(c_try)
             if cd < history[-1]:
                 break
             step *= 0.5
         history.append(cd)
+        # against the full step's predicted decrease (the ratio after a stretched step too)
+        gain = (history[-2] - cd) / max(promised, 1e-300)
         if cd >= history[-2]:  # no step helps: a local minimum for these correspondences
             converged = True
             break
