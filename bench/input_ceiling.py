@@ -13,12 +13,14 @@ training:
    two faces; 97% of the estimate's error sat there).
 2. The closed loop (`ClosedLoop.run`, from zero commands) against the cloud prepared as the
    shipped model's record prepares it (voxel averaging, N points, per-cloud frame), and against
-   the same with other N and voxel sizes: how much of the shape each preprocessing keeps.
+   the same with the `--variants` N and voxel sizes (default: ionic3d's old record, 1,536 points
+   at 0.0175, and finer ones): how much of the shape each preprocessing keeps.
 
 R2 (each actuator's, averaged) over uniform commands (seed 99, as `bench/fresh_shapes.py`), one
 thread.
 
     python bench/input_ceiling.py [--mech ionic3d] [-n 100] [--loop-shapes 30]
+    python bench/input_ceiling.py --mech pneumatic --variants 2048:0.01443 2730:0.01443 4096:0.00722
 """
 
 from __future__ import annotations
@@ -68,6 +70,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=99)
     ap.add_argument("--edge-band", type=float, default=0.03, help="normalised units")
     ap.add_argument("--loop-shapes", type=int, default=30, help="shapes for the loop's table")
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        default=["1536:0.0175", "1536:0.00875", "2048:0.00875", "3072:0.004375"],
+        help="POINTS:VOXEL records for the loop's table, after the shipped model's own",
+    )
     args = ap.parse_args(argv)
     fm = load_forward(args.mech)
     rest, basis = fm.rest.astype(np.float64), fm.basis.astype(np.float64)  # (M, 3), (A, M, 3)
@@ -97,12 +105,13 @@ def main(argv=None) -> int:
         inv = np.linalg.solve(gram + lam * np.trace(gram) / len(gram) * np.eye(len(gram)), jn)
         rows = [np.clip(np.asarray(d) @ inv.T, -1.0, 1.0) for d in (exact, cloud)]
         print(f"{lam:>10.0e} {r2(rows[0], truth):>15.3f} {r2(rows[1], truth):>17.3f}")
-    loop_table(args.mech, fm, truth[: args.loop_shapes])
+    variants = [tuple(float(x) for x in v.split(":")) for v in args.variants]
+    loop_table(args.mech, fm, truth[: args.loop_shapes], variants)
     return 0
 
 
-def loop_table(mech: str, fm, truth: np.ndarray) -> None:
-    """The closed loop against prepared clouds: the shipped record, then finer variants."""
+def loop_table(mech: str, fm, truth: np.ndarray, variants: list[tuple[float, float]]) -> None:
+    """The closed loop against prepared clouds: the shipped record, then each (points, voxel)."""
     from smnet_cli.preprocess.cloud import prepare_scan
     from smnet_cli.runtime import load_model
     from smnet_cli.solver.closed_loop import ClosedLoop
@@ -110,16 +119,17 @@ def loop_table(mech: str, fm, truth: np.ndarray) -> None:
     meta = load_model(REPO / "src/smnet_cli/assets/models" / f"{mech}.onnx", threads=1).meta
     base = dict(meta.preprocess)
     n0, v0 = int(base["points"]), float(base["voxel"])
+    rows = [(n0, v0)] + [(int(n), v) for n, v in variants]
     print(f"closed loop from zero against the prepared cloud, {len(truth)} shapes")
     print(f"{'points':>7} {'voxel':>8} {'R2':>7}")
-    for n, vox in [(n0, v0), (n0, v0 / 2), (4 * n0 // 3, v0 / 2), (2 * n0, v0 / 4)]:
+    for k, (n, vox) in enumerate(rows):
         record = {**base, "points": n, "voxel": vox}
         loop = ClosedLoop(fm, record, meta.command_range)
         answers = [
             loop.run(prepare_scan(fm.shape(c).astype(np.float64), record, seed=0), None).commands
             for c in truth
         ]
-        tag = "  (the shipped model's record)" if (n, vox) == (n0, v0) else ""
+        tag = "  (the shipped model's record)" if k == 0 else ""
         print(f"{n:>7} {vox:>8.5f} {r2(np.array(answers), truth):>7.3f}{tag}", flush=True)
 
 

@@ -7,8 +7,9 @@
 # Sizes and budgets, as shipped (override with the environment): trials 5200 for thermal, 4200 for
 # ionic3d, 2200 for pneumatic and ionic2d (200 of them test), or TRIALS for all; EPOCHS=10, except
 # thermal, which trains for THERMAL_BUDGET=25 minutes (--time-budget; bench/equal_budget.sh);
-# WORK=shipwork; TRAIN_SEED=0 (another seed measures the spread of a retrained model); points per cloud 2048 (ionic3d 1536, ionic2d 1024: their FEA surfaces have only
-# 2168 and 1369 nodes), or POINTS for all. The thermal model learns the geometrically nonlinear variant
+# WORK=shipwork; TRAIN_SEED=0 (another seed measures the spread of a retrained model); points per
+# cloud 2048 (ionic2d 1024: its surface has only 1369 nodes; ionic3d 2048 of its 2168 nodes, with
+# --voxel 0.00875 so that none are merged), or POINTS for all. The thermal model learns the geometrically nonlinear variant
 # (thermal-nl, the FEA solved per sample, ~0.3 CPU s each); the others their linear bases.
 # SHIP=0 leaves the package's models and manifest as they are (the ONNX file stays in WORK).
 # Needs the train and sim extras: pip install -e '.[train,sim]'.
@@ -30,11 +31,16 @@ ship() {
         budget=(--epochs 1000 --time-budget "${THERMAL_BUDGET:-25}")
         note="; train --time-budget ${THERMAL_BUDGET:-25}"
     fi
-    [ -z "${POINTS:-}" ] && [ "$dev" = ionic3d ] && points=1536
+    # ionic3d: 2,048 points and half the default voxel, so every surface node keeps its cell
+    # (docs/results.md, "What the network's input carries": 1,536 points at 0.0175 capped any
+    # reader at R2 0.82-0.88)
+    local voxel=()
+    [ "$dev" = ionic3d ] && voxel=(--voxel 0.00875)
     [ -z "${POINTS:-}" ] && [ "$dev" = ionic2d ] && points=1024
     local raw="$WORK/${dev}_raw.h5" train="$WORK/${dev}_train.h5" run="$WORK/runs/anchored/$dev"
     [ -f "$raw" ] || smnet simulate "$sim" -n "$trials" --seed 1 --jobs 2 -o "$raw"
-    [ -f "$train" ] || smnet preprocess "$raw" -o "$train" --points "$points" --test 200 --seed 0
+    [ -f "$train" ] || smnet preprocess "$raw" -o "$train" --points "$points" "${voxel[@]}" \
+        --test 200 --seed 0
     if [ -f "$run/last.pt" ]; then   # resumable: continue an interrupted run
         smnet train --resume "$run" --threads 1
     else
@@ -45,7 +51,7 @@ ship() {
     smnet export "$run/best.pt" -o "$WORK/$dev.onnx" --force
     [ "${SHIP:-1}" = 0 ] && return    # SHIP=0: train and export only, the package untouched
     python examples/ship_model.py "$dev" "$WORK/$dev.onnx" "$run" "$run/eval" \
-        --data "smnet simulate $sim -n $trials --seed 1; preprocess --points $points --test 200$note"
+        --data "smnet simulate $sim -n $trials --seed 1; preprocess --points $points${voxel[*]:+ ${voxel[*]}} --test 200$note"
 }
 
 for dev in "${@:-thermal pneumatic ionic3d ionic2d}"; do
