@@ -31,14 +31,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from smnet_cli.evaluation.metrics import r2  # uniform average over actuators, as smnet eval
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-def r2(pred: np.ndarray, truth: np.ndarray) -> float:
-    """Uniform average over actuators, as `smnet eval` (each actuator's R2, then the mean)."""
-    res = ((pred - truth) ** 2).sum(0)
-    tot = ((truth - truth.mean(0)) ** 2).sum(0)
-    return float(np.mean(1.0 - res / tot))
 
 
 def plane_height(cloud, nodes, normals, sigma, k=24):
@@ -104,7 +99,7 @@ def main(argv=None) -> int:
     for lam in (1e-6, 1e-4, 1e-3, 1e-2, 3e-2):
         inv = np.linalg.solve(gram + lam * np.trace(gram) / len(gram) * np.eye(len(gram)), jn)
         rows = [np.clip(np.asarray(d) @ inv.T, -1.0, 1.0) for d in (exact, cloud)]
-        print(f"{lam:>10.0e} {r2(rows[0], truth):>15.3f} {r2(rows[1], truth):>17.3f}")
+        print(f"{lam:>10.0e} {r2(truth, rows[0]):>15.3f} {r2(truth, rows[1]):>17.3f}")
     variants = [tuple(float(x) for x in v.split(":")) for v in args.variants]
     loop_table(args.mech, fm, truth[: args.loop_shapes], variants)
     return 0
@@ -130,7 +125,7 @@ def loop_table(mech: str, fm, truth: np.ndarray, variants: list[tuple[float, flo
             for c in truth
         ]
         tag = "  (the shipped model's record)" if k == 0 else ""
-        print(f"{n:>7} {vox:>8.5f} {r2(np.array(answers), truth):>7.3f}{tag}", flush=True)
+        print(f"{n:>7} {vox:>8.5f} {r2(truth, np.array(answers)):>7.3f}{tag}", flush=True)
 
 
 if __name__ == "__main__":
