@@ -1,5 +1,7 @@
 """Over-relaxation in the closed loop (`refine(relax=True)`, the default): fewer iterations where
-the correspondences re-match closer after each step, never a further answer."""
+the correspondences re-match closer after each step; a stretched step is kept only when it is
+closer, though the path it opens may end elsewhere (2 of issue 12's 48 cases ended 0.001 further,
+10 closer: docs/results.md, "Fourth pass")."""
 
 from __future__ import annotations
 
