@@ -4,9 +4,10 @@
 #
 #   examples/train_shipped_models.sh [DEVICE...]        # default: thermal pneumatic ionic3d ionic2d
 #
-# Sizes and budgets, as shipped (override with the environment): trials 5200 for thermal, 4200 for
-# ionic3d, 2200 for pneumatic and ionic2d (200 of them test), or TRIALS for all; EPOCHS=10, except
-# thermal, which trains for THERMAL_BUDGET=25 minutes (--time-budget; bench/equal_budget.sh);
+# Sizes and budgets, as shipped (override with the environment): trials 5200 for thermal, 16200
+# for ionic3d, 2200 for pneumatic and ionic2d (200 of them test), or TRIALS for all; EPOCHS=10,
+# except thermal, which trains for THERMAL_BUDGET=25 minutes on one thread, and ionic3d,
+# IONIC3D_BUDGET=105 minutes on IONIC3D_THREADS=2 (alone on the 2-core machine: 12.8 epochs);
 # WORK=shipwork; TRAIN_SEED=0 (another seed measures the spread of a retrained model); points per
 # cloud 2048 (ionic2d 1024: its surface has only 1369 nodes; ionic3d 2048 of its 2168 nodes, with
 # --voxel 0.00875 so that none are merged), or POINTS for all. The thermal model learns the geometrically nonlinear variant
@@ -26,10 +27,17 @@ ship() {
     local trials=${TRIALS:-4200} points=${POINTS:-2048}
     [ -z "${TRIALS:-}" ] && { [ "$dev" = pneumatic ] || [ "$dev" = ionic2d ]; } && trials=2200
     [ -z "${TRIALS:-}" ] && [ "$dev" = thermal ] && trials=5200
-    local budget=(--epochs "$EPOCHS") note=""
+    [ -z "${TRIALS:-}" ] && [ "$dev" = ionic3d ] && trials=16200
+    local budget=(--epochs "$EPOCHS") note="" threads=1
     if [ "$dev" = thermal ]; then
         budget=(--epochs 1000 --time-budget "${THERMAL_BUDGET:-25}")
         note="; train --time-budget ${THERMAL_BUDGET:-25}"
+    fi
+    # ionic3d underfits at 4,000 trials and 10 epochs (docs/results.md, "More data and minutes")
+    if [ "$dev" = ionic3d ]; then
+        threads=${IONIC3D_THREADS:-2}
+        budget=(--epochs 1000 --time-budget "${IONIC3D_BUDGET:-105}")
+        note="; train --time-budget ${IONIC3D_BUDGET:-105} --threads $threads"
     fi
     # ionic3d: 2,048 points and half the default voxel, so every surface node keeps its cell
     # (docs/results.md, "What the network's input carries": 1,536 points at 0.0175 capped any
@@ -42,9 +50,9 @@ ship() {
     [ -f "$train" ] || smnet preprocess "$raw" -o "$train" --points "$points" "${voxel[@]}" \
         --test 200 --seed 0
     if [ -f "$run/last.pt" ]; then   # resumable: continue an interrupted run
-        smnet train --resume "$run" --threads 1
+        smnet train --resume "$run" --threads "$threads"
     else
-        smnet train "$train" --model anchored "${budget[@]}" --threads 1 \
+        smnet train "$train" --model anchored "${budget[@]}" --threads "$threads" \
             --project "$WORK/runs" --name "$dev" --seed "${TRAIN_SEED:-0}"
     fi
     smnet eval "$run/best.pt" "$train" -o "$run/eval" --force --json > "$run/eval.json"
