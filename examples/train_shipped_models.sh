@@ -7,7 +7,7 @@
 # Sizes and budgets, as shipped (override with the environment): trials 5200 for thermal, 16200
 # for ionic3d, 2200 for pneumatic and ionic2d (200 of them test), or TRIALS for all; EPOCHS=10,
 # except thermal, which trains for THERMAL_BUDGET=25 minutes on one thread, and ionic3d,
-# IONIC3D_BUDGET=105 minutes on IONIC3D_THREADS=2 (alone on the 2-core machine: 12.8 epochs);
+# IONIC3D_BUDGET=105 minutes on IONIC3D_THREADS=2 (alone on the 2-core machine: 12.4 epochs);
 # WORK=shipwork; TRAIN_SEED=0 (another seed measures the spread of a retrained model); points per
 # cloud 2048 (ionic2d 1024: its surface has only 1369 nodes; ionic3d 2048 of its 2168 nodes, with
 # --voxel 0.00875 so that none are merged), or POINTS for all. The thermal model learns the geometrically nonlinear variant
