@@ -24,10 +24,9 @@ mkdir -p "$WORK"
 ship() {
     local dev=$1 sim=$1
     [ "$dev" = thermal ] && sim=thermal-nl
-    local trials=${TRIALS:-4200} points=${POINTS:-2048}
+    local trials=${TRIALS:-16200} points=${POINTS:-2048}   # 16200: ionic3d
     [ -z "${TRIALS:-}" ] && { [ "$dev" = pneumatic ] || [ "$dev" = ionic2d ]; } && trials=2200
     [ -z "${TRIALS:-}" ] && [ "$dev" = thermal ] && trials=5200
-    [ -z "${TRIALS:-}" ] && [ "$dev" = ionic3d ] && trials=16200
     local budget=(--epochs "$EPOCHS") note="" threads=1
     if [ "$dev" = thermal ]; then
         budget=(--epochs 1000 --time-budget "${THERMAL_BUDGET:-25}")
