@@ -26,6 +26,13 @@ invert is a subprocess with one thread, as a user runs it. Run:
 the device the shipped thermal model was trained on; needs the sim extra) instead of the linear
 basis that `invert` refines through; where the FEA does not converge at an answer, that case is
 `nan` and counted.
+
+The held-out targets' scans carry the scanner model's stray points (0.5% of each, in a box 10%
+past the shape), and the figure above judges an answer against the scan as written, strays and
+all: where one sets the scan's largest norm it sets the judge's frame too. So each held-out case
+is also judged against the same scan without the points the scanner model made strays (found by
+replaying its seeded draws, `stray_free`), the shape as sculpted and scanned: the `w/o strays`
+lines and means.
 """
 
 from __future__ import annotations
@@ -120,6 +127,38 @@ def cases(args, tmp: Path) -> list[tuple[str, str, Path]]:
         if r.returncode:
             raise SystemExit(r.stderr)
         out += [(f"{p.stem}", m, p) for p in sorted(folder.glob("*.ply"))]
+        CLEAN[m] = stray_free(tmp / f"{m}.h5", folder, args.seed, m)
+    return out
+
+
+CLEAN: dict[str, dict[str, np.ndarray]] = {}  # mech -> target id -> its scan without strays
+
+
+def stray_free(h5: Path, folder: Path, seed: int, mech: str) -> dict[str, np.ndarray]:
+    """target id -> its scan (`folder`/ID.ply) without the points `scan_like` made strays: the
+    scan replayed from the targets file with the seeded draws `smnet targets --write-ply` used
+    (`cli/targets.py`), checked against the written scan point for point."""
+    import h5py
+
+    from smnet_cli.devices import get_device
+    from smnet_cli.geometry.scanner import scan_like, surface_normals
+    from smnet_cli.io.scans import read_scan
+
+    dev = get_device(mech)
+    with h5py.File(h5, "r") as f:
+        rest = f["rest"][()].astype(np.float64)  # (n, 3) the forward model's rest surface
+        disp = f["displacement"][()].astype(np.float64)  # (K, n, 3)
+        ids = [t.decode() if isinstance(t, bytes) else str(t) for t in f["trial_id"][()]]
+    normals = surface_normals(rest, dev.kind)
+    out = {}
+    for i, tid in enumerate(ids):
+        scan, strays = scan_like(rest + disp[i], normals, np.random.default_rng([seed, i, 1]),
+                                 return_strays=True)  # fmt: skip
+        written = read_scan(folder / f"{tid}.ply")
+        # the file holds float32 displacements: the replay is the scan to ~1e-7 of its size
+        if scan.shape != written.shape or np.abs(scan - written).max() > 1e-5 * np.ptp(rest):
+            raise SystemExit(f"{tid}: the replayed scan is not the written one")
+        out[tid] = written[~strays]
     return out
 
 
@@ -204,6 +243,7 @@ def main() -> None:
         + ")"
     )
     table: dict[tuple[str, str], dict[str, float]] = {}
+    clean_table: dict[tuple[str, str], dict[str, float]] = {}  # the same, judged w/o strays
     judges: dict[str, Judge] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, mech, scan in cases(args, Path(tmp)):
@@ -211,12 +251,16 @@ def main() -> None:
                 judges[mech] = Judge(load_forward(get_device(mech).name), mech, args.fea)
             judge = judges[mech]
             target = read_scan(scan)
-            ratios, secs = {}, {}
+            clean = CLEAN.get(mech, {}).get(label) if label.startswith("target_") else None
+            ratios, secs, dry = {}, {}, {}
             for name, flags in METHODS.items():
                 c, s, turn = invert(scan, mech, flags, Path(tmp) / "c.csv")
                 secs[name] = s
                 seen = target if turn is None else rotate(target, turn)
                 ratios[name] = float("nan") if c is None else judge.ratio(seen, c)
+                if clean is not None:
+                    seen = clean if turn is None else rotate(clean, turn)
+                    dry[name] = float("nan") if c is None else judge.ratio(seen, c)
             if all(np.isnan(v) for v in ratios.values()):
                 continue  # refused (e.g. a plate scan for a cube device)
             ratios["best"] = float(np.nanmin(list(ratios.values())))
@@ -227,15 +271,22 @@ def main() -> None:
                 + "   "
                 + "/".join(f"{secs[m]:.2f}" for m in METHODS)
             )
-    for group, keep in (
-        ("example scans", lambda k: not k[0].startswith("target_")),
-        ("held-out targets", lambda k: k[0].startswith("target_")),
+            if dry:
+                dry["best"] = float(np.nanmin(list(dry.values())))
+                clean_table[(label, mech)] = dry
+                print(
+                    f"{'  w/o strays':28s} {mech:9s} " + " ".join(f"{v:9.3f}" for v in dry.values())
+                )
+    for group, keep, tab in (
+        ("example scans", lambda k: not k[0].startswith("target_"), table),
+        ("held-out targets", lambda k: k[0].startswith("target_"), table),
+        ("held-out targets w/o strays", lambda k: True, clean_table),
     ):
-        rows = [v for k, v in table.items() if keep(k)]
+        rows = [v for k, v in tab.items() if keep(k)]
         if not rows:
             continue
         for mech in args.mechs:
-            sub = [v for k, v in table.items() if keep(k) and k[1] == mech]
+            sub = [v for k, v in tab.items() if keep(k) and k[1] == mech]
             if sub:
                 print(
                     f"{group} {mech}: mean "

@@ -1,11 +1,17 @@
-"""ICP with a rotation bound, PCA normals, statistical outlier removal."""
+"""ICP with a rotation bound, PCA normals, statistical outlier removal, far strays."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from smnet_cli.geometry import icp, pca_normals, remove_statistical_outliers, statistical_outliers
+from smnet_cli.geometry import (
+    far_strays,
+    icp,
+    pca_normals,
+    remove_statistical_outliers,
+    statistical_outliers,
+)
 from smnet_cli.geometry.align import rotation_angle_deg
 
 
@@ -70,6 +76,33 @@ def test_statistical_outliers_drop_stray_points_only():
     assert len(remove_statistical_outliers(np.vstack([p, stray]))) == keep.sum()
 
 
+def test_far_strays_go_and_clean_scans_keep_every_point():
+    rng = np.random.default_rng(3)
+    cube = _noisy_cube(rng, 4000, 0)
+    assert far_strays(cube).all()  # a clean scan: its corners set the largest norm, and stay
+    # strays in a box around it, beyond its corners (radius sqrt(3)) and inside that sphere
+    box = rng.uniform(-2.0, 2.0, (60, 3))
+    keep = far_strays(np.vstack([cube, box]))
+    assert keep[:4000].all()
+    outside = np.linalg.norm(box, axis=1) > np.sqrt(3) + 0.05
+    assert not keep[4000:][outside].any()
+    kept = np.vstack([cube, box])[keep]
+    assert np.linalg.norm(kept - kept.mean(axis=0), axis=1).max() < np.sqrt(3) + 0.05
+    # a pair of strays side by side is still two strays (the k-th neighbour, not the first)
+    pair = np.array([[3.0, 0, 0], [3.01, 0, 0]])
+    assert not far_strays(np.vstack([cube, pair]))[-2:].any()
+
+
+def test_far_strays_on_a_huge_cloud_run_on_voxel_means(monkeypatch):
+    from smnet_cli.geometry import outliers
+
+    rng = np.random.default_rng(4)
+    cloud = np.vstack([_noisy_cube(rng, 6000, 0), [[5.0, 5, 5]]])
+    monkeypatch.setattr(outliers, "LARGE", 2000)  # so that a small cloud takes the large path
+    keep = outliers.far_strays(cloud)
+    assert not keep[-1] and keep[:-1].mean() > 0.999
+
+
 def _noisy_cube(rng, n, n_stray):
     face = rng.integers(0, 6, n)
     p = rng.uniform(-1, 1, (n, 3))
@@ -125,3 +158,16 @@ def test_huge_scans_are_judged_on_fine_voxel_means(monkeypatch):
     assert not keep[-200:].any()  # every stray point found
     exact = _one_shot_outliers(p)
     assert (keep == exact).mean() > 0.995 and keep[:-200].mean() > 0.99
+
+
+def test_the_example_scans_have_no_far_strays():
+    """Real and scanner-made example scans lose no point to the default stray rule (`invert`
+    applies it before everything else): their k-th neighbour distances reach 1.8x the median."""
+    from smnet_cli.io.scans import read_scan
+
+    from helpers.paths import REPO
+
+    scans = sorted((REPO / "examples" / "scans").glob("*.ply"))
+    assert len(scans) >= 7
+    for scan in scans:
+        assert far_strays(read_scan(scan, None, seed=0)).all(), scan.name

@@ -114,20 +114,19 @@ def test_align_and_outlier_removal(cli, setup, tmp_path):
     far *= rng.uniform(0.08, 0.1, (15, 1)) / np.linalg.norm(far, axis=1, keepdims=True)
     tilted = np.concatenate([pts @ rot.T + 0.002, far])  # stray points 3 edges away
     write_ply(tmp_path / "raw.ply", tilted)
-    code, stdout, err = cli(
-        "invert",
-        tmp_path / "raw.ply",
-        "--model",
-        k["onnx"],
-        "--align",
-        "--remove-outliers",
-        "-o",
-        tmp_path / "c.csv",
-        "--json",
-    )
-    assert code == 0, err
-    s = json.loads(stdout)["scans"][0]
-    assert s["outliers_removed"] >= 15 and s["icp_rmse"] < 0.05
+
+    def summary(*flags):
+        code, stdout, err = cli("invert", tmp_path / "raw.ply", "--model", k["onnx"], *flags,
+                                "--remove-outliers", "-o", tmp_path / "c.csv", "--json", "--force")  # fmt: skip
+        assert code == 0, err
+        return json.loads(stdout)["scans"][0]
+
+    s = summary("--align")
+    # the far strays go by default, before the statistical test sees them
+    assert s["strays_removed"] == 15 and s["icp_rmse"] < 0.05
+    assert s["points_read"] == len(tilted) and any("stray" in w for w in s["warnings"])
+    s = summary("--keep-strays")
+    assert "strays_removed" not in s and s["outliers_removed"] >= 15
 
 
 @pytest.mark.parametrize("case", ["empty", "nan", "format", "plate", "coplanar", "few"])

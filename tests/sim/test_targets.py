@@ -170,3 +170,29 @@ def test_surface_normals_of_an_unknown_kind_point_outward():
     assert n.shape == p.shape
     np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-9)
     assert (n * p).sum(axis=1).min() > 0.9
+
+
+def test_scan_like_marks_its_strays_without_changing_the_scan(cube):
+    _, rest, normals = cube
+    a = scan_like(rest, normals, np.random.default_rng(5))
+    b, strays = scan_like(rest, normals, np.random.default_rng(5), return_strays=True)
+    assert np.array_equal(a, b) and strays.dtype == bool and strays.shape == (len(a),)
+    assert strays.sum() == round(Realism().strays * len(a))
+    # the strays are the points off the surface: the rest lie within the noise of it
+    from scipy.spatial import cKDTree
+
+    c, s = scan_like(rest, normals, np.random.default_rng(5), Realism(rotation_deg=0, offset=0),
+                     return_strays=True)  # fmt: skip
+    d, _ = cKDTree(rest).query(c)
+    assert np.median(d[s]) > 5 * np.median(d[~s])
+
+
+def test_the_held_out_targets_scans_stay_the_same(cli, tmp_path):
+    """bench/real_scans.py's held-out set (seed 424242) is a record across versions: the first
+    thermal target's scan, point count and coordinate sum, as written on 2026-12-23."""
+    out = tmp_path / "ply"
+    args = ["targets", "thermal", "-n", "1", "--seed", "424242", "--write-ply", out, "-q"]
+    code, _, err = cli(*args, "-o", tmp_path / "t.h5")
+    assert code == 0, err
+    p = read_scan(out / "target_00001.ply")
+    assert len(p) == 5167 and abs(float(p.sum()) - -38.032993079771444) < 1e-9

@@ -122,6 +122,14 @@ def invert(
             "--remove-outliers", help="Drop statistical outliers (stray scanner points) first."
         ),
     ] = False,
+    keep_strays: Annotated[
+        bool,
+        typer.Option(
+            "--keep-strays",
+            help="Keep the far strays (isolated points farther out than any point that is not) "
+            "that are dropped by default: they alone would set the scan's scale.",
+        ),
+    ] = False,
     reproduce: Annotated[
         Path | None,
         typer.Option(
@@ -179,9 +187,9 @@ def invert(
         typer.Option(
             "--against",
             help="What the closed loop (refine, --method optimize) matches: scan (its "
-            "own points, centred and scaled to a largest norm of 1; stray points count, so "
-            "--remove-outliers if it has them) or prepared (the model's voxel-averaged cloud of "
-            "N points).",
+            "own points, centred and scaled to a largest norm of 1; strays near the scan count, "
+            "so --remove-outliers if it has many) or prepared (the model's voxel-averaged cloud "
+            "of N points).",
         ),
     ] = "scan",
     pose: Annotated[
@@ -299,6 +307,7 @@ def invert(
         fmt=fmt,
         align=align,
         remove_outliers=remove_outliers,
+        keep_strays=keep_strays,
         seed=seed,
         batch_size=batch_size,
         skip_bad=skip_bad,

@@ -16,7 +16,11 @@ from smnet_cli.geometry.complexity import (
 from smnet_cli.geometry.metrics import chamfer, compare_clouds, hausdorff, nn_distances
 from smnet_cli.geometry.neighbors import SupportIndex, ball_query, knn, radius_neighbors, three_nn
 from smnet_cli.geometry.normals import pca_normals
-from smnet_cli.geometry.outliers import remove_statistical_outliers, statistical_outliers
+from smnet_cli.geometry.outliers import (
+    far_strays,
+    remove_statistical_outliers,
+    statistical_outliers,
+)
 from smnet_cli.geometry.sampling import (
     as_points,
     farthest_point_sampling,
@@ -34,6 +38,7 @@ __all__ = [
     "chamfer",
     "compare_clouds",
     "cube_complexity",
+    "far_strays",
     "farthest_point_sampling",
     "hausdorff",
     "height_field_complexity",

@@ -1,4 +1,5 @@
-"""Statistical outlier removal for scans (Open3D's `remove_statistical_outlier` semantics).
+"""Stray scanner points: statistical outlier removal (Open3D's `remove_statistical_outlier`
+semantics) and the far strays that `invert` drops by default (`far_strays`).
 
 A point is an outlier when its mean distance to its k nearest neighbours exceeds the cloud's mean
 of that quantity by more than `std_ratio` standard deviations: stray points a scanner leaves in
@@ -81,6 +82,57 @@ def _fine_cells(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return cells, inverse
         # a surface's occupied cells fall with the square of the voxel size
         voxel *= 1.1 * np.sqrt(len(cells) / LARGE)
+
+
+STRAY_K = 4  # a stray's k-th nearest neighbour is far: a pair of strays still counts
+STRAY_ISOLATION = 3.0  # that distance over the scan's median of it; clean scans reach 1.1-1.8
+STRAY_SAMPLE = 20_000  # points the median is taken over (evenly strided: no seed)
+STRAY_CHUNK = 256  # outermost points tested at a time
+
+
+def far_strays(
+    points: np.ndarray, k: int = STRAY_K, isolation: float = STRAY_ISOLATION
+) -> np.ndarray:
+    """Boolean mask (N,): True for the points to KEEP, False for the far strays.
+
+    Far strays are the isolated points (k-th nearest neighbour more than `isolation` times the
+    cloud's median of that distance away) beyond the farthest point that is not isolated, by
+    distance from the centroid of the rest. Such points alone set the frame an answer is matched
+    and judged in (centroid and largest norm): 10 or 100 of them in a box around a demo1 scan
+    (0.2% or 2% of it) left the closed loop's answer 1.5-7.2 times as far from the clean scan as
+    the rest shape, against 0.20 without them. Clean scans lose nothing (the example scans'
+    largest ratio is 1.8); a stray nearer the centre than the scan's farthest point stays, as it
+    does not move the largest norm. Only the outermost points are tested, from the outside in,
+    so a scan costs one k-d tree (~0.3 s for 200,000 points). Clouds of more than LARGE
+    points are tested on fine voxel means, as `statistical_outliers` does."""
+    p = as_points(points)
+    if len(p) > LARGE:
+        cells, inverse = _fine_cells(p)
+        return far_strays(cells, k, isolation)[inverse]
+    keep = np.ones(len(p), dtype=bool)
+    if len(p) <= 2 * (k + 1):
+        return keep
+    tree = cKDTree(p)
+
+    def kth(idx):  # (len(idx),) distance of each point to its k-th neighbour (itself excluded)
+        return tree.query(p[idx], k=k + 1)[0][:, k]
+
+    step = max(1, len(p) // STRAY_SAMPLE)
+    limit = isolation * float(np.median(kth(np.arange(0, len(p), step))))
+    for _ in range(4):  # the centroid moves as strays go: peel again from the new one
+        alive = np.flatnonzero(keep)
+        r = np.linalg.norm(p[alive] - p[alive].mean(axis=0), axis=1)
+        order = alive[np.argsort(-r, kind="stable")]  # outermost first
+        run = 0  # the leading isolated points in that order
+        for s in range(0, len(order) // 2, STRAY_CHUNK):
+            lone = kth(order[s : s + STRAY_CHUNK]) > limit
+            run = s + (int(np.argmin(lone)) if not lone.all() else len(lone))
+            if not lone.all():
+                break
+        if run == 0:
+            break
+        keep[order[:run]] = False
+    return keep
 
 
 def remove_statistical_outliers(

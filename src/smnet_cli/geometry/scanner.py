@@ -52,9 +52,15 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def scan_like(
-    points: np.ndarray, normals: np.ndarray, rng: np.random.Generator, r: Realism = Realism()
-) -> np.ndarray:
-    """(m, 3) a scanner-like resampling of a surface cloud (n, 3) with outward normals (n, 3)."""
+    points: np.ndarray,
+    normals: np.ndarray,
+    rng: np.random.Generator,
+    r: Realism = Realism(),
+    return_strays: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """(m, 3) a scanner-like resampling of a surface cloud (n, 3) with outward normals (n, 3);
+    with `return_strays` also which of the m points are strays (m,) bool (the draws are the same
+    either way, so a held-out scan can be judged without them: `bench/real_scans.py`)."""
     p = np.asarray(points, dtype=np.float64)
     centre = p.mean(axis=0)
     size = float(np.linalg.norm(np.ptp(p, axis=0)))
@@ -79,10 +85,17 @@ def scan_like(
     tangent -= (tangent * nrm).sum(axis=1, keepdims=True) * nrm  # in the surface's plane
     out = p[pick] + tangent + rng.normal(scale=r.noise * size, size=(m, 3))
     n_stray = int(round(r.strays * m))
+    strays = np.zeros(m, dtype=bool)
     if n_stray:
         lo, hi = p.min(axis=0), p.max(axis=0)
         pad = 0.1 * (hi - lo)
-        out[rng.choice(m, n_stray, replace=False)] = rng.uniform(lo - pad, hi + pad, (n_stray, 3))
+        # the values are drawn before the places (Python's order for `out[a] = b`, as first
+        # written): every seeded scan stays the one it was
+        values = rng.uniform(lo - pad, hi + pad, (n_stray, 3))
+        which = rng.choice(m, n_stray, replace=False)
+        out[which] = values
+        strays[which] = True
     rot = _rotation(rng.standard_normal(3), np.radians(rng.uniform(-1, 1) * r.rotation_deg))
     shift = rng.uniform(-1, 1, 3) * r.offset * size
-    return (out - centre) @ rot.T + centre + shift
+    scan = (out - centre) @ rot.T + centre + shift
+    return (scan, strays) if return_strays else scan

@@ -37,6 +37,7 @@ class Options:
     fmt: str | None = None
     align: bool = False
     remove_outliers: bool = False
+    keep_strays: bool = False  # keep the far strays `prepare` drops by default
     seed: int = 0
     batch_size: int = 32
     skip_bad: bool = False
@@ -152,6 +153,7 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
                     pred.meta,
                     align=o.align,
                     remove_outliers=o.remove_outliers,
+                    keep_strays=o.keep_strays,
                     seed=o.seed,
                     name=src,
                     dense=dense,
@@ -207,8 +209,9 @@ def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -
             }
             if "icp" in prep.info:
                 r["icp_rmse"] = prep.info["icp"]["rmse"]
-            if "outliers_removed" in prep.info:
-                r["outliers_removed"] = prep.info["outliers_removed"]
+            for key in ("strays_removed", "outliers_removed"):
+                if key in prep.info:
+                    r[key] = prep.info[key]
             if loops:
                 r["refine" if o.method == "network" else "optimize"] = loops[b]
             if turns:

@@ -5,6 +5,10 @@ checks that the scan looks like the device the model was trained for.
     prep.points      # (N, 3) float32, ready for `Predictor.predict`
     prep.warnings    # plausibility warnings (also in invert's --json summary)
 
+Far strays (isolated points farther out than any point that is not,
+`geometry.outliers.far_strays`) are dropped first unless `keep_strays`: they alone would set the
+frame's scale. Reported as a warning and in the info (`strays_removed`).
+
 Checks (an error stops the scan; a warning is reported with its answer):
 
 - point count: fewer than 1/20 of the model's N (or 16) is an error, fewer than N after
@@ -54,6 +58,7 @@ def prepare(
     *,
     align: bool = False,
     remove_outliers: bool = False,
+    keep_strays: bool = False,
     seed: int = 0,
     name: str = "<scan>",
     dense: int = 0,
@@ -81,6 +86,18 @@ def prepare(
             hint="is this the full scan of the device?",
         )
     warnings: list[str] = []
+    n_read, strays = len(p), 0
+    if not keep_strays:
+        from smnet_cli.geometry.outliers import far_strays
+
+        keep = far_strays(p)
+        strays = int((~keep).sum())
+        if strays:
+            p = p[keep]
+            warnings.append(
+                f"dropped {strays} stray point{'s' * (strays > 1)} far outside the scan, which "
+                "would set its scale (--keep-strays keeps them)"
+            )
     kind = str(meta.device_spec.get("kind", "cube"))
     if kind == "cube":
         spread = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)  # (3,) principal spreads
@@ -122,8 +139,10 @@ def prepare(
             "device size: the scan may not match the device"
         )
     dense_points = info.pop("dense_points", None)
+    if strays:
+        info["strays_removed"] = strays
     q = np.ascontiguousarray(q, dtype=np.float32)
-    return PreparedScan(name, q, len(p), info, warnings, dense_points)
+    return PreparedScan(name, q, n_read, info, warnings, dense_points)
 
 
 def _rest_size(meta: ModelMeta) -> float | None:

@@ -1,0 +1,32 @@
+"""bench/real_scans.py judges each held-out target also without the scanner model's strays: the
+replay finds exactly the points `scan_like` made strays, and a scan that is not the replayed one
+is refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smnet_cli.geometry.scanner import Realism
+from smnet_cli.io.scans import read_scan, write_ply
+
+from helpers.paths import REPO, load_script
+
+
+def test_stray_free_drops_exactly_the_generated_strays(cli, tmp_path):
+    mod = load_script(REPO / "bench" / "real_scans.py", "bench_real_scans_strays")
+    folder = tmp_path / "ply"
+    code, _, err = cli("targets", "pneumatic", "-n", "2", "--seed", "9", "--write-ply", folder,
+                       "-o", tmp_path / "t.h5", "-q")  # fmt: skip
+    assert code == 0, err
+    clean = mod.stray_free(tmp_path / "t.h5", folder, 9, "pneumatic")
+    assert sorted(clean) == ["target_00001", "target_00002"]
+    for tid, kept in clean.items():
+        scan = read_scan(folder / f"{tid}.ply")
+        assert len(scan) - len(kept) == round(Realism().strays * len(scan))
+        # what is left is the scan itself, point for point, minus its strays
+        assert np.isin(kept.view("f8,f8,f8"), scan.view("f8,f8,f8")).all()
+    # a scan written with another seed is not the replay: refused, not judged wrongly
+    write_ply(folder / "target_00001.ply", read_scan(folder / "target_00002.ply"), force=True)
+    with pytest.raises(SystemExit, match="target_00001"):
+        mod.stray_free(tmp_path / "t.h5", folder, 9, "pneumatic")
