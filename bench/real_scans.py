@@ -136,13 +136,14 @@ CLEAN: dict[str, dict[str, np.ndarray]] = {}  # mech -> target id -> its scan wi
 
 def stray_free(h5: Path, folder: Path, seed: int, mech: str) -> dict[str, np.ndarray]:
     """target id -> its scan (`folder`/ID.ply) without the points `scan_like` made strays: the
-    scan replayed from the targets file with the seeded draws `smnet targets --write-ply` used
-    (`cli/targets.py`), checked against the written scan point for point."""
+    scan replayed from the targets file by `sim.targets.target_scan`, as `smnet targets
+    --write-ply` wrote it, checked against the written scan point for point."""
     import h5py
 
     from smnet_cli.devices import get_device
-    from smnet_cli.geometry.scanner import scan_like, surface_normals
+    from smnet_cli.geometry.scanner import surface_normals
     from smnet_cli.io.scans import read_scan
+    from smnet_cli.sim.targets import target_scan
 
     dev = get_device(mech)
     with h5py.File(h5, "r") as f:
@@ -152,8 +153,7 @@ def stray_free(h5: Path, folder: Path, seed: int, mech: str) -> dict[str, np.nda
     normals = surface_normals(rest, dev.kind)
     out = {}
     for i, tid in enumerate(ids):
-        scan, strays = scan_like(rest + disp[i], normals, np.random.default_rng([seed, i, 1]),
-                                 return_strays=True)  # fmt: skip
+        scan, strays = target_scan(rest + disp[i], normals, seed, i, return_strays=True)
         written = read_scan(folder / f"{tid}.ply")
         # the file holds float32 displacements: the replay is the scan to ~1e-7 of its size
         if scan.shape != written.shape or np.abs(scan - written).max() > 1e-5 * np.ptp(rest):

@@ -81,9 +81,9 @@ def targets(
     from smnet_cli.devices import get_device
     from smnet_cli.devices.catalog import BUILTIN, VARIANTS
     from smnet_cli.errors import UsageError
-    from smnet_cli.geometry.scanner import scan_like, surface_normals
+    from smnet_cli.geometry.scanner import surface_normals
     from smnet_cli.sim.simulator import make_simulator
-    from smnet_cli.sim.targets import write_targets
+    from smnet_cli.sim.targets import target_scan, write_targets
     from smnet_cli.solver.bases import load_forward
 
     if clean and write_ply is None:
@@ -109,7 +109,7 @@ def targets(
 
         pts = fm.rest + d
         if not clean:
-            pts = scan_like(pts, normals, np.random.default_rng([seed, i, 1]))
+            pts = target_scan(pts, normals, seed, i)
         note = f"smnet targets {dev.name} seed={seed} target={tid}" + (" clean" if clean else "")
         write(write_ply / f"{tid}.ply", pts, force=force, comment=note)
 

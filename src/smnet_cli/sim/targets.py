@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from smnet_cli.geometry.scanner import surface_normals
+from smnet_cli.geometry.scanner import scan_like, surface_normals
 
 KINDS = ("bump", "ridge", "stroke", "letter", "twist", "bend", "taper")
 AMPLITUDE = (0.3, 2.0)  # times the device's reach
@@ -146,6 +146,16 @@ def reach(forward, command_range: tuple[float, float], seed: int = 0, n: int = 6
     c = np.random.default_rng(seed).uniform(lo, hi, size=(n, forward.n_actuators))
     d = forward.displacement(c)  # (n, nodes, 3)
     return float(np.percentile(np.linalg.norm(d, axis=-1), 95))
+
+
+def target_scan(
+    surface: np.ndarray, normals: np.ndarray, seed: int, index: int, return_strays: bool = False
+):
+    """Target `index`'s scanner-like scan (`geometry.scanner.scan_like`, seeded by (seed, index,
+    1)), as `smnet targets --write-ply` writes it; `return_strays` also marks its stray points,
+    so a benchmark can replay a written scan without them (`bench/real_scans.py`)."""
+    rng = np.random.default_rng([seed, index, 1])
+    return scan_like(surface, normals, rng, return_strays=return_strays)
 
 
 def write_targets(
