@@ -37,7 +37,7 @@ def test_the_linear_models_pose_equations_equal_the_explicit_ones(turn, cut):
     cols = pose_columns(y, POSES["similarity" if turn else "shift-scale"])
     counts = np.bincount(j_of_i[keep_t], minlength=n).astype(float)
     w = counts / m + keep_y / n
-    h, b, c_mat = LinearGram(basis, rest).pose_equations(
+    h, b, c_mat = LinearGram(basis, rest, count_dtype=np.float64).pose_equations(
         g, cols, w, counts, m, np.flatnonzero(~keep_y), sim.a, sim.r
     )
     jn = sim.a * basis @ sim.r.T  # (A, n, 3) the explicit Jacobian in y's frame

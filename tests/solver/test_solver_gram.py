@@ -44,7 +44,7 @@ def _problem(rng, a=9, n=140, m=90):
 def test_assembled_normal_equations_equal_the_explicit_jacobians():
     rng = np.random.default_rng(0)
     basis, y, t, ji, ij = _problem(rng)
-    gram = LinearGram(basis, y)
+    gram = LinearGram(basis, y, count_dtype=np.float64)  # exact: the default's is single
     c = rng.uniform(-0.5, 0.5, len(basis))
     for it in range(4):  # successive calls: the count Gram is updated, not rebuilt
         if it:
@@ -78,7 +78,7 @@ def test_count_gram_is_rebuilt_so_rounding_cannot_accumulate():
 
     rng = np.random.default_rng(4)
     basis = rng.normal(size=(5, 40, 3))
-    gram = LinearGram(basis, np.zeros((40, 3)))
+    gram = LinearGram(basis, np.zeros((40, 3)), count_dtype=np.float64)
     counts = np.zeros(40)
     for _ in range(gram_mod.REBUILD + 3):  # one node's count moves each call: incremental
         counts = counts.copy()
@@ -108,3 +108,22 @@ def test_precomputed_response_stats_equal_the_per_call_ones():
     g_mu, g_max = LinearGram(basis, rng.normal(size=(30, 3))).response_stats
     np.testing.assert_allclose(g_mu, d_mu, atol=1e-15)
     assert g_max == j_max == np.abs(basis).max()
+
+
+def test_the_single_precision_count_gram_is_the_exact_one_to_single_precision():
+    """The default count Gram (float32 syrk, float64 sums) against the float64 one, over
+    successive incremental calls on a thermal-sized problem: ~1e-6 relative, three orders of
+    magnitude inside the step's damping (1e-3 of the mean curvature)."""
+    rng = np.random.default_rng(5)
+    basis = rng.normal(size=(152, 3000, 3))
+    fast = LinearGram(basis, np.zeros((3000, 3)))
+    exact = LinearGram(basis, np.zeros((3000, 3)), count_dtype=np.float64)
+    counts = rng.integers(0, 3, 3000).astype(float)
+    for _ in range(5):
+        got, want = fast._count_gram(counts), exact._count_gram(counts)
+        assert got.dtype == np.float64
+        scale = np.abs(np.diag(want)).max()
+        assert np.abs(got - want).max() < 1e-5 * scale
+        counts = counts.copy()
+        moved = rng.choice(3000, 400, replace=False)
+        counts[moved] = rng.integers(0, 3, 400)

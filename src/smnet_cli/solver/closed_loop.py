@@ -116,6 +116,7 @@ class ClosedLoop:
         start: np.ndarray | None,
         reference: bool = False,
         scan_frame: bool = False,
+        rival: float | None = None,
     ) -> RefineResult:
         """target: a prepared scan (N, 3) in the normalised frame, or with `scan_frame` the scan
         at its own density (D, 3) (`PreparedScan.dense`, any centre and scale); start: (A,) or
@@ -156,6 +157,7 @@ class ClosedLoop:
             max_iter=self.max_iter,
             gram=None if reference else self.gram(),  # the reference builds its own Jacobian
             reference=reference,
+            rival=rival,
         )
 
     def gram(self) -> LinearGram | None:
@@ -179,12 +181,19 @@ class ClosedLoop:
         starts: dict[str, np.ndarray | None],
         reference: bool = False,
         scan_frame: bool = False,
+        race: bool = True,
     ) -> tuple[str, RefineResult, dict[str, float]]:
         """Refine from every start (name -> commands, None for zeros) and keep the closest:
         (its name, its result, each start's final distance). The result's `chamfer_before` is
         the first start's (the answer the loop was asked to improve), its seconds all runs'.
-        `scan_frame`: as in `run`."""
-        runs = {name: self.run(target, c, reference, scan_frame) for name, c in starts.items()}
+        `scan_frame`: as in `run`. `race`: every start after the first stops once its projected
+        end is not below the closest end so far (`refine(rival=...)`); its distance is where it
+        stopped, never the one kept."""
+        runs: dict[str, RefineResult] = {}
+        for name, c in starts.items():
+            # a later start races the closest end so far: it stops once it would not beat it
+            rival = min((r.chamfer_after for r in runs.values()), default=None) if race else None
+            runs[name] = self.run(target, c, reference, scan_frame, rival)
         name = min(runs, key=lambda k: runs[k].chamfer_after)  # ties: the first start
         best = runs[name]
         best.chamfer_before = next(iter(runs.values())).chamfer_before

@@ -14,14 +14,16 @@ the loop settles); the frame terms are a rank-4 correction (P = [e_x, e_y, e_z, 
     H = (J^T W J - C Dm^T - Dm C^T + Dm (P^T W P) Dm^T) / s^2,   C = J^T W P,   Dm = [d_mu, d_s]
     b = (J^T g - Dm P^T g) / s,   g = W r summed onto the nodes (refine.weighted_residual)
 
-C and J^T g are one product of the basis with five columns. Exact: the same H and b as the
-explicit build, to rounding (tests/solver/test_solver_gram.py).
+C and J^T g are one product of the basis with five columns. With `count_dtype=float64` the same
+H and b as the explicit build, to rounding (tests/solver/test_solver_gram.py); by default Gc's
+updates run in single precision (~1e-6 relative error; 11-30% less time for a thermal refine;
+the loop's ends moved by at most 2e-5 over 42 cases, docs/results.md "Sixth pass").
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.blas import dsyrk
+from scipy.linalg.blas import dsyrk, ssyrk
 
 REBUILD = 64  # incremental count-Gram updates between full rebuilds
 
@@ -37,29 +39,35 @@ def response_stats(jac: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def weighted_gram(by_node: np.ndarray, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """sum_r w_r J_r^T J_r over the nodes `rows` (r,) with weights w (r,), any sign: (A, A).
-    by_node: (n, 3, A). A symmetric rank-k update per sign (BLAS syrk on rows scaled by
-    sqrt|w|): half the flops of the general product, and 1.3-3x faster here."""
+    """sum_r w_r J_r^T J_r over the nodes `rows` (r,) with weights w (r,), any sign: (A, A),
+    float64. by_node: (n, 3, A), float64 or float32 (computed in that precision). A symmetric
+    rank-k update per sign (BLAS syrk on rows scaled by sqrt|w|): half the flops of the general
+    product, and 1.3-3x faster here."""
     a = by_node.shape[2]
+    syrk = ssyrk if by_node.dtype == np.float32 else dsyrk
     out = np.zeros((a, a))
     for sign in (1.0, -1.0):
         sel = sign * w > 0
         if sel.any():
             jr = by_node[rows[sel]].reshape(-1, a)  # (3r', A)
-            jr *= np.repeat(np.sqrt(sign * w[sel]), 3)[:, None]
-            out += sign * dsyrk(1.0, jr, trans=1)  # upper triangle of jr^T jr
+            jr *= np.repeat(np.sqrt(sign * w[sel]), 3).astype(jr.dtype)[:, None]
+            out += sign * syrk(1.0, jr, trans=1)  # upper triangle of jr^T jr
     return out + np.triu(out, 1).T  # (A, A) both triangles
 
 
 class LinearGram:
     """Normal equations of one linear forward model; reused across starts and scans."""
 
-    def __init__(self, basis: np.ndarray, rest: np.ndarray):
+    def __init__(self, basis: np.ndarray, rest: np.ndarray, count_dtype=np.float32):
         jac = np.asarray(basis, dtype=np.float64)  # (A, n, 3) metres per unit command
         self.rest = np.asarray(rest, dtype=np.float64).reshape(-1)  # (3n,)
         self.a, self.n = jac.shape[0], jac.shape[1]
         self.flat = np.ascontiguousarray(jac.reshape(self.a, -1))  # (A, 3n)
         self.by_node = np.ascontiguousarray(jac.transpose(1, 2, 0))  # (n, 3, A) rows per node
+        # the count Gram in single precision: its syrk is ~half the time (a quarter of a thermal
+        # iteration), and a step needs H only to ~1e-6, far inside its damping (1e-3 of the mean
+        # curvature); every step is judged by the exact distance
+        self.by_node_count = self.by_node.astype(count_dtype)
         self.g0 = self.flat @ self.flat.T  # (A, A) every row once
         self.response_stats = response_stats(jac)  # the frame derivative's constant parts
         self.counts = np.zeros(self.n)  # the match counts Gc was built for
@@ -86,7 +94,7 @@ class LinearGram:
         else:
             rows, w = changed, delta[changed]
             self._updates += 1
-        self.gc += weighted_gram(self.by_node, rows, w)
+        self.gc += weighted_gram(self.by_node_count, rows, w)
         self.counts = counts
         return self.gc
 

@@ -34,6 +34,9 @@ from smnet_cli.solver.gram import LinearGram, response_stats
 # over-relaxation (`refine(relax=True)`): a longer step is tried first when the last one gained
 # more than RELAX_AT times what its linearised model promised, at most RELAX_MAX times as long
 RELAX_AT, RELAX_MAX = 1.25, 3.0
+# a start racing a `rival` (`refine(rival=...)`) stops once its projected end, the rest of its
+# decreases taken as geometric with a ratio of at least RIVAL_TAIL, is not below the rival's
+RIVAL_TAIL = 0.7
 
 FrameFn = Callable[[np.ndarray], tuple[np.ndarray, float]]
 # (points (n, 3), responses (A, n, 3), their `response_stats` or None) -> (d centre / dc (A, 3),
@@ -117,6 +120,21 @@ def cloud_transform_jacobian(
         d_s = ((ext[None] + h * (d_hi - d_lo)).max(axis=1) - ext.max()) / h
         return (d_lo + d_hi) / 2.0, d_s
     raise ValueError(f"unknown normalisation {normalize!r} (sphere or box)")
+
+
+def nearest(tree: cKDTree, points: np.ndarray, query: np.ndarray, hint: np.ndarray | None):
+    """`tree.query(query)` (distances, indices), exactly, with the search bounded by the
+    farthest pair (query, points[hint]): tree holds `points`, hint (len(query),) a candidate
+    for each query point (the last iteration's match). The bound cuts the tree's branches
+    that cannot hold any query's neighbour: ~15% of a query's time in refine's iterations."""
+    if hint is None:
+        return tree.query(query)
+    bound = float(np.sqrt(((query - points[hint]) ** 2).sum(axis=1).max()))
+    dist, idx = tree.query(query, distance_upper_bound=bound * (1.0 + 1e-9) + 1e-300)
+    miss = idx == len(points)  # none within the bound: only by rounding at the bound itself
+    if miss.any():
+        dist[miss], idx[miss] = tree.query(query[miss])
+    return dist, idx
 
 
 def chamfer(a: np.ndarray, b: np.ndarray) -> float:
@@ -252,6 +270,23 @@ def bounded_step(
     return lsq_linear(low.T, rhs, bounds=bounds, method="bvls").x
 
 
+def _behind(history: list[float], rival: float) -> bool:
+    """Whether a loop at these distances (its last step accepted) would end no closer than
+    `rival`, projected: the rest of its decreases taken as geometric, with the ratio of its last
+    two decreases but at least RIVAL_TAIL. Why a floor: ICP's tail decays slowly (ratios of
+    0.5-0.9 on the thermal cube), and a big step followed by a small one would project almost no
+    tail and stop a start that goes on to win."""
+    if len(history) < 3:
+        return False
+    d_now, d_before = history[-2] - history[-1], history[-3] - history[-2]
+    if d_before <= 0.0 or d_now <= 0.0:
+        return False
+    rho = max(d_now / d_before, RIVAL_TAIL)
+    if rho >= 1.0:
+        return False
+    return history[-1] - d_now * rho / (1.0 - rho) > rival
+
+
 def refine(
     model: ForwardModel,
     target: np.ndarray,
@@ -266,6 +301,7 @@ def refine(
     gram: LinearGram | None = None,
     reference: bool = False,
     relax: bool = True,
+    rival: float | None = None,
 ) -> RefineResult:
     """Refine commands so that the normalised forward shape matches `target` (M, 3).
 
@@ -289,6 +325,11 @@ def refine(
     range) is tried first and kept only if it is closer than the current commands; otherwise
     the plain step and its halvings follow as before. Where the model predicts well (ratio ~1)
     nothing changes.
+
+    `rival` (not with `reference`): the distance another start already reached. The loop stops
+    once its projected end is not below it (`_behind`), since the caller keeps the closer of the
+    two: on the thermal cube's demo1 scans the zero start ran 11-13 iterations to end within
+    0.2% of the network's start.
     """
     grad_frame = grad_frame or frame
     t0 = time.perf_counter()
@@ -302,13 +343,15 @@ def refine(
         gram = LinearGram(model.basis, model.rest)
     shape = model.shape if gram is None else gram.shape
 
-    def evaluate(cmd):
-        """The normalised shape at `cmd`, its frame, Chamfer distance and correspondences."""
+    def evaluate(cmd, near=None):
+        """The normalised shape at `cmd`, its frame, Chamfer distance and correspondences;
+        `near`: the current state, whose correspondences bound the searches."""
         y_raw = shape(cmd).astype(np.float64)  # (n, 3)
         mu, s = frame(y_raw)
         y = (y_raw - mu) / s
-        d_t, j_of_i = cKDTree(y).query(target)  # target point i -> model node j(i)
-        d_y, i_of_j = tree_t.query(y)  # model node j -> target point i(j)
+        hint_t, hint_y = (None, None) if near is None else near[3:5]
+        d_t, j_of_i = nearest(cKDTree(y), y, target, hint_t)  # target point i -> node j(i)
+        d_y, i_of_j = nearest(tree_t, target, y, hint_y)  # model node j -> target point i(j)
         cd = float(np.mean(d_t**2) + np.mean(d_y**2))
         return cd, (y, y_raw, s, j_of_i, i_of_j)
 
@@ -356,12 +399,12 @@ def refine(
         cd = np.inf
         if relax and gain > RELAX_AT:
             c_try = np.clip(c + min(gain, RELAX_MAX) * dc, *bounds)
-            cd, state_try = evaluate(c_try)
+            cd, state_try = evaluate(c_try, state)
         # backtracking: correspondences and the frame change with c, so a full step can overshoot
         step = 1.0
         for _ in range(5 if cd >= history[-1] else 0):
             c_try = c + step * dc
-            cd, state_try = evaluate(c_try)
+            cd, state_try = evaluate(c_try, state)
             if cd < history[-1]:
                 break
             step *= 0.5
@@ -377,4 +420,6 @@ def refine(
         if not improved:
             converged = True
             break
+        if rival is not None and not reference and _behind(history, rival):
+            break  # not converged: stopped behind the rival, which `best_of` keeps
     return RefineResult.of_loop(best_c, history, best, iterations, t0, converged)
