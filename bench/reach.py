@@ -3,13 +3,15 @@ figure itself, as a bound to measure the closed loop (and any network) against.
 
     python bench/reach.py                                  # 10 held-out targets x 3 cube devices
     python bench/reach.py --mechs pneumatic --targets 3 --seed 77 --steps 300
+    python bench/reach.py --mechs pneumatic --targets 0 --scans examples/scans --random-starts 8
 
 For every sculpted target (`smnet targets DEVICE -n N --seed S --write-ply`, scanned like
 `bench/real_scans.py`'s) and every scan in `--scans`: the commands `smnet invert --refine`
 returns, then Adam (`--steps`, `--lr`, commands clamped to the range after each step) on issue
 12's figure (`evaluation.targets.rest_ratio`: both clouds centred and scaled to a largest norm
 of 1, the Chamfer distance through the device's shipped forward model, over the rest shape's),
-from refine's answer and from zero commands. The figure's gradient is taken through each step's
+from refine's answer, from zero commands and from `--random-starts` seeded uniform draws inside
+the range (`--start-seed`). The figure's gradient is taken through each step's
 exact nearest-neighbour pairs (cKDTree): the distance is piecewise smooth in the pairs, so this is
 its gradient almost everywhere, at a fraction of a dense distance matrix's cost. Prints the
 ratio of each and the lowest found: a local optimum of the judged figure, so an estimate of the
@@ -76,6 +78,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scans", type=Path, help="also every .ply here (default: none)")
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--lr", type=float, default=0.02)
+    ap.add_argument("--random-starts", type=int, default=0, help="more starts, uniform in range")
+    ap.add_argument("--start-seed", type=int, default=0, help="the random starts' seed")
     args = ap.parse_args(argv)
 
     import torch
@@ -86,7 +90,8 @@ def main(argv=None) -> int:
     from smnet_cli.solver.bases import load_forward
 
     torch.set_num_threads(1)
-    print(f"{'case':24s} {'device':9s} {'refine':>7s} {'from refine':>11s} {'from zero':>9s}")
+    head = f"{'case':24s} {'device':9s} {'refine':>7s} {'from refine':>11s} {'from zero':>9s}"
+    print(head + (f" {'random (best)':>13s}" if args.random_starts else ""))
     table: dict[str, list[list[float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         if args.scans is None:  # real_scans.cases takes a folder of scans: an empty one
@@ -105,17 +110,23 @@ def main(argv=None) -> int:
                 descend(c_ref, target, fm, bounds, args.steps, args.lr),
                 descend(np.zeros(fm.n_actuators), target, fm, bounds, args.steps, args.lr),
             ]
-            table.setdefault(mech, []).append(row)
+            # seeded per case, so a case's draws do not depend on which cases ran before it
+            rng = np.random.default_rng([args.start_seed, len(table.get(mech, []))])
+            draws = rng.uniform(*bounds, size=(args.random_starts, fm.n_actuators))  # (K, A)
+            rand = [descend(c0, target, fm, bounds, args.steps, args.lr) for c0 in draws]
+            table.setdefault(mech, []).append(row + [min(rand, default=np.inf)])
             print(
                 f"{label[:24]:24s} {mech:9s} {row[0]:7.3f} {row[1]:11.3f} {row[2]:9.3f}"
-                f"   ({time.perf_counter() - t0:.0f} s)",
+                + (f" {min(rand):13.3f}" if rand else "")
+                + f"   ({time.perf_counter() - t0:.0f} s)",
                 flush=True,
             )
     for mech, rows in table.items():
-        r = np.array(rows)
+        r = np.array(rows)  # (cases, 4): refine, from refine, from zero, best random start
+        rand = f"best random start {r[:, 3].mean():.3f}  " if args.random_starts else ""
         print(
             f"{mech}: mean refine {r[:, 0].mean():.3f}  from refine {r[:, 1].mean():.3f}  "
-            f"from zero {r[:, 2].mean():.3f}  lowest found {r.min(axis=1).mean():.3f}  "
+            f"from zero {r[:, 2].mean():.3f}  {rand}lowest found {r.min(axis=1).mean():.3f}  "
             f"({len(r)} cases)"
         )
     return 0

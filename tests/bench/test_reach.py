@@ -20,3 +20,18 @@ def test_reach_bench_never_ends_above_refine(capsys):
     assert 0 < from_refine <= refine + 1e-9
     assert 0 < from_zero <= 1.0 + 1e-9  # zero commands are the rest shape: ratio 1 at step 0
     assert out[-1].startswith("pneumatic: mean refine")
+
+
+def test_random_starts_are_seeded_and_reported(capsys):
+    """--random-starts K: K more descents from uniform draws in the range, seeded per case by
+    --start-seed: the same figures on a second run, and their best printed beside the others."""
+    mod = load_script(REPO / "bench" / "reach.py", "bench_reach")
+    args = ["--mechs", "pneumatic", "--targets", "1", "--seed", "77", "--steps", "2"]
+    runs = []
+    for _ in range(2):
+        assert mod.main([*args, "--random-starts", "2", "--start-seed", "5"]) == 0
+        out = capsys.readouterr().out.splitlines()
+        (row,) = [line for line in out if line.startswith("target_00001")]
+        runs.append(float(row.split()[5]))
+        assert "best random start" in out[-1]
+    assert runs[0] == runs[1] and 0 < runs[0]
