@@ -67,7 +67,7 @@ class LinearGram:
         # the count Gram in single precision: its syrk is ~half the time (a quarter of a thermal
         # iteration), and a step needs H only to ~1e-6, far inside its damping (1e-3 of the mean
         # curvature); every step is judged by the exact distance
-        self.by_node_count = self.by_node.astype(count_dtype)
+        self.by_node_count = self.by_node.astype(count_dtype, copy=False)
         self.g0 = self.flat @ self.flat.T  # (A, A) every row once
         self.response_stats = response_stats(jac)  # the frame derivative's constant parts
         self.counts = np.zeros(self.n)  # the match counts Gc was built for

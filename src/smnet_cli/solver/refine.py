@@ -126,7 +126,7 @@ def nearest(tree: cKDTree, points: np.ndarray, query: np.ndarray, hint: np.ndarr
     """`tree.query(query)` (distances, indices), exactly, with the search bounded by the
     farthest pair (query, points[hint]): tree holds `points`, hint (len(query),) a candidate
     for each query point (the last iteration's match). The bound cuts the tree's branches
-    that cannot hold any query's neighbour: ~15% of a query's time in refine's iterations."""
+    that cannot hold any query's neighbour: ~12% of the searches' time in refine's iterations."""
     if hint is None:
         return tree.query(query)
     bound = float(np.sqrt(((query - points[hint]) ** 2).sum(axis=1).max()))
@@ -328,8 +328,8 @@ def refine(
 
     `rival` (not with `reference`): the distance another start already reached. The loop stops
     once its projected end is not below it (`_behind`), since the caller keeps the closer of the
-    two: on the thermal cube's demo1 scans the zero start ran 11-13 iterations to end within
-    0.2% of the network's start.
+    two: on the thermal cube's demo1 scans the zero start ran 9-13 iterations to end within
+    0.2-1.4% of the network start's end.
     """
     grad_frame = grad_frame or frame
     t0 = time.perf_counter()
