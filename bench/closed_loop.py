@@ -1,25 +1,37 @@
-"""Benchmark the closed loop: network alone, optimisation alone, network + refine (issue 8).
+"""The closed loop in-process: network alone, optimisation alone, network + refine, per scan.
 
     OMP_NUM_THREADS=1 python bench/closed_loop.py                        # shipped thermal model
     python bench/closed_loop.py --model run.onnx --n-test 20 --out closed_loop.json
     python bench/closed_loop.py --surrogate quad=thermal_quad.npz       # + a fitted surrogate
+    python bench/closed_loop.py --n-test 10 --no-fea-check --sweep-iters 1,2,3,5,10
+
+What it adds to bench/fresh_shapes.py and bench/real_scans.py (which run `smnet invert` as a user
+does and judge its answers by the rest ratio through `bench/harness.py`): the truth is the
+nonlinear FEA the shipped thermal model learned, not the linear basis; the library's loop
+(`solver.closed_loop.ClosedLoop`) runs in this process on the model's prepared cloud from one
+start, so each method is timed without start-up and its CPU time counted; the device's own
+shape at each answer is solved by the FEA (the TRUE Chamfers); the metric's noise floors; and a
+sweep of refine's iteration cap. Its figures are Chamfer distances in the model's normalised
+frame, not the rest ratio.
 
 Held-out test shapes of `thermal-nl`: commands drawn uniformly in the range with `--seed` (not the
 training data's seed 1), the TRUE surface solved by the nonlinear FEA (`simulation.make_simulator`,
 never a surrogate). Each surface is prepared like a scan (`runtime.scan.prepare`) and inverted
 three ways, one scan at a time on one thread:
 
-- network: structure + one onnxruntime call, clipped to the range;
-- optimize: `ClosedLoop` from zero commands, no network (`invert --method optimize`);
-- refine: the network's answer refined by `ClosedLoop` (`invert --refine`);
+- network: structure + one onnxruntime call, clipped to the range (`invert --no-refine`);
+- optimize: `ClosedLoop` from zero commands, no network, on the prepared cloud;
+- refine: the network's answer refined by `ClosedLoop` on the prepared cloud (`invert` by
+  default matches the scan's own points from the network's answer and from zero: the harness's
+  benchmarks time that);
 - with `--surrogate LABEL=FILE` (repeatable; e.g. a quadratic fit by `smnet fit-forward`), the
-  network's answer refined through that surrogate instead (`invert --refine --forward FILE`):
-  method `refine_LABEL`, its reproduction Chamfer computed through the same surrogate.
+  network's answer refined through that surrogate instead (`invert --forward FILE`): method
+  `refine_LABEL`, its reproduction Chamfer computed through the same surrogate.
 
 Per method, four Chamfer distances in the model's normalised frame:
 
 - repro: the forward model's shape at the commands, prepared like the scan, against the prepared
-  scan (what `invert --reproduce` reports; the issue's metric);
+  scan (what `invert --reproduce` reports);
 - dense: the same without the random subsample: all voxel means of the forward shape against all
   voxel means of the true shape (two subsamples of one shape never coincide, so `repro` has a
   noise floor; `dense` does not);
@@ -30,10 +42,10 @@ and the command MAE, with the time per scan (prepare included). As context, the 
 surrogate's reproduction Chamfer at the TRUE commands (what a perfect answer scores through that
 surrogate), and the metric's own: the true shape against itself prepared with another
 subsampling seed (two random subsets of the voxel means never coincide), with the reductions of
-the distance above that floor. Then the real clay scans (`--scans`, default `../shared/scans/demo1_thermal.ply`):
-reproduction Chamfer and time (no true commands there). Target: refine's reproduction Chamfer at
-least 30% below the network's, under 1 s per scan on one thread. Figures from a shared CPU are
-noisy: compare rows of one run.
+the distance above that floor. Then the real clay scans (`--scans`, default the repository's
+`examples/scans/demo1_thermal.ply`): reproduction Chamfer and time (no true commands there).
+Target: refine's reproduction Chamfer at least 30% below the network's, under 1 s per scan on
+one thread. Figures from a shared CPU are noisy: compare rows of one run.
 """
 
 from __future__ import annotations
@@ -51,7 +63,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SCANS = [ROOT.parent / "shared" / "scans" / "demo1_thermal.ply"]
+SCANS = [ROOT / "examples" / "scans" / "demo1_thermal.ply"]
 TARGET_GAIN, TARGET_S = 0.30, 1.0
 
 
@@ -337,7 +349,7 @@ def table(summary: dict, methods: list[str], title: str) -> str:
 
 
 def verdict(summary: dict) -> dict:
-    """The issue's target: refine >= 30% below the network (reproduction Chamfer), < 1 s/scan
+    """The closed loop's target: refine >= 30% below the network (reproduction Chamfer), < 1 s/scan
     (judged on the mean wall time and, as the shared machine inflates it, on the CPU time)."""
     r = summary.get("ratios", {}).get("refine_vs_network_chamfer_repro")
     t, cpu = summary["refine"]["time_s"]["mean"], summary["refine"]["cpu_s"]["mean"]

@@ -3,7 +3,7 @@ and report seconds per epoch against the paper's RTX 3090 (Extended Data Table 4
 
     PYTHONUNBUFFERED=1 python bench/gpu_smnet.py --samples 5000 --minutes 4 --total-minutes 8 \\
         --report $OUT/gpu_smnet.json          # what fits 15 device minutes with room to spare
-    python bench/gpu_smnet.py --minutes 4 --total-minutes 10    # the issue's 20,000 samples
+    python bench/gpu_smnet.py --minutes 4 --total-minutes 10    # the paper's 20,000 samples
     python bench/gpu_smnet.py --tiny          # every stage on a CPU in ~10-15 s (the test)
     python bench/gpu_smnet.py -c readout=anchors --optimizer adamw --lr 1e-3 --scheduler none \
         --minutes 4 --total-minutes 10       # the setting in which smnet-s learns on a CPU
@@ -14,9 +14,8 @@ Without an installed smnet-cli it runs from the source tree (src/ goes on the pa
 Stages (each one's seconds printed): `smnet simulate MECH -n SAMPLES+TEST` (the shipped linear
 forward model); `smnet preprocess --fixed-order --frame identity --test 100`: every surface node
 in FEA node order, the same nodes in every sample, no voxel averaging, no random subsample, sphere
-normalisation, as the reference training code fed the model (../shared/SMNET_ARCHITECTURE.md; the
-paper's text describes grid averaging then random downsampling instead), and the paper's 100 test
-samples; the numpy structure cache (`-j` processes); then `smnet_cli.training.loop.train` in this
+normalisation, as the paper's reference training code fed the model (the paper's text describes
+grid averaging then random downsampling instead), and the paper's 100 test samples; the numpy structure cache (`-j` processes); then `smnet_cli.training.loop.train` in this
 process (so that torch.cuda.max_memory_allocated sees it) with the paper's SGD (lr 0.1, momentum
 0.9, batch 8), `--minutes` as its time budget (training only; it stops inside an epoch) and a
 test evaluation every `--eval-every` minutes: the learning curve. Seconds per epoch: the mean of
@@ -25,8 +24,8 @@ samples/s of the rows after the first. `epoch_s_20000` scales that rate to 20,00
 
 The paper's figure (Extended Data Table 4, "Training Time (s)*", SMNet row; "* 'Training Time'
 refers to the time required to run one epoch"; Methods: "trained on an RTX 3090 GPU", batch 8,
-20,000 training samples): Ionic 2053.36, Thermal 1801.73, Pneumatic 1803.01 s. The issue's 2,053 s
-is the ionic one; the default --mech thermal compares with 1801.73 s.
+20,000 training samples): Ionic 2053.36, Thermal 1801.73, Pneumatic 1803.01 s. The 2,053 s often
+quoted is the ionic one; the default --mech thermal compares with 1801.73 s.
 
 Estimates for the H100 machine (16 cores), from this 2-core shared CPU (load ~1.5), thermal:
 - simulate: `-n 2000 -j 1` 1.1-2.3 s wall (0.5 s is the CLI's start): 20,100 trials ~10-15 s,

@@ -5,12 +5,14 @@
 
 Builds a synthetic thermal-cube training set (a dense rest surface, N points per cloud; no FEA
 needed), a checkpoint of each model at its default (preset) config with random weights (timing does
-not depend on them) and its ONNX export, and writes a scan of ~5,000 points (the paper's
-`demo1_thermal.ply` when ../shared is there). Then, one thread everywhere:
+not depend on them) and its ONNX export, and writes a scan of ~5,000 points (the paper's clay
+scan `examples/scans/demo1_thermal.ply`, or a synthetic cube where it is missing). Then, one
+thread everywhere:
 
 - end to end in-process, per scan: read the PLY, prepare it as recorded, compute the structure,
   run the model, clip, write the CSV; median of `--reps` after a warm-up. Rows for onnxruntime
-  (the runtime `invert` uses) and, side by side on the same prepared input, torch eager;
+  (the runtime `invert` uses) and, side by side on the same prepared input, torch eager: the
+  baseline;
 - 100 scans in one call (`invert_scans`, batches of 32): total and per scan;
 - one fresh `smnet invert` process on one scan (start-up, imports and session creation included).
 
@@ -33,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SCAN = ROOT.parent / "shared" / "scans" / "demo1_thermal.ply"
+SCAN = ROOT / "examples" / "scans" / "demo1_thermal.ply"
 PAPER_GPU_S = 1.42
 
 
@@ -47,10 +49,17 @@ def median_time(fn, reps: int) -> float:
     return float(np.median(out))
 
 
-def make_trainset(folder: Path, points: int) -> Path:
-    """A thermal-cube training set from a linear synthetic device (see tests/test_runtime_kit)."""
+def runtime_kit():
+    """The tests' synthetic devices and checkpoints (tests/helpers/runtime_kit.py)."""
     sys.path.insert(0, str(ROOT / "tests"))
-    import test_runtime_kit as kit
+    from helpers import runtime_kit
+
+    return runtime_kit
+
+
+def make_trainset(folder: Path, points: int) -> Path:
+    """A thermal-cube training set from a linear synthetic device (tests/helpers/runtime_kit)."""
+    kit = runtime_kit()
 
     from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
     from smnet_cli.preprocess.dataset import preprocess_dataset
@@ -77,9 +86,9 @@ def make_trainset(folder: Path, points: int) -> Path:
 
 
 def build(folder: Path, trainset: Path, name: str) -> tuple[Path, Path, int]:
-    sys.path.insert(0, str(ROOT / "tests"))
-    import test_runtime_kit as kit
     import torch
+
+    kit = runtime_kit()
 
     from smnet_cli.training.export import export_onnx
 
@@ -177,13 +186,13 @@ def cold_process(onnx: Path, scan: Path, folder: Path) -> float:
     return time.perf_counter() - t0
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", default="anchored,smnet-xs,smnet-s,smnet")
     ap.add_argument("--points", type=int, default=4096, help="N, points per prepared cloud")
     ap.add_argument("--reps", type=int, default=7)
     ap.add_argument("--batch", type=int, default=100, help="scans in the batch row")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
@@ -195,10 +204,7 @@ def main() -> None:
         if SCAN.is_file():  # the paper's clay scan, normalised (5,048 points)
             write_ply(scan, read_scan(SCAN))
         else:
-            sys.path.insert(0, str(ROOT / "tests"))
-            from test_runtime_kit import cube_scan
-
-            write_ply(scan, cube_scan(np.random.default_rng(0), 5000, noise=2e-4))
+            write_ply(scan, runtime_kit().cube_scan(np.random.default_rng(0), 5000, noise=2e-4))
         n_scan = len(read_scan(scan))
         print(f"building a thermal training set (N = {args.points}) ...", file=sys.stderr)
         trainset = make_trainset(folder, args.points)

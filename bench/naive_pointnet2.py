@@ -6,6 +6,8 @@ matrix, both inside `forward`, on (B, N, 3) tensors. The layers and widths are t
 `smnet_cli`'s `pointnet2` (SA1-SA3 + global SA, 1x1 conv + BN + LeakyReLU(0.01), relative xyz
 divided by the radius, max over samples, empty slots repeat the first hit, head 1024-512-256-A),
 so the two differ only in where the neighbourhoods are computed.
+
+Not run by itself: `python bench/train.py` imports it and times it beside ours.
 """
 
 from __future__ import annotations

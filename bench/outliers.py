@@ -1,15 +1,17 @@
-"""Benchmark `--remove-outliers` on a huge scan: the old one-shot kNN against today's (issue 14).
+"""Benchmark `--remove-outliers` on a huge scan: today's chunked filter against a one-shot kNN.
 
     python bench/outliers.py                     # 3 million points (+0.5% strays), both methods
-    python bench/outliers.py --points 10000000   # the issue's size (the old method needs ~8 GB)
+    python bench/outliers.py --points 10000000   # ten million (the old method needs ~8 GB)
+    python bench/outliers.py --points 20000      # a quick look
 
 A synthetic scan: `--points` points on the surface of a 60 mm cube with 0.05 mm noise, plus
 0.5% stray points in the air around it (up to 20 mm off). Each method runs in its own process
 under `/usr/bin/time -v` (wall seconds and peak RSS, the cloud itself included; a `load` row is
 the cloud alone):
 
-- old: one kNN query for every point at once through `SupportIndex` (idx and distances of all
-  N x (k + 1) neighbours held together: what `invert --remove-outliers` did before issue 14);
+- old, the baseline: one kNN query for every point at once through `SupportIndex` (idx and
+  distances of all N x (k + 1) neighbours held together: what `invert --remove-outliers` did
+  before its filter was chunked);
 - new: `geometry.outliers.statistical_outliers` (chunked queries; voxel means above 500k points).
 
 Then the verdicts are compared: strays found and surface points dropped by each method, and the
@@ -44,7 +46,8 @@ def make_cloud(n: int, seed: int = 0) -> tuple[np.ndarray, int]:
 
 
 def old_mask(p: np.ndarray, k: int = 20, std_ratio: float = 2.0) -> np.ndarray:
-    """The pre-issue-14 implementation, kept here for the comparison."""
+    """The one-shot implementation `invert --remove-outliers` had before the chunked one, kept
+    here as the baseline."""
     from smnet_cli.geometry.neighbors import SupportIndex
 
     k = min(k, len(p) - 1)

@@ -5,17 +5,18 @@ figure itself, as a bound to measure the closed loop (and any network) against.
     python bench/reach.py --mechs pneumatic --targets 3 --seed 77 --steps 300
     python bench/reach.py --mechs pneumatic --targets 0 --scans examples/scans --random-starts 8
 
-For every sculpted target (`smnet targets DEVICE -n N --seed S --write-ply`, scanned like
-`bench/real_scans.py`'s) and every scan in `--scans`: the commands `smnet invert --refine`
-returns, then Adam (`--steps`, `--lr`, commands clamped to the range after each step) on issue
-12's figure (`evaluation.targets.rest_ratio`: both clouds centred and scaled to a largest norm
-of 1, the Chamfer distance through the device's shipped forward model, over the rest shape's),
-from refine's answer, from zero commands and from `--random-starts` seeded uniform draws inside
-the range (`--start-seed`). The figure's gradient is taken through each step's
-exact nearest-neighbour pairs (cKDTree): the distance is piecewise smooth in the pairs, so this is
-its gradient almost everywhere, at a fraction of a dense distance matrix's cost. Prints the
-ratio of each and the lowest found: a local optimum of the judged figure, so an estimate of the
-device's reach from above, not a proof of it. Needs torch (the train extra).
+For every sculpted target (`smnet targets DEVICE -n N --seed S --write-ply`, made and scanned as
+`bench/real_scans.py` makes them, through `bench/harness.py`) and every scan in `--scans`: the
+commands `smnet invert --refine` returns, then Adam (`--steps`, `--lr`, commands clamped to the
+range after each step) on the rest ratio that real_scans and fresh_shapes judge by
+(`evaluation.targets.rest_ratio`: both clouds centred and scaled to a largest norm of 1, the
+Chamfer distance of the device's shape at the answer, through its shipped forward model, over
+the rest shape's), from refine's answer, from zero commands and from `--random-starts` seeded
+uniform draws inside the range (`--start-seed`). The figure's gradient is taken through each
+step's exact nearest-neighbour pairs (cKDTree): the distance is piecewise smooth in the pairs, so
+this is its gradient almost everywhere, at a fraction of a dense distance matrix's cost. Prints
+the ratio of each and the lowest found: a local optimum of the judged figure, so an estimate of
+the device's reach from above, not a proof of it. Needs torch (the train extra).
 """
 
 from __future__ import annotations
@@ -24,22 +25,26 @@ import argparse
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import real_scans  # noqa: E402  (the targets, `invert` and its CSV, as real_scans judges them)
+import harness  # noqa: E402  (the targets, `invert` and its judge, as real_scans judges)
 
 
-def descend(c0: np.ndarray, target: np.ndarray, fm, bounds, steps: int, lr: float) -> float:
+def descend(
+    c0: np.ndarray, target: np.ndarray, judge: harness.Judge, bounds, steps: int, lr: float
+) -> float:
     """The lowest judged ratio Adam reaches from commands c0 (A,) for target (M, 3), inside
     bounds (lo, hi)."""
     import torch
     from scipy.spatial import cKDTree
 
-    from smnet_cli.evaluation.targets import rest_ratio, unit_frame
+    from smnet_cli.evaluation.targets import unit_frame
 
+    fm = judge.fm
     basis = torch.tensor(fm.basis.reshape(fm.n_actuators, -1), dtype=torch.float64)  # (A, 3n)
     rest = torch.tensor(fm.rest.reshape(-1), dtype=torch.float64)  # (3n,)
     t_np = unit_frame(target)  # (M, 3)
@@ -67,7 +72,7 @@ def descend(c0: np.ndarray, target: np.ndarray, fm, bounds, steps: int, lr: floa
         opt.step()
         with torch.no_grad():
             c.clamp_(lo, hi)
-    return rest_ratio(target, fm.shape(best_c), fm.rest)
+    return judge.ratio(target, best_c)
 
 
 def main(argv=None) -> int:
@@ -85,50 +90,51 @@ def main(argv=None) -> int:
     import torch
 
     from smnet_cli.devices import get_device
-    from smnet_cli.evaluation.targets import rest_ratio
     from smnet_cli.io.scans import read_scan
-    from smnet_cli.solver.bases import load_forward
 
     torch.set_num_threads(1)
     head = f"{'case':24s} {'device':9s} {'refine':>7s} {'from refine':>11s} {'from zero':>9s}"
     print(head + (f" {'random (best)':>13s}" if args.random_starts else ""))
-    table: dict[str, list[list[float]]] = {}
+    table: dict[str, list[dict[str, float]]] = {}
+    judges: dict[str, harness.Judge] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        if args.scans is None:  # real_scans.cases takes a folder of scans: an empty one
-            args.scans = Path(tmp) / "no_scans"
-            args.scans.mkdir()
-        for label, mech, scan in real_scans.cases(args, Path(tmp)):
-            device = get_device(mech)
-            fm, bounds = load_forward(device.name), device.command_range
+        tmp = Path(tmp)
+        cases, _ = harness.cases(args.scans, args.mechs, args.targets, args.seed, tmp)
+        for label, mech, scan in cases:
+            if mech not in judges:
+                judges[mech] = harness.Judge(mech)
+            judge, bounds = judges[mech], get_device(mech).command_range
             target = read_scan(scan)
-            c_ref, _, _ = real_scans.invert(scan, mech, ["--refine"], Path(tmp) / "c.csv")
-            if c_ref is None:
+            got = harness.invert(scan, mech, ["--refine"], tmp / "c.csv")
+            if got is None:
                 continue  # refused (a plate's scan for a cube device)
+            c_ref = got[scan.stem].commands
             t0 = time.perf_counter()
-            row = [
-                rest_ratio(target, fm.shape(c_ref), fm.rest),
-                descend(c_ref, target, fm, bounds, args.steps, args.lr),
-                descend(np.zeros(fm.n_actuators), target, fm, bounds, args.steps, args.lr),
-            ]
+            down = partial(
+                descend, target=target, judge=judge, bounds=bounds, steps=args.steps, lr=args.lr
+            )
+            row = {
+                "refine": judge.ratio(target, c_ref),
+                "from refine": down(c_ref),
+                "from zero": down(np.zeros(judge.fm.n_actuators)),
+            }
             # seeded per case, so a case's draws do not depend on which cases ran before it
             rng = np.random.default_rng([args.start_seed, len(table.get(mech, []))])
-            draws = rng.uniform(*bounds, size=(args.random_starts, fm.n_actuators))  # (K, A)
-            rand = [descend(c0, target, fm, bounds, args.steps, args.lr) for c0 in draws]
-            table.setdefault(mech, []).append(row + [min(rand, default=np.inf)])
+            draws = rng.uniform(*bounds, size=(args.random_starts, judge.fm.n_actuators))  # (K, A)
+            rand = [down(c0) for c0 in draws]
+            if rand:
+                row["best random start"] = min(rand)
+            row["lowest found"] = min(row.values())
+            table.setdefault(mech, []).append(row)
             print(
-                f"{label[:24]:24s} {mech:9s} {row[0]:7.3f} {row[1]:11.3f} {row[2]:9.3f}"
+                f"{label[:24]:24s} {mech:9s} {row['refine']:7.3f} {row['from refine']:11.3f} "
+                f"{row['from zero']:9.3f}"
                 + (f" {min(rand):13.3f}" if rand else "")
                 + f"   ({time.perf_counter() - t0:.0f} s)",
                 flush=True,
             )
     for mech, rows in table.items():
-        r = np.array(rows)  # (cases, 4): refine, from refine, from zero, best random start
-        rand = f"best random start {r[:, 3].mean():.3f}  " if args.random_starts else ""
-        print(
-            f"{mech}: mean refine {r[:, 0].mean():.3f}  from refine {r[:, 1].mean():.3f}  "
-            f"from zero {r[:, 2].mean():.3f}  {rand}lowest found {r.min(axis=1).mean():.3f}  "
-            f"({len(r)} cases)"
-        )
+        print(harness.mean_line(mech, rows, worst=None))
     return 0
 
 

@@ -1,21 +1,25 @@
 """`smnet invert --refine` speed: the closed loop's seconds per scan, the fast path against the
-method it replaced, side by side on the same scans (issue 12: at most 0.25 s per scan, one thread).
+method it replaced, side by side on the same scans (the target: at most 0.25 s per scan on one
+thread).
 
     OMP_NUM_THREADS=1 python bench/refine_speed.py [--scans DIR] [--mechs thermal pneumatic ionic3d]
 
 For every cube scan in the folder (default: the repository's example scans) and every mechanism,
-the loop as `invert --refine --against prepared` runs it (from the network's answer and from zero
-commands, the closer kept), timed with `reference=True` (the explicit Jacobian every iteration,
-BVLS, no early stop) and without (the linear model's assembled normal equations, `box_qp`, the
-predicted-decrease stop), interleaved, `--repeat` times each (median). Both must end at the same distance; the table
-prints both, their ratio, and the fast path's seconds against the 0.25 s target. The `scan s`
-column times invert's default, the same loop against the scan's own points (`--against scan`).
+the loop matching the model's prepared cloud (`runtime.invert.Options(against="prepared")`) (from the network's answer and from zero
+commands, the closer kept), timed by the reference method (the explicit Jacobian every
+iteration, BVLS, no early stop: `best_of_reference` in tests/helpers/refine_reference.py; this
+script puts the repository's `tests/` folder on sys.path to import it) and by the library's
+`ClosedLoop.best_of` (the linear model's assembled normal equations, `box_qp`, the
+predicted-decrease stop), interleaved, `--repeat` times each (median). Both must end at the same
+distance; the table prints both, their ratio, and the fast path's seconds against the 0.25 s
+target. The `scan s` column times invert's default, the same loop against the scan's own points.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -47,7 +51,7 @@ def setup(mech: str):
 
 def starts_for(pred, scan: Path, dense: bool = False):
     """(the prepared scan (N, 3), the starts) or with `dense` also the scan's own points, as
-    `invert` prepares them for its default `--against scan`."""
+    `invert` prepares them for its closed loop."""
     from smnet_cli.io.scans import read_scan
     from smnet_cli.runtime.scan import prepare
 
@@ -61,8 +65,17 @@ def starts_for(pred, scan: Path, dense: bool = False):
 
 
 def time_case(loop, target, starts, reference: bool, scan_frame: bool = False):
+    """(seconds, distance, iterations) of `best_of` from the starts: the library's, or with
+    `reference` the reference method's (tests/helpers/refine_reference.py)."""
+    if str(REPO / "tests") not in sys.path:
+        sys.path.insert(0, str(REPO / "tests"))  # the reference method is a test helper
+    from helpers.refine_reference import best_of_reference
+
     t0 = time.perf_counter()
-    _, res, _ = loop.best_of(target, starts, reference=reference, scan_frame=scan_frame)
+    if reference:
+        _, res, _ = best_of_reference(loop, target, starts, scan_frame=scan_frame)
+    else:
+        _, res, _ = loop.best_of(target, starts, scan_frame=scan_frame)
     return time.perf_counter() - t0, res.chamfer_after, res.iterations
 
 
@@ -102,7 +115,7 @@ def main(argv=None) -> int:
         f"speed-up median {statistics.median(ratios):.1f}x (min {min(ratios):.1f}x)"
     )
     print(
-        f"against the scan itself (invert's default --against scan): median "
+        f"against the scan itself (invert's default): median "
         f"{statistics.median(scan_all):.3f} s, max {max(scan_all):.3f} s, "
         f"{sum(f <= 0.25 for f in scan_all)}/{len(scan_all)} cases at most 0.25 s"
     )

@@ -7,6 +7,7 @@ rotation also with `--align`. Prints the command MAE per case.
 
     python bench/robustness.py [--devices thermal pneumatic ...] [-k 8] [--seed 99]
     python bench/robustness.py --devices thermal --models anchored=a.onnx smnet-s=s.onnx
+    python bench/robustness.py --devices pneumatic -k 2        # a quick look
 
 --models compares exported networks of one device (LABEL=FILE.onnx, side by side on the same
 shapes and disturbances) instead of the shipped ones.

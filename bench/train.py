@@ -83,6 +83,35 @@ def timed(fn, device, reps: int) -> float:
     return (time.perf_counter() - t0) / reps
 
 
+def measure(model, forward, infer, device, steps: int) -> tuple[float, float]:
+    """(seconds per training step, seconds per inference) of `model`, each the mean of `steps`
+    calls after a warm-up: forward(i) is the output of training batch i (its collation
+    included), trained as the train loop does (MSE, backward, an SGD step); infer(i) is one
+    cloud's output, in eval mode without gradients. Ours and the naive baseline alike."""
+    import torch
+
+    opt = torch.optim.SGD(model.parameters(), lr=1e-3, momentum=0.9)
+    state = {"i": 0}
+
+    def step():
+        out = forward(state["i"])
+        state["i"] += 1
+        loss = torch.nn.functional.mse_loss(out, torch.zeros_like(out))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    def one():
+        with torch.no_grad():
+            infer(state["i"])
+        state["i"] += 1
+
+    model.train()
+    t_step = timed(step, device, steps)
+    model.eval()
+    return t_step, timed(one, device, steps)
+
+
 def bench_ours(label, clouds, batch, steps, device) -> dict:
     import torch
 
@@ -106,34 +135,17 @@ def bench_ours(label, clouds, batch, steps, device) -> dict:
     torch.manual_seed(0)
     model = build_model(name, cfg, A).to(device)
     names = list(model.input_names)
-    opt = torch.optim.SGD(model.parameters(), lr=1e-3, momentum=0.9)
-    target = torch.zeros(batch, A, device=device)
-    state = {"i": 0}
 
     def tensors(group):
         b = structure.collate(name, group)
         return {n: torch.as_tensor(b[n]).to(device) for n in names}
 
-    def step():  # what the train loop does per batch: collate, forward, backward, step
-        s = state["i"] % (len(items) // batch)
-        state["i"] += 1
-        x = tensors(items[s * batch : (s + 1) * batch])
-        loss = torch.nn.functional.mse_loss(model(**x), target)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+    def forward(i):  # a training batch, collated as the train loop does
+        s = i % (len(items) // batch)
+        return model(**tensors(items[s * batch : (s + 1) * batch]))
 
-    model.train()
-    t_step = timed(step, device, steps)
-    model.eval()
     one = [tensors(items[i : i + 1]) for i in range(min(len(items), steps + 1))]
-
-    def infer():
-        with torch.no_grad():
-            model(**one[state["i"] % len(one)])
-        state["i"] += 1
-
-    t_inf = timed(infer, device, steps)
+    t_step, t_inf = measure(model, forward, lambda i: model(**one[i % len(one)]), device, steps)
     return {
         "model": label,
         "params": sum(p.numel() for p in model.parameters()),
@@ -150,33 +162,14 @@ def bench_naive(label, clouds, batch, steps, device) -> dict:
 
     torch.manual_seed(0)
     model = NaivePointNet2(A, **NAIVE[label]).to(device)
-    opt = torch.optim.SGD(model.parameters(), lr=1e-3, momentum=0.9)
     xs = [
         torch.as_tensor(np.stack(clouds[i : i + batch])).to(device)
         for i in range(0, len(clouds) - batch + 1, batch)
     ]
-    target = torch.zeros(batch, A, device=device)
-    state = {"i": 0}
-
-    def step():
-        x = xs[state["i"] % len(xs)]
-        state["i"] += 1
-        loss = torch.nn.functional.mse_loss(model(x), target)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-
-    model.train()
-    t_step = timed(step, device, steps)
-    model.eval()
     one = [torch.as_tensor(c[None]).to(device) for c in clouds[: steps + 1]]
-
-    def infer():
-        with torch.no_grad():
-            model(one[state["i"] % len(one)])
-        state["i"] += 1
-
-    t_inf = timed(infer, device, steps)
+    t_step, t_inf = measure(
+        model, lambda i: model(xs[i % len(xs)]), lambda i: model(one[i % len(one)]), device, steps
+    )
     return {
         "model": f"naive {label}",
         "params": sum(p.numel() for p in model.parameters()),

@@ -31,7 +31,7 @@ text, with colour and panels, is what `smnet COMMAND -h` prints.
 An option name or short flag means the same thing in every command that has it
 (`tests/cli/test_cli_grammar.py` checks it). The names that meant two things before:
 
-| option | means | commands | old spelling (hidden, warns; goes in the next release) |
+| option | means | commands | old spelling (removed: a usage error, CHANGELOG.md) |
 |---|---|---|---|
 | `--mech NAME` | the physical device: a built-in name or a device file | invert, ingest, reproduce | `--device`/`-d` (ingest, reproduce) |
 | `--device` | the torch compute device: auto, cpu, cuda | train, eval | - |

@@ -32,15 +32,15 @@ ship() {
         budget=(--epochs 1000 --time-budget "${THERMAL_BUDGET:-25}")
         note="; train --time-budget ${THERMAL_BUDGET:-25}"
     fi
-    # ionic3d underfits at 4,000 trials and 10 epochs (docs/results.md, "More data and minutes")
+    # ionic3d underfits at 4,000 trials and 10 epochs (CHANGELOG.md, 0.1.0)
     if [ "$dev" = ionic3d ]; then
         threads=${IONIC3D_THREADS:-2}
         budget=(--epochs 1000 --time-budget "${IONIC3D_BUDGET:-105}")
         note="; train --time-budget ${IONIC3D_BUDGET:-105} --threads $threads"
     fi
     # ionic3d: 2,048 points and half the default voxel, so every surface node keeps its cell
-    # (docs/results.md, "What the network's input carries": 1,536 points at 0.0175 capped any
-    # reader at R2 0.82-0.88)
+    # (CHANGELOG.md, 0.1.0: 1,536 points at 0.0175 capped any reader at R2
+    # 0.82-0.88)
     local voxel=()
     [ "$dev" = ionic3d ] && voxel=(--voxel 0.00875)
     [ -z "${POINTS:-}" ] && [ "$dev" = ionic2d ] && points=1024

@@ -19,11 +19,13 @@ from helpers.paths import REPO
 SRC = Path(smnet_cli.__file__).resolve().parent
 # packages that may import torch at the top; everything else must import with torch blocked
 TORCH_PACKAGES = ("smnet_cli.models", "smnet_cli.training", "smnet_cli.solver.torch")
-MAX_LOOSE = 5
+# ... but the options of a training run: the command line is built from them without torch
+TORCH_FREE = ("smnet_cli.training.options",)
+MAX_LOOSE = 6
 # the allowed arrows (docs/architecture.md): a package imports only packages on lower rows
 LAYERS = [
     ["smnet_cli", "errors", "interrupts"],
-    ["atomic", "log", "specs"],
+    ["atomic", "log", "specs", "options"],
     ["io", "geometry", "devices"],
     ["preprocess", "structure", "ingest"],
     ["solver", "models"],
@@ -140,13 +142,14 @@ def _torch_free_modules() -> list[str]:
         n
         for n in ["smnet_cli", *names]
         if n != "smnet_cli.__main__"
-        and not any(n == p or n.startswith(p + ".") for p in TORCH_PACKAGES)
+        and (n in TORCH_FREE or not any(n == p or n.startswith(p + ".") for p in TORCH_PACKAGES))
     )
 
 
 def test_torch_free_packages_import_with_torch_blocked():
     mods = _torch_free_modules()
     assert "smnet_cli.evaluation.report" in mods and "smnet_cli.training.loop" not in mods
+    assert "smnet_cli.training.options" in mods and "smnet_cli.cli.train" in mods
     script = (
         "import importlib, sys\n"
         "sys.modules['torch'] = None  # any `import torch` now raises ImportError\n"

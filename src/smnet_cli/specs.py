@@ -2,20 +2,178 @@
 
 Read by `models.registry.build_model` (torch), by `structure` (what a forward pass takes besides
 the points, torch-free, so the runtime uses it without torch) and by `smnet train`'s name check.
-A new model: its module in `models/`, its structure in `structure/` (or a shared one), one row in
-`_TABLE`, and its default config in `_DEFAULTS`. Strings, not imports: nothing here loads torch.
+A new model: its module in `models/`, its structure in `structure/` (or a shared one), a frozen
+config dataclass below and one row in `_TABLE`. Strings, not imports: nothing here loads torch.
 
     spec = get_spec("smnet")              # UsageError with "did you mean" for an unknown name
     resolve_config("smnet", {"kp_width": 32})  # defaults, overridden key by key (checked)
+    stored_config("anchored", ckpt["config"])  # a stored config without its retired keys
+
+Each model's defaults are one frozen dataclass (`SMNetConfig`, ...; presets by `replace()`);
+`ModelSpec.defaults` is its plain JSON-able dict (lists, not tuples), the form configs take in
+checkpoints, ONNX metadata and the builders.
 """
 
 from __future__ import annotations
 
+import copy
 import difflib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from smnet_cli.errors import UsageError
+from smnet_cli.errors import SmnetError, UsageError
+
+
+def _plain(value: Any) -> Any:
+    """Tuples (the dataclasses' immutable lists) as lists, recursively: JSON's form."""
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """A model's default config; `as_dict()` is the plain form every consumer reads."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+
+# a value filled from the training set by structure.prepare_config (None until then)
+Filled = Any
+
+
+@dataclass(frozen=True)
+class SMNetConfig(ModelConfig):
+    """SMNet (docs/models-architecture.md): the KPConv U-Net, then the PointNet++ U-Net."""
+
+    # the KPConv U-Net (structure/kpconv.py, models/kpconv_layers.py)
+    grid: float = 0.02
+    max_neighbors: int = 25
+    search_factor: float = 2.5
+    kp_extent: float = 1.0
+    kp_width: int = 64
+    kp_features: int = 6
+    kernel_seed: int = 0
+    # the PointNet++ U-Net (structure/pointnet2.py, models/pointnet2_layers.py)
+    centroids: tuple[int, ...] = (2048, 1024, 512)
+    radii: tuple[float, ...] = (0.2, 0.4, 0.8)
+    samples: tuple[int, ...] = (64, 32, 16)
+    pn_width: float = 1.0
+    pn_features: int = 1024
+    head: tuple[int, ...] = (512, 256)
+    norm: str = "batch"  # or layer: no batch statistics (models/norms.py)
+    input: str = "ones"  # or xyz: ones + coordinates
+    readout: str = "mean"  # or anchors: one token per actuator (models/readouts.py)
+    readout_k: int = 32  # points per actuator token (readout=anchors)
+    anchors: Filled = None  # (A, 3) normalised frame (readout=anchors)
+    normals: Filled = None
+    offset_scale: Filled = None
+
+
+# SMNet as the paper trained it and its CPU presets: same layers, smaller widths and centroid
+# counts (docs/models-architecture.md); 17.60M / 1.12M / 0.29M parameters for 216 outputs
+SMNET = SMNetConfig()
+SMNET_S = replace(
+    SMNET,
+    kp_width=16,
+    centroids=(1024, 512, 256),
+    samples=(32, 16, 16),
+    pn_width=0.25,
+    pn_features=256,
+    head=(128, 64),
+)
+SMNET_XS = replace(
+    SMNET,
+    kp_width=8,
+    centroids=(512, 256, 128),
+    samples=(32, 16, 8),
+    pn_width=0.125,
+    pn_features=128,
+    head=(64, 32),
+)
+
+
+@dataclass(frozen=True)
+class KPConvConfig(ModelConfig):
+    grid: float = 0.02
+    max_neighbors: int = 25
+    search_factor: float = 2.5
+    kp_extent: float = 1.0
+    kp_width: int = 64
+    kernel_seed: int = 0
+    head: tuple[int, ...] = (512, 256)
+    norm: str = "batch"  # or layer: no batch statistics (models/norms.py)
+
+
+@dataclass(frozen=True)
+class PointNet2Config(ModelConfig):
+    centroids: tuple[int, ...] = (2048, 1024, 512)
+    radii: tuple[float, ...] = (0.2, 0.4, 0.8)
+    samples: tuple[int, ...] = (64, 32, 16)
+    pn_width: float = 1.0
+    head: tuple[int, ...] = (512, 256)
+    norm: str = "batch"  # or layer: no batch statistics (models/norms.py)
+
+
+@dataclass(frozen=True)
+class AnchoredConfig(ModelConfig):
+    """models/anchored.py; anchors/normals (A x 3, normalised frame) and offset_scale: filled
+    by structure.prepare_config."""
+
+    k: int = 48
+    width: int = 128
+    depth: int = 2
+    heads: int = 4
+    ff_mult: int = 2
+    normal_gain: float = 4.0
+    anchors: Filled = None
+    normals: Filled = None
+    offset_scale: Filled = None
+
+
+@dataclass(frozen=True)
+class PointNetConfig(ModelConfig):
+    widths: tuple[int, ...] = (64, 64, 64, 128, 1024)
+    head: tuple[int, ...] = (512, 256)
+    dropout: float = 0.0
+
+
+@dataclass(frozen=True)
+class LinearConfig(ModelConfig):
+    """fixed_node_order / n_points: from the training set (structure.prepare_config)."""
+
+    fixed_node_order: bool = False
+    n_points: Filled = None
+
+
+@dataclass(frozen=True)
+class MLPConfig(ModelConfig):
+    hidden: tuple[int, ...] = (512, 256)
+    dropout: float = 0.0
+    fixed_node_order: bool = False
+    n_points: Filled = None
+
+
+@dataclass(frozen=True)
+class CNN3DConfig(ModelConfig):
+    grid: int = 32
+    extent: Filled = None
+    channels: tuple[int, ...] = (16, 32, 64, 128)
+    hidden: int = 256
+    dropout: float = 0.0
+
+
+@dataclass(frozen=True)
+class RSConvConfig(ModelConfig):
+    """RS-CNN's single-scale classifier (rscnn_ssn_cls); radii in the unit-sphere frame."""
+
+    centroids: tuple[int, ...] = (512, 128)
+    radii: tuple[float, ...] = (0.23, 0.32)
+    samples: tuple[int, ...] = (48, 64)
+    channels: tuple[int, ...] = (128, 512, 1024)
+    head: tuple[int, ...] = (512, 256)
+    dropout: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -24,150 +182,52 @@ class ModelSpec:
     builder: str  # "module:function"; builder(config, n_actuators, device_spec) -> nn.Module
     structure: str  # "module" or "module:namespace" with compute/collate/input_names
     defaults: dict[str, Any] = field(default_factory=dict)  # plain JSON-able; stored resolved
+    config: ModelConfig | None = None  # the typed defaults (`defaults` is its as_dict())
 
 
-# name, builder, structure
-_TABLE: list[tuple[str, str, str]] = [
-    ("anchored", "smnet_cli.models.anchored:build", "smnet_cli.structure.anchored"),
-    ("pointnet", "smnet_cli.models.pointnet:build", "smnet_cli.structure.simple:points"),
+# name, builder, structure, default config; resolved configs are stored in checkpoints and ONNX
+# metadata
+_TABLE: list[tuple[str, str, str, ModelConfig]] = [
+    (
+        "anchored",
+        "smnet_cli.models.anchored:build",
+        "smnet_cli.structure.anchored",
+        AnchoredConfig(),
+    ),
+    (
+        "pointnet",
+        "smnet_cli.models.pointnet:build",
+        "smnet_cli.structure.simple:points",
+        PointNetConfig(),
+    ),
     (
         "linear",
         "smnet_cli.models.fixed_order:build_linear",
         "smnet_cli.structure.simple:fixed_order",
+        LinearConfig(),
     ),
-    ("mlp", "smnet_cli.models.fixed_order:build_mlp", "smnet_cli.structure.simple:fixed_order"),
-    ("cnn3d", "smnet_cli.models.cnn3d:build", "smnet_cli.structure.simple:voxels"),
-    ("rsconv", "smnet_cli.models.rsconv:build", "smnet_cli.structure.rsconv"),
-    ("smnet", "smnet_cli.models.smnet:build", "smnet_cli.structure.pointnet2:SMNET"),
-    ("smnet-s", "smnet_cli.models.smnet:build", "smnet_cli.structure.pointnet2:SMNET"),
-    ("smnet-xs", "smnet_cli.models.smnet:build", "smnet_cli.structure.pointnet2:SMNET"),
-    ("kpconv", "smnet_cli.models.kpconv_net:build", "smnet_cli.structure.kpconv"),
-    ("pointnet2", "smnet_cli.models.pointnet2_net:build", "smnet_cli.structure.pointnet2"),
+    (
+        "mlp",
+        "smnet_cli.models.fixed_order:build_mlp",
+        "smnet_cli.structure.simple:fixed_order",
+        MLPConfig(),
+    ),
+    ("cnn3d", "smnet_cli.models.cnn3d:build", "smnet_cli.structure.simple:voxels", CNN3DConfig()),
+    ("rsconv", "smnet_cli.models.rsconv:build", "smnet_cli.structure.rsconv", RSConvConfig()),
+    ("smnet", "smnet_cli.models.smnet:build", "smnet_cli.structure.pointnet2:SMNET", SMNET),
+    ("smnet-s", "smnet_cli.models.smnet:build", "smnet_cli.structure.pointnet2:SMNET", SMNET_S),
+    ("smnet-xs", "smnet_cli.models.smnet:build", "smnet_cli.structure.pointnet2:SMNET", SMNET_XS),
+    ("kpconv", "smnet_cli.models.kpconv_net:build", "smnet_cli.structure.kpconv", KPConvConfig()),
+    (
+        "pointnet2",
+        "smnet_cli.models.pointnet2_net:build",
+        "smnet_cli.structure.pointnet2",
+        PointNet2Config(),
+    ),
 ]
-# SMNet's options beside its widths, the same for every preset (docs/models-architecture.md)
-_SMNET_OPTIONS: dict[str, Any] = {
-    "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-    "input": "ones",  # or xyz: ones + coordinates; rest_offset: ones + offset from rest
-    "rest": None,  # (R, 3) rest surface, filled by structure.prepare_config
-    "pool_norm": "none",  # or batch: standardise the cloud means before the head
-    "readout": "mean",  # or anchors: one token per actuator (models/readouts.py)
-    "readout_k": 32,  # points per actuator token (readout=anchors)
-    "anchors": None,  # (A, 3) normalised frame, filled by prepare_config (readout=anchors)
-    "normals": None,
-    "offset_scale": None,
-}
-# name -> default config; resolved configs are stored in checkpoints and ONNX metadata
-_DEFAULTS: dict[str, dict[str, Any]] = {
-    # SMNet (shared/SMNET_ARCHITECTURE.md) and its CPU presets: same layers, smaller widths and
-    # centroid counts (docs/models-architecture.md); 17.60M / 1.12M / 0.29M parameters for 216 outputs
-    "smnet": {
-        "grid": 0.02,
-        "max_neighbors": 25,
-        "search_factor": 2.5,
-        "kp_extent": 1.0,
-        "kp_width": 64,
-        "kp_features": 6,
-        "kernel_seed": 0,
-        "centroids": [2048, 1024, 512],
-        "radii": [0.2, 0.4, 0.8],
-        "samples": [64, 32, 16],
-        "pn_width": 1.0,
-        "pn_features": 1024,
-        "head": [512, 256],
-        **_SMNET_OPTIONS,
-    },
-    "smnet-s": {
-        "grid": 0.02,
-        "max_neighbors": 25,
-        "search_factor": 2.5,
-        "kp_extent": 1.0,
-        "kp_width": 16,
-        "kp_features": 6,
-        "kernel_seed": 0,
-        "centroids": [1024, 512, 256],
-        "radii": [0.2, 0.4, 0.8],
-        "samples": [32, 16, 16],
-        "pn_width": 0.25,
-        "pn_features": 256,
-        "head": [128, 64],
-        **_SMNET_OPTIONS,
-    },
-    "smnet-xs": {
-        "grid": 0.02,
-        "max_neighbors": 25,
-        "search_factor": 2.5,
-        "kp_extent": 1.0,
-        "kp_width": 8,
-        "kp_features": 6,
-        "kernel_seed": 0,
-        "centroids": [512, 256, 128],
-        "radii": [0.2, 0.4, 0.8],
-        "samples": [32, 16, 8],
-        "pn_width": 0.125,
-        "pn_features": 128,
-        "head": [64, 32],
-        **_SMNET_OPTIONS,
-    },
-    "kpconv": {
-        "grid": 0.02,
-        "max_neighbors": 25,
-        "search_factor": 2.5,
-        "kp_extent": 1.0,
-        "kp_width": 64,
-        "kernel_seed": 0,
-        "head": [512, 256],
-        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-    },
-    "pointnet2": {
-        "centroids": [2048, 1024, 512],
-        "radii": [0.2, 0.4, 0.8],
-        "samples": [64, 32, 16],
-        "pn_width": 1.0,
-        "head": [512, 256],
-        "norm": "batch",  # or layer: no batch statistics (models/norms.py)
-    },
-    # anchors/normals (A x 3, normalised frame) and offset_scale: filled by structure.prepare_config
-    "anchored": {
-        "k": 48,
-        "width": 128,
-        "depth": 2,
-        "heads": 4,
-        "ff_mult": 2,
-        "normal_gain": 4.0,
-        # grid G > 0: a G x G tangent-plane height map per token (plates that bend; models/anchored.py)
-        "grid": 0,
-        "grid_extent": 1.2,
-        "grid_sigma": 0.3,
-        "grid_cut": 0.3,
-        "grid_gain": 4.0,
-        "anchors": None,
-        "normals": None,
-        "offset_scale": None,
-    },
-    "pointnet": {"widths": [64, 64, 64, 128, 1024], "head": [512, 256], "dropout": 0.0},
-    # fixed_node_order / n_points: from the training set (structure.prepare_config)
-    "linear": {"fixed_node_order": False, "n_points": None},
-    "mlp": {"hidden": [512, 256], "dropout": 0.0, "fixed_node_order": False, "n_points": None},
-    "cnn3d": {
-        "grid": 32,
-        "extent": None,
-        "channels": [16, 32, 64, 128],
-        "hidden": 256,
-        "dropout": 0.0,
-    },
-    # RS-CNN's single-scale classifier (rscnn_ssn_cls); radii in the unit-sphere frame
-    "rsconv": {
-        "centroids": [512, 128],
-        "radii": [0.23, 0.32],
-        "samples": [48, 64],
-        "channels": [128, 512, 1024],
-        "head": [512, 256],
-        "dropout": 0.0,
-    },
-}
 
 SPECS: dict[str, ModelSpec] = {
-    n: ModelSpec(n, builder, struct, _DEFAULTS.get(n, {})) for n, builder, struct in _TABLE
+    n: ModelSpec(n, builder, struct, cfg.as_dict(), cfg) for n, builder, struct, cfg in _TABLE
 }
 
 
@@ -241,7 +301,7 @@ def resolve_config(name: str, config: dict[str, Any] | None = None) -> dict[str,
     another type than the default's (`width=abc` for an integer), are usage errors."""
     import json
 
-    out = dict(get_spec(name).defaults)
+    out = copy.deepcopy(get_spec(name).defaults)
     for k, v in (config or {}).items():
         if k not in out:
             raise UsageError(
@@ -257,4 +317,51 @@ def resolve_config(name: str, config: dict[str, Any] | None = None) -> dict[str,
                 f"expects {_kind(default)} for {k!r}",
                 hint=f"e.g. --config {k}={json.dumps(default, separators=(',', ':'))}",
             ) from None
+    return out
+
+
+# Keys that models once had, by model, with the value at which their feature was off (`_ANY`:
+# any value, the key did nothing unless another retired key was on). Checkpoints and ONNX files
+# written before they went may carry them: at those values they are dropped, at any other value
+# the model used a feature this version no longer has.
+_ANY = object()
+_SMNET_RETIRED = {"pool_norm": "none", "rest": None}
+_RETIRED: dict[str, dict[str, Any]] = {
+    "anchored": {
+        "grid": 0,
+        "grid_extent": _ANY,
+        "grid_sigma": _ANY,
+        "grid_cut": _ANY,
+        "grid_gain": _ANY,
+    },
+    "smnet": _SMNET_RETIRED,
+    "smnet-s": _SMNET_RETIRED,
+    "smnet-xs": _SMNET_RETIRED,
+}
+# retired values of kept keys
+_RETIRED_VALUES: dict[str, dict[str, tuple[Any, ...]]] = {
+    n: {"input": ("rest_offset",)} for n in ("smnet", "smnet-s", "smnet-xs")
+}
+
+
+def stored_config(name: str, config: dict[str, Any]) -> dict[str, Any]:
+    """A config read back from a checkpoint, an ONNX file or a run's config.json, without the
+    retired keys it may carry at their neutral values; a retired key or value in use is an error
+    (the model needs a feature that was removed). Other keys are passed through unchecked."""
+    retired, values = _RETIRED.get(name, {}), _RETIRED_VALUES.get(name, {})
+    out: dict[str, Any] = {}
+    for k, v in config.items():
+        if k in values and v in values[k]:
+            raise SmnetError(
+                f"this {name!r} model was made with {k}={v}, which this smnet no longer has",
+                hint="use the smnet-cli version it was trained with, or retrain it",
+            )
+        if k not in retired:
+            out[k] = v
+        elif retired[k] is not _ANY and v != retired[k]:
+            raise SmnetError(
+                f"this {name!r} model was made with the option {k}={v}, which this smnet no "
+                f"longer has (only {k}={retired[k]} can be read)",
+                hint="use the smnet-cli version it was trained with, or retrain it",
+            )
     return out

@@ -8,7 +8,7 @@ from helpers.paths import REPO, load_script
 
 def test_fresh_shapes_scores_the_network_and_the_default_on_clean_and_scan_like_shapes(capsys):
     mod = load_script(REPO / "bench" / "fresh_shapes.py", "bench_fresh_shapes")
-    argv = ["--mechs", "ionic2d", "-n", "4", "--extra", "pose=--pose similarity --trim 0.05"]
+    argv = ["--mechs", "ionic2d", "-n", "4", "--extra", "pose=--pose similarity"]
     assert mod.main(argv) == 0
     rows = [ln.split() for ln in capsys.readouterr().out.splitlines()[1:]]
     # (shapes, method) -> R2, MAE, ratio to the rest shape

@@ -4,19 +4,18 @@
 subprocess as a user would and its report is checked field by field; the later runs reuse its
 folder in this process: a time cap inside the first epoch (the path a GPU run of 20,000 samples
 takes), a spent --total-minutes that must not clobber the report. The argument checks and the
-missing-GPU error need no data.
+missing-GPU error need no data. A second whole run with model options is marked slow.
 """
 
 from __future__ import annotations
 
 import json
-import re
 import subprocess
 import sys
 
 import pytest
 
-from helpers.paths import REPO, SHARED, load_script
+from helpers.paths import REPO, load_script
 
 SCRIPT = REPO / "bench" / "gpu_smnet.py"
 
@@ -115,6 +114,7 @@ def test_defaults_are_the_papers_and_tiny_flags_give_way(gpu):
     assert (t.model, t.samples, t.device, t.points) == ("smnet", 12, "cpu", 256)
 
 
+@pytest.mark.slow  # a second whole --tiny run (~15-30 s)
 def test_model_options_and_the_optimizer_reach_training(tmp_path):
     # the located read-out with AdamW is the setting in which smnet-s learns (docs/results.md)
     work = tmp_path / "work"
@@ -161,13 +161,3 @@ def test_a_foreign_out_folder_is_refused(gpu, tmp_path, capsys):
     assert gpu.main(["--tiny", "--out", str(tmp_path)]) == 2
     assert "not a gpu_smnet work folder" in capsys.readouterr().err
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
-
-
-def test_paper_figures_are_extended_data_table_4(gpu):
-    tex = SHARED / "paper" / "smnet_paper.tex"
-    if not tex.exists():
-        pytest.skip("the paper's source is not beside the checkout")
-    row = re.search(r"^SMNet & ([\d.]+) & ([\d.]+) & ([\d.]+) &", tex.read_text(), re.M)
-    assert [float(x) for x in row.groups()] == [
-        gpu.PAPER_EPOCH_S[m] for m in ("ionic3d", "thermal", "pneumatic")
-    ]

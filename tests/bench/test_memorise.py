@@ -1,4 +1,4 @@
-"""bench/memorise.py: a model must fit 16 clouds (issue 13). The runs are slow (minutes each);
+"""bench/memorise.py: a model must fit 16 clouds. The runs are slow (minutes each);
 the argument check is not."""
 
 from __future__ import annotations

@@ -1,15 +1,14 @@
 """One grammar across commands: an option name or a short flag means one thing everywhere
-(docs/cli.md, "One meaning per option"); the old spellings live on as hidden aliases for one
-release, each listed here and printing a one-line deprecation warning.
+(docs/cli.md, "One meaning per option"); no option is hidden, and the old spellings that a
+rename replaced are refused (CHANGELOG.md lists them).
 
 The checks walk the click commands behind the Typer app:
 
 - a short flag stands for the same long option in every command (`-c` is `--config`, ...);
 - a long option is a flag in every command or takes a value in every command;
-- every long option has its one meaning in MEANINGS, and where a name had two meanings before
-  (issue 14), each command's help text for it must say the chosen one (the pattern);
-- hidden options are exactly the deprecated spellings of ALIASES, and each one still works,
-  with a warning naming the new spelling.
+- every long option has its one meaning in MEANINGS, and where a name once had two meanings,
+  each command's help text for it must say the chosen one (the pattern);
+- no option is hidden, and each spelling in REMOVED is refused while its replacement exists.
 """
 
 from __future__ import annotations
@@ -53,8 +52,8 @@ MEANINGS: dict[str, tuple[str, str | None]] = {
 # every other option is used by one command only, or identically everywhere (--json, ...)
 COMMON = {"--json", "--quiet", "--debug", "--force", "--seed", "--help", "--version"}
 
-# (command, deprecated spelling) -> the new spelling; hidden, for one release
-ALIASES: dict[tuple[str, str], str] = {
+# (command, old spelling) -> the spelling that replaced it; the old ones are gone (CHANGELOG.md)
+REMOVED: dict[tuple[str, str], str] = {
     ("ingest", "-c"): "--controls",
     ("ingest", "--device"): "--mech",
     ("ingest", "-d"): "--mech",
@@ -131,57 +130,16 @@ def test_every_shared_option_has_one_declared_meaning():
     assert not wrong, "\n".join(wrong)
 
 
-def test_hidden_options_are_exactly_the_listed_deprecated_spellings():
-    hidden = {(cmd, o) for cmd, p in OPTIONS if p.hidden for o in [*p.opts, *p.secondary_opts]}
-    assert hidden == set(ALIASES), (
-        f"unlisted hidden options: {sorted(hidden - set(ALIASES))}; "
-        f"listed but gone: {sorted(set(ALIASES) - hidden)}"
-    )
-    visible = {(cmd, o) for cmd, p in VISIBLE for o in p.opts}
-    for (cmd, old), new in ALIASES.items():
-        assert (cmd, new) in visible, f"{cmd} {old} is an alias of {new}, which {cmd} lacks"
+def test_no_option_is_hidden():
+    hidden = sorted((cmd, o) for cmd, p in OPTIONS if p.hidden for o in p.opts)
+    assert hidden == [], f"hidden options (say in --help, or remove): {hidden}"
 
 
-def _args(tmp_path, cmd: str, old: str) -> list[str]:
-    """A command line that gets as far as merging the alias (it may fail later: bad input)."""
-    missing = str(tmp_path / "missing")
-    values = {
-        ("ingest", "-c"): [missing],
-        ("ingest", "--device"): ["thermal"],
-        ("ingest", "-d"): ["thermal"],
-        ("ingest", "--frame"): ["last"],
-        ("reproduce", "--device"): ["nosuch"],
-        ("reproduce", "-d"): ["nosuch"],
-        ("preprocess", "-n"): ["64"],
-        ("compare", "--surface"): [],
-        ("eval", "--reproduce"): [],
-        ("eval", "--no-reproduce"): [],
-        ("invert", "-m"): [missing + ".onnx"],
-    }[(cmd, old)]
-    positional = {
-        "ingest": ["--abaqus", missing + ".rpt", "-o", str(tmp_path / "o.h5")],
-        "reproduce": [missing + ".csv", "-o", str(tmp_path / "o.npy")],
-        "preprocess": [missing + ".h5", "-o", str(tmp_path / "o.h5")],
-        "compare": [missing + ".ply", "--complexity"],
-        "eval": [missing + ".pt"],
-        "invert": [missing + ".ply"],
-    }[cmd]
-    return [cmd, *positional, old, *values]
-
-
-@pytest.mark.parametrize("alias", sorted(ALIASES), ids=lambda a: f"{a[0]} {a[1]}")
-def test_a_deprecated_spelling_still_works_and_says_the_new_one(cli, tmp_path, alias):
-    cmd, old = alias
-    code, _, err = cli(*_args(tmp_path, cmd, old))
-    one_line = " ".join(err.split())
-    assert f"{old} is deprecated" in one_line or f"{old}/" in one_line, err
-    assert f"use {ALIASES[alias]}" in one_line, err
-    assert "No such option" not in err and "internal error" not in err
-    assert code in (1, 2)  # the inputs do not exist: the alias itself was accepted
-
-
-def test_an_alias_and_its_new_spelling_together_must_agree(cli, tmp_path):
-    code, _, err = cli(
-        "preprocess", tmp_path / "r.h5", "-o", tmp_path / "t.h5", "-n", "64", "--points", "32"
-    )
-    assert code == 2 and "give only --points" in err
+@pytest.mark.parametrize("old", sorted(REMOVED), ids=lambda a: f"{a[0]} {a[1]}")
+def test_a_removed_spelling_is_refused_and_its_replacement_exists(cli, tmp_path, old):
+    cmd, flag = old
+    visible = {(c, o) for c, p in VISIBLE for o in [*p.opts, *p.secondary_opts]}
+    assert (cmd, REMOVED[old]) in visible, f"{cmd} lacks {REMOVED[old]}"
+    assert (cmd, flag) not in visible or flag == "--device"  # eval's --device is cpu/cuda
+    code, _, err = cli(cmd, flag, "x")
+    assert code == 2 and "No such option" in err, err

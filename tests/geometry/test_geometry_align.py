@@ -114,7 +114,7 @@ def _noisy_cube(rng, n, n_stray):
 
 
 def _one_shot_outliers(p, k=20, std_ratio=2.0):
-    """The implementation before issue 14 (one kNN query for every point at once)."""
+    """The first implementation (one kNN query for every point at once): the reference."""
     from smnet_cli.geometry.neighbors import SupportIndex
 
     _, dist = SupportIndex(p).knn(p, k + 1)

@@ -243,13 +243,9 @@ def test_abaqus_number_style():
         assert float(s) == pytest.approx(x, rel=1e-6)
 
 
-def test_shared_sample_when_present():
-    from helpers.paths import SHARED
-
-    sample = SHARED / "formats" / "abaqus_2025_two_instances_U_COORD.rpt"
-    if not sample.exists():
-        pytest.skip("shared samples not available")
-    nd = abaqus_rpt.read(sample)
+def test_abaqus_2025_report_of_two_instances(ing):
+    """A report as Abaqus 2025 writes it (fixtures/ingest/README.md says where it came from)."""
+    nd = abaqus_rpt.read(ing / "abaqus_2025_two_instances_U_COORD.rpt")
     assert nd.instances == ["FINGER-1", "BASE-1"] and nd.n_nodes == 32
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from smnet_cli import structure
-from smnet_cli.errors import InputError, SmnetError
-from smnet_cli.specs import SPECS, resolve_config
+from smnet_cli.errors import InputError, SmnetError, UsageError
+from smnet_cli.specs import SPECS, resolve_config, stored_config
 
 torch = pytest.importorskip("torch")
 from smnet_cli.models.registry import build_model  # noqa: E402
@@ -101,11 +101,10 @@ def test_default_size_and_forward_shape():
         build_model("anchored", cfg, 151)
 
 
-@pytest.mark.parametrize("grid", [0, 3])
-def test_batch_equals_each_alone_and_point_order_invariance(grid):
+def test_batch_equals_each_alone_and_point_order_invariance():
     torch.manual_seed(0)
     anchors, normals = cube_device()
-    cfg = small_config(anchors, normals, k=16, width=32, heads=2, grid=grid)
+    cfg = small_config(anchors, normals, k=16, width=32, heads=2)
     model = build_model("anchored", cfg, 24).eval()
     rng = np.random.default_rng(1)
     a = bulged(rng, anchors, rng.uniform(-1, 1, 24), 300)
@@ -152,61 +151,32 @@ def test_learns_the_bulge_at_each_anchor():
     assert time.perf_counter() - t0 < 30
 
 
-def test_height_map_reads_the_bulge_in_the_tangent_plane():
-    """grid: a face raised by h reads h * gain at every map point; a tilted face reads a ramp
-    along one tangent axis; neighbours on an adjacent face (far along the normal) are ignored."""
-    anchors = np.array([[0.0, 0.0, 0.5]])
-    normals = np.array([[0.0, 0.0, 1.0]])
-    cfg = small_config(
-        anchors,
-        normals,
-        k=64,
-        grid=3,
-        grid_extent=0.2,
-        grid_sigma=0.1,
-        grid_cut=0.05,
-        grid_gain=1.0,
-        offset_scale=1.0,
-    )
-    model = build_model("anchored", cfg, 1).eval()
-    u = np.linspace(-0.3, 0.3, 13)
-    uu, vv = (g.ravel() for g in np.meshgrid(u, u, indexing="ij"))
-
-    def read(z, extra=None):
-        pts = np.c_[uu, vv, 0.5 + z]  # the face through the anchor, raised by z
-        d = torch.from_numpy((pts - anchors[0]).astype(np.float32))[None, None]  # (1, 1, K, 3)
-        if extra is not None:
-            d = torch.cat([d, torch.from_numpy(extra.astype(np.float32))[None, None]], 2)
-        return model._height_map(d, d[..., 2:3])[0, 0].numpy()  # (9,)
-
-    np.testing.assert_allclose(read(np.full_like(uu, 0.01)), 0.01, atol=1e-6)
-    ramp = read(0.02 * uu).reshape(3, 3)  # z = 0.02 u: the map changes along one axis only
-    assert np.ptp(ramp, axis=0).max() > 0.005 or np.ptp(ramp, axis=1).max() > 0.005
-    assert min(np.ptp(ramp, axis=0).max(), np.ptp(ramp, axis=1).max()) < 1e-4
-    side = np.c_[np.full(5, 0.3), np.zeros(5), np.linspace(-0.3, -0.15, 5)]  # an adjacent face
-    np.testing.assert_allclose(read(np.full_like(uu, 0.01), side), 0.01, atol=2e-4)
-
-
-def test_old_configs_build_without_a_height_map():
-    """Checkpoints written before `grid` existed have no such key: same model, same size."""
+def test_stored_configs_drop_the_retired_height_map_keys_when_it_was_off():
+    """Models written when `grid` (a per-token height map) existed store it at 0 (off), with its
+    four parameters: read back, they build the same model; one that used the map is an error."""
     anchors, normals = cube_device()
     cfg = small_config(anchors, normals, k=16)
-    old = {k: v for k, v in cfg.items() if not k.startswith("grid")}
-    n = sum(p.numel() for p in build_model("anchored", old, 24).parameters())
-    assert n == sum(p.numel() for p in build_model("anchored", cfg, 24).parameters())
-    with_map = build_model("anchored", {**cfg, "grid": 5}, 24)
-    assert sum(p.numel() for p in with_map.parameters()) == n + 25 * 128
+    retired = {"grid": 0, "grid_cut": 0.3, "grid_extent": 1.2, "grid_gain": 4.0, "grid_sigma": 0.3}
+    assert stored_config("anchored", {**cfg, **retired}) == cfg
+    torch.manual_seed(0)
+    a = build_model("anchored", stored_config("anchored", {**cfg, **retired}), 24)
+    torch.manual_seed(0)
+    b = build_model("anchored", cfg, 24)
+    assert all(torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
+    with pytest.raises(SmnetError, match="grid=5"):
+        stored_config("anchored", {**cfg, **retired, "grid": 5})
+    with pytest.raises(UsageError, match="no option 'grid'"):
+        build_model("anchored", {**cfg, "grid": 0}, 24)  # a user's config: unknown key
 
 
-@pytest.mark.parametrize("grid", [0, 3])
-def test_onnx_export_dynamic_batch_and_points(tmp_path, grid):
+def test_onnx_export_dynamic_batch_and_points(tmp_path):
     ort = pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
     from torch.export import Dim
 
     torch.manual_seed(0)
     anchors, normals = cube_device()
-    cfg = small_config(anchors, normals, k=16, width=32, heads=2, grid=grid)
+    cfg = small_config(anchors, normals, k=16, width=32, heads=2)
     model = build_model("anchored", cfg, 24).eval()
     rng = np.random.default_rng(2)
     example = batch_for(cfg, [bulged(rng, anchors, rng.uniform(-1, 1, 24), 300) for _ in range(2)])

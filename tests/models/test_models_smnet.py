@@ -59,10 +59,9 @@ def test_forward_signature_is_the_structure_order(name):
     cfg = resolve_config(name, {k: v for k, v in TINY.items() if k in SPECS[name].defaults})
     model = build_model(name, cfg, 3)
     params = list(inspect.signature(model.forward).parameters)
-    # SMNet's optional last arguments are inputs only with input=rest_offset (kp_feat) and
-    # readout=anchors (an_idx)
+    # SMNet's optional last argument is an input only with readout=anchors (an_idx)
     assert params[: len(model.input_names)] == model.input_names
-    assert set(params[len(model.input_names) :]) <= {"kp_feat", "an_idx"}
+    assert set(params[len(model.input_names) :]) <= {"an_idx"}
     assert model.input_names == structure.input_names(name, cfg)
     assert list(structure.compute(name, cfg, cloud(120))) == model.input_names
 

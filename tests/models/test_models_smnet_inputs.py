@@ -1,14 +1,12 @@
-"""SMNet's `input` option: the paper's constant, the coordinates (`xyz`), or the offset from rest."""
+"""SMNet's `input` option: the paper's constant or the coordinates (`xyz`)."""
 
 from __future__ import annotations
-
-import inspect
 
 import numpy as np
 import pytest
 
 from smnet_cli import structure
-from smnet_cli.errors import SmnetError, UsageError
+from smnet_cli.errors import UsageError
 from smnet_cli.specs import resolve_config
 
 from helpers.runtime_kit import TINY
@@ -28,31 +26,6 @@ def sphere(n: int, seed: int) -> np.ndarray:
 REST = sphere(400, 0)
 
 
-def prepared(name: str = "smnet-xs", **extra) -> dict:
-    cfg = resolve_config(name, {**TINY[name], "input": "rest_offset", **extra})
-    return structure.prepare_config(name, cfg, {"rest_points": REST})
-
-
-def test_the_offset_is_from_the_nearest_rest_point_in_grid_units():
-    cfg = prepared()
-    assert np.allclose(np.asarray(cfg["rest"]), REST, atol=1e-5)
-    grid = cfg["grid"]
-    moved = REST[:50] * 1.01  # radial push by 1% of the radius
-    feat = structure.compute("smnet-xs", cfg, moved)["kp_feat"]  # (50, 3)
-    assert feat.shape == (50, 3) and feat.dtype == np.float32
-    assert np.allclose(feat, 0.01 * REST[:50] / grid, atol=1e-3)  # rest stored to 1e-5
-    assert np.abs(structure.compute("smnet-xs", cfg, REST)["kp_feat"]).max() < 1e-3
-
-
-def test_the_offsets_follow_the_points_in_any_order():
-    cfg = prepared()
-    pts = REST[:120] * 1.02
-    perm = np.random.default_rng(1).permutation(len(pts))
-    a = structure.compute("smnet-xs", cfg, pts)["kp_feat"]
-    b = structure.compute("smnet-xs", cfg, pts[perm])["kp_feat"]
-    assert np.array_equal(a[perm], b)
-
-
 def test_the_default_is_the_papers_constant_input():
     cfg = resolve_config("smnet-xs", TINY["smnet-xs"])
     assert cfg["input"] == "ones"
@@ -62,33 +35,12 @@ def test_the_default_is_the_papers_constant_input():
     assert model.kpconv.encoder[0].conv.weight.shape[1] == 1
 
 
-def test_the_model_reads_the_offsets_and_they_change_its_answer():
-    cfg = prepared()
-    torch.manual_seed(0)
-    model = build_model("smnet-xs", cfg, 3).eval()
-    assert model.input_names[-1] == "kp_feat"
-    params = list(inspect.signature(model.forward).parameters)
-    assert params[: len(model.input_names)] == model.input_names and params[-1] == "an_idx"
-    assert model.input_names == structure.input_names("smnet-xs", cfg)
-    clouds = [REST[:200] * 1.02, REST[200:] * 0.99]
-    batch = structure.collate("smnet-xs", [structure.compute("smnet-xs", cfg, c) for c in clouds])
-    t = {k: torch.from_numpy(v) for k, v in batch.items()}
-    assert t["kp_feat"].shape == (400, 3)
-    with torch.no_grad():
-        y = model(**{n: t[n] for n in model.input_names})  # (2, 3)
-        t["kp_feat"] = torch.zeros_like(t["kp_feat"])
-        y0 = model(**{n: t[n] for n in model.input_names})
-    assert y.shape == (2, 3) and not torch.allclose(y, y0)
-
-
 def test_wrong_settings_are_clear_errors():
-    with pytest.raises(UsageError, match="input='bumps'"):
-        build_model("smnet-xs", resolve_config("smnet-xs", {"input": "bumps"}), 3)
-    cfg = resolve_config("smnet-xs", {"input": "rest_offset"})
-    with pytest.raises(UsageError, match="no /rest_points"):
-        structure.prepare_config("smnet-xs", cfg, {"rest_points": None})
-    with pytest.raises(SmnetError, match="needs the rest surface"):
-        structure.compute("smnet-xs", cfg, REST[:100])
+    for kind in ("bumps", "rest_offset"):  # rest_offset: a retired experiment
+        with pytest.raises(UsageError, match=f"input='{kind}'"):
+            build_model("smnet-xs", resolve_config("smnet-xs", {"input": kind}), 3)
+        with pytest.raises(UsageError, match=f"input='{kind}'"):
+            structure.input_names("smnet-xs", resolve_config("smnet-xs", {"input": kind}))
 
 
 def test_input_xyz_needs_no_rest_and_sees_where_the_cloud_is():
@@ -96,7 +48,7 @@ def test_input_xyz_needs_no_rest_and_sees_where_the_cloud_is():
     # with input=xyz the first layer reads the coordinates, so a shift changes the features
     cfg = resolve_config("smnet-xs", {**TINY["smnet-xs"], "input": "xyz"})
     cfg = structure.prepare_config("smnet-xs", cfg, {"rest_points": None})
-    assert cfg["rest"] is None and "kp_feat" not in structure.input_names("smnet-xs", cfg)
+    assert structure.input_names("smnet-xs", cfg)[-1] == "seg0"
     outs = {}
     for kind in ("ones", "xyz"):
         c = resolve_config("smnet-xs", {**TINY["smnet-xs"], "input": kind})

@@ -1,5 +1,4 @@
-"""SMNet's read-out: the paper's cloud mean (optionally standardised, `pool_norm`) or one token
-per actuator (`readout=anchors`); and the structure cache that such layer options share."""
+"""SMNet's read-out: the paper's cloud mean or one token per actuator (`readout=anchors`); and the structure cache that such layer options share."""
 
 from __future__ import annotations
 
@@ -9,9 +8,9 @@ import numpy as np
 import pytest
 
 from smnet_cli import structure
-from smnet_cli.errors import UsageError
+from smnet_cli.errors import SmnetError, UsageError
 from smnet_cli.geometry.neighbors import knn
-from smnet_cli.specs import resolve_config
+from smnet_cli.specs import resolve_config, stored_config
 from smnet_cli.structure.cache import cache_key
 
 from helpers.runtime_kit import TINY
@@ -46,22 +45,8 @@ def run(model, cfg, clouds):
 
 def test_the_default_is_the_papers_mean():
     cfg = resolve_config("smnet-xs", TINY["smnet-xs"])
-    assert cfg["readout"] == "mean" and cfg["pool_norm"] == "none"
+    assert cfg["readout"] == "mean" and "pool_norm" not in cfg
     assert "an_idx" not in structure.input_names("smnet-xs", cfg)
-    model = build_model("smnet-xs", cfg, 3)
-    assert isinstance(model.pool_norm, torch.nn.Identity)
-    assert not any(k.startswith("pool_norm") for k in model.state_dict())  # old checkpoints load
-
-
-def test_pool_norm_standardises_the_cloud_means_across_the_batch():
-    cfg = resolve_config("smnet-xs", {**TINY["smnet-xs"], "pool_norm": "batch"})
-    torch.manual_seed(0)
-    model = build_model("smnet-xs", cfg, 3).train()
-    seen = {}
-    model.head.register_forward_hook(lambda m, i, o: seen.__setitem__("x", i[0]))
-    run(model, cfg, [REST * s for s in (0.98, 1.0, 1.01, 1.03)])
-    x = seen["x"]  # (4, C) the head's input: standardised over the 4 clouds
-    assert torch.allclose(x.mean(0), torch.zeros(x.shape[1]), atol=1e-5)
 
 
 def test_anchor_tokens_read_the_points_nearest_each_actuator():
@@ -93,18 +78,27 @@ def test_anchors_come_from_the_training_set_like_the_anchored_models():
     assert np.asarray(cfg["anchors"]).shape == (5, 3) and cfg["offset_scale"] > 0
 
 
-@pytest.mark.parametrize("opt", ["readout=bogus", "pool_norm=bogus"])
-def test_a_wrong_read_out_is_a_usage_error(opt):
-    key, value = opt.split("=")
-    cfg = resolve_config("smnet-xs", {**TINY["smnet-xs"], key: value})
-    with pytest.raises(UsageError, match=key):
+def test_stored_configs_drop_the_retired_pool_norm_and_rest_keys_at_their_neutral_values():
+    # models written when SMNet had `pool_norm` (none | batch) and `rest` (for input=rest_offset)
+    cfg = resolve_config("smnet-xs", TINY["smnet-xs"])
+    assert stored_config("smnet-xs", {**cfg, "pool_norm": "none", "rest": None}) == cfg
+    with pytest.raises(SmnetError, match="pool_norm=batch"):
+        stored_config("smnet-xs", {**cfg, "pool_norm": "batch", "rest": None})
+    with pytest.raises(SmnetError, match="input=rest_offset"):
+        stored_config("smnet", {**cfg, "input": "rest_offset", "rest": [[0.0, 0.0, 1.0]]})
+    assert stored_config("kpconv", {"grid": 0.02}) == {"grid": 0.02}  # another model's grid
+
+
+def test_a_wrong_read_out_is_a_usage_error():
+    cfg = resolve_config("smnet-xs", {**TINY["smnet-xs"], "readout": "bogus"})
+    with pytest.raises(UsageError, match="readout"):
         build_model("smnet-xs", cfg, 3)
 
 
 def test_layer_options_share_a_structure_cache_and_neighbourhood_options_do_not():
     ident = {"size": 1, "mtime_ns": 2}
     base = resolve_config("smnet-s", {})
-    same = {**base, "pool_norm": "batch", "norm": "layer", "head": [8], "pn_width": 0.5}
+    same = {**base, "norm": "layer", "head": [8], "pn_width": 0.5}
     assert cache_key("smnet-s", base, ident) == cache_key("smnet-s", same, ident)
-    for other in ({"grid": 0.03}, {"readout": "anchors"}, {"input": "rest_offset"}):
+    for other in ({"grid": 0.03}, {"readout": "anchors"}, {"input": "xyz"}):
         assert cache_key("smnet-s", base, ident) != cache_key("smnet-s", {**base, **other}, ident)

@@ -125,7 +125,18 @@ def test_align_and_outlier_removal(cli, setup, tmp_path):
     # the far strays go by default, before the statistical test sees them
     assert s["strays_removed"] == 15 and s["icp_rmse"] < 0.05
     assert s["points_read"] == len(tilted) and any("stray" in w for w in s["warnings"])
-    s = summary("--keep-strays")
+    # the library keeps them on request (the benchmarks measure them); the statistical test
+    # then takes them
+    import io
+
+    from smnet_cli.io.commands.writer import CommandWriter
+    from smnet_cli.runtime import load_model
+    from smnet_cli.runtime.invert import Options, invert_scans
+
+    pred = load_model(model=k["onnx"])
+    writer = CommandWriter(io.StringIO(), pred.meta.device_spec)
+    opts = Options(keep_strays=True, remove_outliers=True, align=True)
+    (s,) = invert_scans(pred, [str(tmp_path / "raw.ply")], writer, opts)
     assert "strays_removed" not in s and s["outliers_removed"] >= 15
 
 

@@ -89,13 +89,22 @@ def test_refine_keeps_the_closest_start(cli, turned, tmp_path):
     r = s["refine"]
     assert set(r["starts"]) == {"network", "zero"} and r["start"] in r["starts"]
     assert r["chamfer_after"] == min(r["starts"].values())
-    one = _run(cli, d / "as_given.ply", tmp_path / "d.csv", "--refine", "--starts", "network")
+    # one start alone (a library option) is never closer than the two
+    import io
+
+    from smnet_cli.io.commands.writer import CommandWriter
+    from smnet_cli.runtime import load_model
+    from smnet_cli.runtime.invert import Options, invert_scans
+
+    pred = load_model(mech="thermal")
+    writer = CommandWriter(io.StringIO(), pred.meta.device_spec)
+    (one,) = invert_scans(pred, [str(d / "as_given.ply")], writer, Options(starts=("network",)))
     assert set(one["refine"]["starts"]) == {"network"}
     assert r["chamfer_after"] <= one["refine"]["chamfer_after"]
 
 
 @pytest.mark.parametrize(
-    "flags,message", [(["--orient", "sideways"], "--orient"), (["--starts", "net"], "--starts")]
+    "flags,message", [(["--orient", "sideways"], "--orient"), (["--pose", "rigid"], "--pose")]
 )
 def test_bad_values(cli, turned, tmp_path, flags, message):
     d, _ = turned

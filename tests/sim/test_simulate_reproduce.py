@@ -163,7 +163,7 @@ def test_reproduce_reads_what_invert_writes(cli, tmp_path):
 
 @pytest.mark.parametrize("wide", [False, True], ids=["long", "wide"])
 def test_reproduce_refuses_commands_inverted_for_another_device(cli, tmp_path, wide):
-    """invert records the device in a `device` column; reproduce checks it (issue 14)."""
+    """invert records the device in a `device` column; reproduce checks it."""
     import io
 
     from smnet_cli.devices import get_device

@@ -189,7 +189,7 @@ def test_scan_like_marks_its_strays_without_changing_the_scan(cube):
 
 def test_the_held_out_targets_scans_stay_the_same(cli, tmp_path):
     """bench/real_scans.py's held-out set (seed 424242) is a record across versions: the first
-    thermal target's scan, point count and coordinate sum, as written on 2026-12-23."""
+    thermal target's scan, point count and coordinate sum, as the seeded generator writes them."""
     out = tmp_path / "ply"
     args = ["targets", "thermal", "-n", "1", "--seed", "424242", "--write-ply", out, "-q"]
     code, _, err = cli(*args, "-o", tmp_path / "t.h5")

@@ -15,7 +15,8 @@ from scipy.optimize import lsq_linear
 from smnet_cli.io.scans import write_ply
 from smnet_cli.preprocess.cloud import cloud_transform
 from smnet_cli.solver.forward import ForwardModel
-from smnet_cli.solver.refine import cloud_transform_jacobian, gauss_newton_step
+from smnet_cli.solver.frames import cloud_transform_jacobian
+from smnet_cli.solver.step import gauss_newton_step
 
 from helpers.paths import REPO, load_script
 from helpers.runtime_kit import kit, make_forward

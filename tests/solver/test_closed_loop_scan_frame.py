@@ -62,3 +62,23 @@ def test_dense_points_are_the_scan_itself_and_leave_the_prepared_cloud_alone():
     b = prepare_scan(big, record, seed=0, return_info=True, dense=1000)[1]["dense_points"]
     assert len(a) == 1000  # a larger scan: the cap, drawn at random
     np.testing.assert_array_equal(a, b)  # seeded
+
+
+def test_a_run_asks_for_fewer_iterations_without_changing_the_loop():
+    """`run(max_iter=k)` and `best_of(max_iter=k)` are a loop made with max_iter=k, to the bit,
+    and leave the loop's own `max_iter` as it was."""
+    fm = _toy()
+    scan = fm.shape(np.random.default_rng(2).uniform(-0.9, 0.9, fm.n_actuators)).astype(float)
+    starts = {"network": np.full(fm.n_actuators, 0.3), "zero": None}
+    # fresh loops each time: a linear model's count Gram (single precision) is updated per run
+    for scan_frame in (False, True):
+        a = ClosedLoop(fm, RECORD, (-1.0, 1.0)).run(scan, None, scan_frame=scan_frame, max_iter=1)
+        b = ClosedLoop(fm, RECORD, (-1.0, 1.0), 1).run(scan, None, scan_frame=scan_frame)
+        assert a.iterations == b.iterations == 1 and a.history == b.history
+        np.testing.assert_array_equal(a.commands, b.commands)
+    loop = ClosedLoop(fm, RECORD, (-1.0, 1.0))
+    _, a, finals_a = loop.best_of(scan, starts, max_iter=1)
+    _, b, finals_b = ClosedLoop(fm, RECORD, (-1.0, 1.0), 1).best_of(scan, starts)
+    assert a.iterations == b.iterations == 1 and finals_a == finals_b
+    assert loop.max_iter == 20
+    assert loop.run(scan, None).iterations > 1  # the loop's own limit again

@@ -9,9 +9,11 @@ import pytest
 
 from smnet_cli.solver.bases import load_forward
 from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.frames import FrameRule, sphere_frame
 from smnet_cli.solver.free_pose import POSES, Similarity, pose_columns, refine_free_pose
 from smnet_cli.solver.gram import LinearGram
-from smnet_cli.solver.refine import normal_equations, refine, sphere_frame, weighted_residual
+from smnet_cli.solver.refine import RefineSettings, refine
+from smnet_cli.solver.step import normal_equations, weighted_residual
 
 
 def _turn(deg: float, axis=(0.3, -0.5, 0.8)) -> np.ndarray:
@@ -68,7 +70,9 @@ def test_a_turned_rescaled_shape_is_recovered_with_its_pose_where_the_frame_rule
         p: refine_free_pose(fm, target, None, (-1, 1), sphere_frame, p, 40, gram=gram)
         for p in ("shift-scale", "similarity")
     }
-    frame = refine(fm, target, None, (-1, 1), sphere_frame, max_iter=40, gram=gram)
+    frame = refine(
+        fm, target, None, (-1, 1), FrameRule(), gram=gram, settings=RefineSettings(max_iter=40)
+    )
     err = {p: float(np.abs(r.commands - c).mean()) for p, r in got.items()}
     assert err["similarity"] < 0.03  # uniform commands: mean |c| 0.5
     assert np.abs(frame.commands - c).mean() > 3 * err["similarity"]

@@ -116,20 +116,27 @@ def test_a_forward_npz_of_objects_or_junk_is_refused_clearly(cli, setup, tmp_pat
     assert expected in err
 
 
-def test_against_picks_the_cloud_the_loop_matches_and_refuses_others(cli, setup, tmp_path):
+def test_against_picks_the_cloud_the_loop_matches_and_refuses_others(setup):
+    """The library matches the scan's own points (the default) or the prepared cloud."""
+    import io
+
+    from smnet_cli.errors import UsageError
+    from smnet_cli.io.commands.writer import CommandWriter
+    from smnet_cli.runtime import load_model
+    from smnet_cli.runtime.invert import Options, invert_scans
+
     k, d, fwd, _ = setup
+    pred = load_model(model=k["onnx"])
     matched = {}
     for m in ("scan", "prepared"):
-        out_csv = tmp_path / f"{m}.csv"
-        args = ["--refine", "--forward", fwd, "--against", m, "-o", out_csv, "--json"]
-        code, out, err = cli("invert", d / "t0.ply", "--model", k["onnx"], *args)
-        assert code == 0, err
-        r = json.loads(out)["scans"][0]["refine"]
-        assert r["chamfer_after"] <= r["chamfer_before"]
-        matched[m] = r["against"]
+        writer = CommandWriter(io.StringIO(), pred.meta.device_spec)
+        opts = Options(refine=True, forward=str(fwd), against=m)
+        (r,) = invert_scans(pred, [str(d / "t0.ply")], writer, opts)
+        assert r["refine"]["chamfer_after"] <= r["refine"]["chamfer_before"]
+        matched[m] = r["refine"]["against"]
     assert matched == {"scan": "scan", "prepared": "prepared"}
-    code, _, err = cli("invert", d / "t0.ply", "--model", k["onnx"], "--refine", "--against", "x")
-    assert code == 2 and "--against 'x'" in err
+    with pytest.raises(UsageError, match="against='x'"):
+        Options(refine=True, against="x")
 
 
 def test_pose_fits_a_turned_scan_and_bad_poses_are_usage_errors(cli, setup, tmp_path):
@@ -150,8 +157,6 @@ def test_pose_fits_a_turned_scan_and_bad_poses_are_usage_errors(cli, setup, tmp_
     assert err["similarity"] < 0.7 * err["frame"]  # the frame rule leaves the turn to the commands
     base = ["invert", d / "t0.ply", "--model", k["onnx"], "--forward", fwd]
     code, _, e = cli(*base, "--pose", "affine")
-    assert code == 2 and "--pose 'affine'" in e
-    code, _, e = cli(*base, "--trim", "0.05")
-    assert code == 2 and "--trim needs --pose" in e
-    code, _, e = cli(*base[:4], "--pose", "rigid", "--no-refine")
+    assert code == 2 and "affine" in e and "similarity" in e  # the choices are listed
+    code, _, e = cli(*base[:4], "--pose", "similarity", "--no-refine")
     assert code == 2 and "drop --no-refine" in e

@@ -1,6 +1,6 @@
-"""Refine's two exact-or-bounded savings of 2026-12-23 (session 13): nearest-neighbour searches
-bounded by the last iteration's matches (`refine.nearest`, exact), and a later start racing the
-closest end so far (`refine(rival=...)`, `ClosedLoop.best_of(race=True)`, the default)."""
+"""Two savings of refine, one exact and one bounded: nearest-neighbour searches bounded by the
+last iteration's matches (`matching.nearest`, exact), and a later start racing the closest end so
+far (`refine(rival=...)`, `ClosedLoop.best_of(race=True)`, the default)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from scipy.spatial import cKDTree
 from smnet_cli.io.scans import read_scan
 from smnet_cli.solver.bases import load_forward
 from smnet_cli.solver.closed_loop import ClosedLoop
-from smnet_cli.solver.forward import ForwardModel
-from smnet_cli.solver.refine import _behind, nearest, refine, sphere_frame
+from smnet_cli.solver.frames import sphere_frame
+from smnet_cli.solver.matching import nearest
+from smnet_cli.solver.refine import _behind
 
 from helpers.paths import REPO
-from helpers.toy_device import toy_device
 
 RECORD = {"normalize": "sphere", "scale": "per-cloud", "percentile": 99.0, "voxel": 0.05}
 
@@ -93,16 +93,3 @@ def test_best_of_races_the_later_start_and_keeps_the_same_answer_here():
     assert finals_r["zero"] > 1.02 * finals["zero"]  # raced: stopped on its way down
     assert finals["zero"] >= finals["network"] * (1 - 1e-6)
     assert res_r.iterations == res.iterations  # the first start runs as before
-
-
-def test_the_reference_method_is_never_raced():
-    """`reference=True` is the speed baseline (the method as first written): a rival is ignored."""
-    rest, _, basis = toy_device()
-    fm = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
-    rng = np.random.default_rng(4)
-    y = fm.shape(rng.uniform(-1.0, 1.0, fm.n_actuators)).astype(np.float64)
-    mu, s = sphere_frame(y)
-    target = (y - mu) / s
-    plain = refine(fm, target, None, reference=True)
-    raced = refine(fm, target, None, reference=True, rival=10.0 * plain.chamfer_after)
-    assert raced.history == plain.history

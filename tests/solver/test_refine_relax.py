@@ -1,7 +1,7 @@
-"""Over-relaxation in the closed loop (`refine(relax=True)`, the default): fewer iterations where
-the correspondences re-match closer after each step; a stretched step is kept only when it is
-closer, though the path it opens may end elsewhere (2 of issue 12's 48 cases ended 0.001 further,
-10 closer: docs/results.md, "Fourth pass")."""
+"""Over-relaxation in the closed loop (`RefineSettings.relax`, the default): fewer iterations
+where the correspondences re-match closer after each step; a stretched step is kept only when it is
+closer, though the path it opens may end elsewhere (of 48 scan and device cases measured, 2 ended
+0.001 further and 10 closer)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ import pytest
 
 from smnet_cli.io.scans import read_scan
 from smnet_cli.solver.bases import load_forward
-from smnet_cli.solver.closed_loop import ClosedLoop, _unit_frame_jacobian
+from smnet_cli.solver.closed_loop import ClosedLoop
 from smnet_cli.solver.forward import ForwardModel
-from smnet_cli.solver.refine import refine, sphere_frame
+from smnet_cli.solver.frames import UNIT_FRAME, sphere_frame
+from smnet_cli.solver.refine import RefineSettings, refine
 
 from helpers.paths import REPO
 from helpers.toy_device import toy_device
@@ -24,8 +25,8 @@ def _runs(loop: ClosedLoop, target: np.ndarray):
     """(plain, relaxed) results of the loop from zero commands against the scan itself (in its
     unit frame): the plain one as `ClosedLoop.run(scan_frame=True)` calls refine, unrelaxed."""
     plain = refine(
-        loop.fm, target, None, loop.bounds, sphere_frame, frame_jac=_unit_frame_jacobian,
-        gram=loop.gram(), relax=False,
+        loop.fm, target, None, loop.bounds, UNIT_FRAME, gram=loop.gram(),
+        settings=RefineSettings(relax=False),
     )  # fmt: skip
     relaxed = loop.run(target, None, scan_frame=True)
     return plain, relaxed
@@ -56,17 +57,7 @@ def test_where_the_model_predicts_well_nothing_changes(seed):
     y = fm.shape(rng.uniform(-1.5, 1.5, fm.n_actuators)).astype(np.float64)
     mu, s = sphere_frame(y)
     target = ((y - mu) / s)[rng.choice(len(y), 300, replace=False)] + rng.normal(0, 0.005, (300, 3))
-    plain = refine(fm, target, None, relax=False)
+    plain = refine(fm, target, None, settings=RefineSettings(relax=False))
     relaxed = refine(fm, target, None)
     np.testing.assert_array_equal(relaxed.commands, plain.commands)
     assert relaxed.history == plain.history
-
-
-def test_the_reference_method_is_never_relaxed():
-    rest, _, basis = toy_device()
-    fm = ForwardModel(rest.astype(np.float32), basis.astype(np.float32))
-    y = fm.shape(np.full(fm.n_actuators, 0.5)).astype(np.float64)
-    mu, s = sphere_frame(y)
-    a = refine(fm, (y - mu) / s, None, reference=True)
-    b = refine(fm, (y - mu) / s, None, reference=True, relax=False)
-    assert a.history == b.history

@@ -9,9 +9,12 @@ import pytest
 
 from smnet_cli.io.datasets.raw import RawDatasetWriter, RawMeta
 from smnet_cli.solver.forward import BLOCK, ForwardModel
-from smnet_cli.solver.refine import chamfer, refine, sphere_frame
+from smnet_cli.solver.frames import sphere_frame
+from smnet_cli.solver.matching import chamfer
+from smnet_cli.solver.refine import refine
 from smnet_cli.solver.surrogate import fit_forward
 
+from helpers.refine_reference import refine_reference
 from helpers.toy_device import toy_device
 
 
@@ -181,7 +184,7 @@ class _ProductSpy(np.ndarray):
 
 def test_forward_displacement_takes_products_of_one_shape_so_shards_are_bit_identical():
     # BLAS picks its kernel and summation order by the batch's shape: on some machines a
-    # 2-trial shard then differed from the same trials of the full run by 4e-9 (issue 14)
+    # 2-trial shard then differed from the same trials of the full run by 4e-9
     rest, _, basis = toy_device(a=24)
     rng = np.random.default_rng(3)
     quad = rng.normal(scale=0.01, size=(5, *rest.shape))
@@ -208,7 +211,7 @@ def test_fast_refine_ends_where_the_reference_method_does(seed):
     rng = np.random.default_rng(seed)
     truth = rng.uniform(-1.5, 1.5, basis.shape[0])  # partly out of range: bounds become active
     target = _target(model, truth, 700) + rng.normal(0, 0.005, (700, 3))
-    ref = refine(model, target, None, reference=True)
+    ref = refine_reference(model, target, None)
     fast = refine(model, target, None)
     assert fast.chamfer_after <= ref.chamfer_after * 1.01
     assert fast.chamfer_after < fast.chamfer_before and fast.iterations <= ref.iterations

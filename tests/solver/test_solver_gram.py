@@ -11,7 +11,7 @@ from scipy.optimize import lsq_linear
 
 from smnet_cli.solver.boxqp import box_qp
 from smnet_cli.solver.gram import LinearGram, response_stats, weighted_gram
-from smnet_cli.solver.refine import gauss_newton_step, weighted_residual
+from smnet_cli.solver.step import bounded_step, gauss_newton_step, weighted_residual
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -58,8 +58,6 @@ def test_assembled_normal_equations_equal_the_explicit_jacobians():
         w = np.repeat(np.bincount(ji, minlength=len(y)) / len(t) + 1 / len(y), 3)
         np.testing.assert_allclose(h, jf.T @ (jf * w[:, None]), rtol=1e-10, atol=1e-14)
         np.testing.assert_allclose(b, jf.T @ g.ravel(), rtol=1e-10, atol=1e-14)
-        from smnet_cli.solver.refine import bounded_step
-
         np.testing.assert_allclose(bounded_step(h, b, c, (-1.0, 1.0), 1e-3), ref, atol=1e-9)
 
 

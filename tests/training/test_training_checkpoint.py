@@ -62,3 +62,15 @@ def test_refuses_code_and_foreign_files(tmp_path):
     torch.save({"format": "smnet-checkpoint", "format_version": 1}, tmp_path / "bare.pt")
     with pytest.raises(InputError, match="lacks fields"):
         load_checkpoint(tmp_path / "bare.pt")
+
+
+def test_retired_config_keys_at_their_neutral_values_are_dropped_on_load(tmp_path):
+    # an anchored model saved when it had the (off) height-map options; one that used it fails
+    from smnet_cli.errors import SmnetError
+
+    old = {"k": 48, "grid": 0, "grid_cut": 0.3, "grid_extent": 1.2, "grid_gain": 4.0}
+    save_checkpoint(tmp_path / "a.pt", {**_payload("anchored"), "config": old})
+    assert load_checkpoint(tmp_path / "a.pt")["config"] == {"k": 48}
+    save_checkpoint(tmp_path / "b.pt", {**_payload("anchored"), "config": {**old, "grid": 5}})
+    with pytest.raises(SmnetError, match="grid=5"):
+        load_checkpoint(tmp_path / "b.pt")

@@ -209,21 +209,19 @@ def test_shipped_models_record_no_absolute_path():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("inp", ["xyz", "rest_offset"])
-def test_export_parity_smnet_inputs(inp, trainset, tmp_path):
-    # input=xyz reuses the points; rest_offset adds a 32nd graph input (kp_feat) that the runtime
-    # computes from the config's rest surface
+def test_export_parity_smnet_xyz_input(trainset, tmp_path):
+    # input=xyz reuses the points: no graph input beyond the structure's
     from smnet_cli.runtime import load_model
 
     from helpers.runtime_kit import TINY
 
-    cfg = {**TINY["smnet-xs"], "input": inp}
+    cfg = {**TINY["smnet-xs"], "input": "xyz"}
     ckpt = hand_checkpoint(tmp_path / "m.pt", trainset, "smnet-xs", config=cfg)
     report = export_model(ckpt, tmp_path / "m.onnx")
     assert report["max_abs_diff"] <= 1e-4
     pred = load_model(tmp_path / "m.onnx")
-    assert pred.meta.config["input"] == inp
-    assert (pred.meta.input_names[-1] == "kp_feat") == (inp == "rest_offset")
+    assert pred.meta.config["input"] == "xyz"
+    assert pred.meta.input_names[-1] == "seg0"
 
 
 @pytest.mark.slow

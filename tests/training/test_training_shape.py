@@ -1,4 +1,4 @@
-"""Training against the shape (issue 12 item 2): the torch forward model, the shape ratio, and
+"""Training against the shape: the torch forward model, the shape ratio, and
 `smnet train --loss shape|both --targets` on labelled trials and unlabelled sculpted targets."""
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ def test_train_with_shape_loss_and_unlabelled_targets(cli, sets, tmp_path):
     "extra, code, words",
     [
         (["--targets", "{d}/tt.h5"], 2, "needs --loss shape or both"),
-        (["--loss", "shapes"], 2, "--loss 'shapes'"),
+        (["--loss", "shapes"], 2, "'shapes' is not one of"),
         (["--loss", "both", "--targets", "{d}/t256.h5"], 1, "preprocessed differently"),
         (["--loss", "both", "--targets", "{d}/raw.h5"], 1, "raw.h5"),
     ],

@@ -27,6 +27,7 @@ from smnet_cli import interrupts
 from smnet_cli.atomic import forget_committed, remove_committed
 from smnet_cli.errors import OutputError, SmnetError
 from smnet_cli.log import STATE, console
+from smnet_cli.options import parse_shard  # noqa: F401  re-exported for the commands
 
 # ---------------------------------------------------------------------------------------------
 # Shared options: add them to a command's signature; `@command` reads quiet/debug from them.
@@ -166,18 +167,3 @@ def _internal(exc: Exception) -> None:
             hint="run again with --debug for the traceback, and report it",
         )
     )
-
-
-def parse_shard(text: str | None) -> tuple[int, int] | None:
-    """`--shard K/N` (1-based K) -> (K-1, N); None passes through."""
-    if text is None:
-        return None
-    from smnet_cli.errors import UsageError
-
-    try:
-        k, n = (int(x) for x in text.split("/"))
-    except ValueError:
-        raise UsageError(f"--shard {text!r}: expected K/N, e.g. 3/8") from None
-    if not (n >= 1 and 1 <= k <= n):
-        raise UsageError(f"--shard {text!r}: need 1 <= K <= N")
-    return k - 1, n

@@ -8,9 +8,9 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json
 from smnet_cli.log import info
+from smnet_cli.options import choices
 
 
 def _fmt(v) -> str:
@@ -41,6 +41,12 @@ def _print_csv(rows: list[dict], keys: list[str]) -> None:
         w.writerow({k: r.get(k, "") for k in keys})
 
 
+CompareFrame = choices("CompareFrame", ("none", "sphere", "box"))
+
+
+_IN, _CX, _OUT, _RUN = "Input", "Shape complexity", "Output", "Running"
+
+
 @command
 def compare(
     clouds: Annotated[
@@ -48,24 +54,38 @@ def compare(
         typer.Argument(help="Clouds: pairs A1 B1 A2 B2 ... (or single clouds with --complexity)."),
     ] = None,
     manifest: Annotated[
-        Path | None, typer.Option("--manifest", help="CSV of pairs (columns A, B) to compare.")
+        Path | None,
+        typer.Option(
+            "--manifest", help="CSV of pairs (columns A, B) to compare.", rich_help_panel=_IN
+        ),
     ] = None,
     normalize: Annotated[
-        str,
+        CompareFrame,
         typer.Option(
-            "--normalize", help="Compare in a normalised frame: none, sphere or box (per cloud)."
+            "--normalize",
+            help="Compare in a normalised frame: none, sphere or box (per cloud).",
+            rich_help_panel=_IN,
         ),
-    ] = "none",
+    ] = CompareFrame.none,
     complexity: Annotated[
-        bool, typer.Option("--complexity", help="Shape complexity of each cloud (cube by face).")
+        bool,
+        typer.Option(
+            "--complexity",
+            help="Shape complexity of each cloud (cube by face).",
+            rich_help_panel=_CX,
+        ),
     ] = False,
     surface: Annotated[
         bool,
-        typer.Option("--height-field", help="Complexity of a height-field surface, not a cube."),
+        typer.Option(
+            "--height-field",
+            help="Complexity of a height-field surface, not a cube.",
+            rich_help_panel=_CX,
+        ),
     ] = False,
-    surface_old: Annotated[bool | None, typer.Option("--surface", hidden=True)] = None,
     grid: Annotated[
-        int, typer.Option("--grid", min=3, help="Complexity grid size n (n x n).")
+        int,
+        typer.Option("--grid", min=3, help="Complexity grid size n (n x n).", rich_help_panel=_CX),
     ] = 30,
     smooth: Annotated[
         float | None,
@@ -74,28 +94,48 @@ def compare(
             min=0.5,
             help="Complexity: width of the re-gridding's Gaussian in grid spacings "
             "(default 3.5: the paper's scale; less keeps finer detail, and noise).",
+            rich_help_panel=_CX,
         ),
     ] = None,
     max_complexity: Annotated[
         Path | None,
         typer.Option(
-            "--max-complexity", help="Largest complexity among a dataset's shapes (raw or train)."
+            "--max-complexity",
+            help="Largest complexity among a dataset's shapes (raw or train).",
+            rich_help_panel=_CX,
         ),
     ] = None,
     sample: Annotated[
         int | None,
-        typer.Option("--sample", min=1, help="With --max-complexity: a seeded subset of shapes."),
+        typer.Option(
+            "--sample",
+            min=1,
+            help="With --max-complexity: a seeded subset of shapes.",
+            rich_help_panel=_IN,
+        ),
     ] = None,
     plot: Annotated[
         Path | None,
-        typer.Option("--plot", help="PNG of the per-point error of B against A (one pair)."),
+        typer.Option(
+            "--plot",
+            help="PNG of the per-point error of B against A (one pair).",
+            rich_help_panel=_OUT,
+        ),
     ] = None,
-    csv_: Annotated[bool, typer.Option("--csv", help="Print CSV on stdout.")] = False,
+    csv_: Annotated[
+        bool, typer.Option("--csv", help="Print CSV on stdout.", rich_help_panel=_OUT)
+    ] = False,
     fmt: Annotated[
-        str | None, typer.Option("--format", help="Scan format, for - (stdin) or odd extensions.")
+        str | None,
+        typer.Option(
+            "--format", help="Scan format, for - (stdin) or odd extensions.", rich_help_panel=_IN
+        ),
     ] = None,
     mesh_points: Annotated[
-        int, typer.Option("--mesh-points", min=4, help="Points sampled on mesh files.")
+        int,
+        typer.Option(
+            "--mesh-points", min=4, help="Points sampled on mesh files.", rich_help_panel=_IN
+        ),
     ] = 20000,
     jobs: Jobs = 1,
     seed: Seed = 0,
@@ -119,7 +159,6 @@ def compare(
     from smnet_cli.evaluation import shapes as lib
     from smnet_cli.log import progress
 
-    surface = renamed(surface_old, "--surface", surface, "--height-field", default=False)
     clouds = list(clouds or [])
     if json_ and csv_:
         raise UsageError("choose one of --json and --csv")

@@ -7,10 +7,15 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json
 from smnet_cli.errors import UsageError
 from smnet_cli.log import info
+from smnet_cli.options import choices
+
+Split = choices("Split", ("test", "train", "all"))
+
+
+_WHAT, _RUN = "What is scored", "Running"
 
 
 @command
@@ -24,8 +29,9 @@ def eval_(
         ),
     ] = None,
     split: Annotated[
-        str, typer.Option("--split", help="Which samples: test, train or all.")
-    ] = "test",
+        Split,
+        typer.Option("--split", help="Which samples: test, train or all.", rich_help_panel=_WHAT),
+    ] = Split.test,
     output: Annotated[
         Path | None,
         typer.Option(
@@ -40,35 +46,48 @@ def eval_(
             "--compare",
             help="Compare run folders: the paper-style table of "
             "MSE, MAE, R2 (mean ± std over repeats) and a bar chart.",
+            rich_help_panel=_WHAT,
         ),
     ] = False,
     scores_of: Annotated[
-        str, typer.Option("--scores", help="With --compare: final (last epoch) or best epoch.")
+        str,
+        typer.Option(
+            "--scores",
+            help="With --compare: final (last epoch) or best epoch.",
+            rich_help_panel=_WHAT,
+        ),
     ] = "final",
     batch_size: Annotated[
-        int, typer.Option("--batch-size", "-b", min=1, help="Clouds per forward pass.")
+        int,
+        typer.Option(
+            "--batch-size", "-b", min=1, help="Clouds per forward pass.", rich_help_panel=_RUN
+        ),
     ] = 16,
-    device: Annotated[str, typer.Option("--device", help="cpu or cuda.")] = "cpu",
+    device: Annotated[
+        str, typer.Option("--device", help="cpu or cuda.", rich_help_panel=_RUN)
+    ] = "cpu",
     reproduce: Annotated[
         bool,
         typer.Option(
             "--reproduction/--no-reproduction",
             help="Reproduction error through the device's forward model, if any.",
+            rich_help_panel=_WHAT,
         ),
     ] = True,
-    reproduce_old: Annotated[
-        bool | None, typer.Option("--reproduce/--no-reproduce", hidden=True)
-    ] = None,
     forward: Annotated[
         str | None,
         typer.Option(
             "--forward",
             help="Forward model for the reproduction error: a .npz (smnet "
             "fit-forward) or a device name (default: the device's own).",
+            rich_help_panel=_WHAT,
         ),
     ] = None,
     cache_dir: Annotated[
-        Path | None, typer.Option("--cache-dir", help="Structure cache folder (as for train).")
+        Path | None,
+        typer.Option(
+            "--cache-dir", help="Structure cache folder (as for train).", rich_help_panel=_RUN
+        ),
     ] = None,
     force: Force = False,
     json_: Json = False,
@@ -93,9 +112,6 @@ def eval_(
         smnet eval thermal.onnx thermal.h5          # an exported model, via onnxruntime
         smnet eval --compare runs/*/
     """
-    reproduce = renamed(
-        reproduce_old, "--reproduce/--no-reproduce", reproduce, "--reproduction", default=True
-    )
     if not paths:
         raise UsageError("missing CHECKPOINT", hint="smnet eval runs/<model>/<name> [TRAIN.h5]")
     if compare:
@@ -105,8 +121,6 @@ def eval_(
         raise UsageError(
             "expected CHECKPOINT [TRAIN.h5]", hint="to compare run folders, add --compare"
         )
-    if split not in ("test", "train", "all"):
-        raise UsageError(f"--split {split!r}", hint="use test, train or all")
     from smnet_cli.errors import InputError, require
     from smnet_cli.evaluation.report import check_outputs, eval_report
 

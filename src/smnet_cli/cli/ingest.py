@@ -7,191 +7,24 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.aliases import renamed
-from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json, parse_shard
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
+from smnet_cli.ingest.common import EXPORTS, PICK, REST, RUN, TABLE, IngestOptions
 from smnet_cli.log import info, warn
-
-_EXPORTS = "Export files"
-_TABLE = "Commands"
-_REST = "Rest geometry and units"
-_PICK = "Which result"
-_RUN = "Running"
 
 
 @command
+@takes(IngestOptions, panels=(EXPORTS, TABLE, REST, PICK, RUN))
 def ingest(
-    files: Annotated[
-        list[Path] | None,
-        typer.Argument(
-            help="Trial files, one per trial (shell globs welcome), or with --merge the shard "
-            "datasets to join.",
-            show_default=False,
-        ),
-    ] = None,
-    output: Annotated[
-        Path,
-        typer.Option(
-            "--output", "-o", help="Raw dataset (.h5) to write (never overwritten without --force)."
-        ),
-    ] = Path("raw.h5"),
-    abaqus: Annotated[
-        bool,
-        typer.Option(
-            "--abaqus", help="FILES are Abaqus field reports (.rpt).", rich_help_panel=_EXPORTS
-        ),
-    ] = False,
-    comsol: Annotated[
-        bool,
-        typer.Option(
-            "--comsol",
-            help="FILES are COMSOL text exports (spreadsheet .txt, .csv, or sectionwise).",
-            rich_help_panel=_EXPORTS,
-        ),
-    ] = False,
-    paper_csv: Annotated[
-        Path | None,
-        typer.Option(
-            "--paper-csv",
-            help="Folder in the paper's layout: x_NAME.csv, y_NAME.csv, z_NAME.csv and "
-            "inputNAME.csv (deformed positions per trial).",
-            rich_help_panel=_EXPORTS,
-        ),
-    ] = None,
-    format_: Annotated[
-        str | None,
-        typer.Option(
-            "--format",
-            help="Force a reader: abaqus-rpt, comsol-spreadsheet, comsol-csv, "
-            "comsol-sectionwise (default: by extension and content).",
-            rich_help_panel=_EXPORTS,
-        ),
-    ] = None,
+    opts: IngestOptions,
     merge: Annotated[
         bool,
         typer.Option(
             "--merge",
             help="Join shard datasets (FILES) from --shard runs into -o.",
-            rich_help_panel=_EXPORTS,
+            rich_help_panel=EXPORTS,
         ),
     ] = False,
-    controls: Annotated[
-        Path | None,
-        typer.Option(
-            "--controls",
-            help="Commands table (CSV, header optional): one row per "
-            "trial, one column per actuator, optional id column 'trial' (default: inputs.csv, "
-            "controls.csv, commands.csv or input*.csv beside the reports, else each report's "
-            ".inp deck).",
-            rich_help_panel=_TABLE,
-        ),
-    ] = None,
-    match: Annotated[
-        str | None,
-        typer.Option(
-            "--match",
-            help="Regex on the file name whose group 1 is the trial id (matched "
-            "to the id column) or the row number, e.g. 'trial_(\\d+)' (default: by id "
-            "column if any, else by order of the naturally sorted files).",
-            rich_help_panel=_TABLE,
-        ),
-    ] = None,
-    device: Annotated[
-        str | None,
-        typer.Option(
-            "--mech",
-            help="The device: a built-in name or a device file (.toml/.json): "
-            "fixes the actuator count and the command range that is checked.",
-            rich_help_panel=_TABLE,
-        ),
-    ] = None,
-    actuators: Annotated[
-        int | None,
-        typer.Option(
-            "--actuators",
-            min=1,
-            help="Actuator count when there is no --mech "
-            "(default: the table's width; stored as device 'custom').",
-            rich_help_panel=_TABLE,
-        ),
-    ] = None,
-    rest: Annotated[
-        str | None,
-        typer.Option(
-            "--rest",
-            help="Undeformed positions: a FILE (.inp, .rpt, COMSOL export, or "
-            "x,y,z table), or coord-u (COORD - U), coord (small-deformation COORD), "
-            "frame0 (COORD at frame 0) (default: auto).",
-            rich_help_panel=_REST,
-        ),
-    ] = None,
-    length_unit: Annotated[
-        str | None,
-        typer.Option(
-            "--length-unit",
-            "-u",
-            help="Length unit of files that state none (Abaqus, the "
-            "paper's CSVs): m, cm, mm, um, in (default: m). Stored in metres.",
-            rich_help_panel=_REST,
-        ),
-    ] = None,
-    step: Annotated[
-        str | None,
-        typer.Option(
-            "--step",
-            help="Abaqus step name (or 1-based number) (default: the last).",
-            rich_help_panel=_PICK,
-        ),
-    ] = None,
-    frame: Annotated[
-        str | None,
-        typer.Option(
-            "--abaqus-frame",
-            help="Abaqus frame: increment/mode number, first or last (default: last).",
-            rich_help_panel=_PICK,
-        ),
-    ] = None,
-    solution: Annotated[
-        str | None,
-        typer.Option(
-            "--solution",
-            help="COMSOL solution tag (t=1) or its value (1), first or last (default: last).",
-            rich_help_panel=_PICK,
-        ),
-    ] = None,
-    strict: Annotated[
-        bool,
-        typer.Option(
-            "--strict",
-            help="Refuse duplicated nodes instead of averaging them.",
-            rich_help_panel=_PICK,
-        ),
-    ] = False,
-    skip_bad: Annotated[
-        bool,
-        typer.Option(
-            "--skip-bad",
-            help="Leave out bad trials (listed in the summary) instead of stopping at the first.",
-            rich_help_panel=_RUN,
-        ),
-    ] = False,
-    jobs: Annotated[
-        int, typer.Option("--jobs", "-j", min=1, help="Worker processes.", rich_help_panel=_RUN)
-    ] = 1,
-    shard: Annotated[
-        str | None,
-        typer.Option(
-            "--shard",
-            help="Take part K of N (1-based) of the sorted trials, for array "
-            "jobs; join the parts with --merge.",
-            rich_help_panel=_RUN,
-        ),
-    ] = None,
-    # old spellings, for one release (docs/cli.md): -c is --config, --device cpu/cuda, --frame
-    # the canonical frame elsewhere
-    controls_old: Annotated[Path | None, typer.Option("-c", hidden=True)] = None,
-    device_old: Annotated[str | None, typer.Option("--device", "-d", hidden=True)] = None,
-    frame_old: Annotated[str | None, typer.Option("--frame", hidden=True)] = None,
-    force: Force = False,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -225,41 +58,11 @@ def ingest(
 
         smnet ingest --merge part*.h5 -o raw.h5
     """
-    from smnet_cli.errors import UsageError
-
-    controls = renamed(controls_old, "-c", controls, "--controls")
-    device = renamed(device_old, "--device/-d", device, "--mech")
-    frame = renamed(frame_old, "--frame", frame, "--abaqus-frame")
-    files = list(files or [])
     if merge:
-        _merge(files, output, force, json_)
+        _merge(opts.files, opts.output, opts.force, json_)
         return
-    if abaqus and comsol:
-        raise UsageError("--abaqus and --comsol are exclusive: ingest one kind of file per run")
-    from smnet_cli.ingest import IngestOptions
     from smnet_cli.ingest import ingest as run
 
-    opts = IngestOptions(
-        output=output,
-        files=files,
-        family="abaqus" if abaqus else "comsol" if comsol else None,
-        paper_csv=paper_csv,
-        controls=controls,
-        rest=rest,
-        length_unit=length_unit,
-        device=device,
-        actuators=actuators,
-        force=force,
-        jobs=jobs,
-        shard=parse_shard(shard),
-        skip_bad=skip_bad,
-        strict=strict,
-        step=step,
-        frame=frame,
-        solution=solution,
-        format=format_,
-        match=match,
-    )
     summary = run(opts)
     for w in summary["warnings"]:
         warn(w)

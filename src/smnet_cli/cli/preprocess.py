@@ -7,9 +7,10 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, RawInput, Seed, command, emit_json
 from smnet_cli.log import info
+from smnet_cli.options import choices
+from smnet_cli.preprocess.cloud import NORMALIZE, SCALES
 
 
 def _voxel(text: str) -> float | str | None:
@@ -26,6 +27,15 @@ def _voxel(text: str) -> float | str | None:
     return v or None
 
 
+Normalize = choices("Normalize", NORMALIZE)
+Scale = choices("Scale", SCALES)
+Frame = choices("Frame", ("auto", "identity", "obb"))  # geometry.frame.canonical_frame
+Surface = choices("Surface", ("auto", "hull", "voxel", "all"))  # geometry.surface.surface_nodes
+
+
+_SAMPLE, _FRAME, _RUN = "Points", "Frame and scale", "Split and running"
+
+
 @command
 def preprocess(
     raw: RawInput,
@@ -36,59 +46,68 @@ def preprocess(
             "--points",
             min=1,
             help="Points per sample (default: the smallest count after voxel averaging).",
+            rich_help_panel=_SAMPLE,
         ),
     ] = None,
-    points_old: Annotated[int | None, typer.Option("-n", min=1, hidden=True)] = None,
     voxel: Annotated[
         str,
         typer.Option(
             "--voxel",
             help="Voxel size for grid averaging, in the normalised frame; 0 turns it off; auto = "
             "the median node spacing of the rest surface.",
+            rich_help_panel=_SAMPLE,
         ),
     ] = "auto",
     normalize: Annotated[
-        str,
+        Normalize,
         typer.Option(
             "--normalize",
             help="sphere: centroid, largest norm 1 (the reference code); box: [-0.5, 0.5] on the "
             "longest side (the paper's text).",
+            rich_help_panel=_FRAME,
         ),
-    ] = "sphere",
+    ] = Normalize.sphere,
     scale: Annotated[
-        str,
+        Scale,
         typer.Option(
             "--scale",
             help="per-cloud: each cloud's own extremes; robust: a percentile (see --percentile); "
             "rest: one transform from the rest shape for all clouds (scans must then be in the "
             "device's unit and aligned with --align).",
+            rich_help_panel=_FRAME,
         ),
-    ] = "per-cloud",
+    ] = Scale("per-cloud"),
     percentile: Annotated[
-        float, typer.Option("--percentile", help="Percentile used by --scale robust.")
+        float,
+        typer.Option(
+            "--percentile", help="Percentile used by --scale robust.", rich_help_panel=_FRAME
+        ),
     ] = 99.0,
     frame: Annotated[
-        str,
+        Frame,
         typer.Option(
             "--frame",
             help="Canonical frame from the rest surface: auto, identity (centre only) or obb "
             "(rotate the oriented bounding box onto the axes).",
+            rich_help_panel=_FRAME,
         ),
-    ] = "auto",
+    ] = Frame.auto,
     surface: Annotated[
-        str,
+        Surface,
         typer.Option(
             "--surface",
             help="Surface nodes of FEA meshes: auto, hull (convex devices), voxel (any shape, "
             "skips closed cavities) or all. Ignored for surface-only raw data.",
+            rich_help_panel=_SAMPLE,
         ),
-    ] = "auto",
+    ] = Surface.auto,
     fixed_order: Annotated[
         bool,
         typer.Option(
             "--fixed-order",
             help="Same seeded node subset in every sample, no voxel averaging (for the linear "
             "and mlp baselines).",
+            rich_help_panel=_SAMPLE,
         ),
     ] = False,
     scan_like: Annotated[
@@ -100,12 +119,18 @@ def preprocess(
             help="Fraction of the training samples resampled as a scanner exports them (noise, "
             "holes, uneven density, often a missing face, strays, a small turn) and prepared as "
             "smnet invert prepares a scan; seeded, recorded; the test split stays clean.",
+            rich_help_panel=_SAMPLE,
         ),
     ] = 0.0,
     test: Annotated[
-        str, typer.Option("--test", help="Test samples: a count (100) or a fraction (0.1).")
+        str,
+        typer.Option(
+            "--test", help="Test samples: a count (100) or a fraction (0.1).", rich_help_panel=_RUN
+        ),
     ] = "0.1",
-    chunk: Annotated[int, typer.Option("--chunk", min=1, help="Trials per work unit.")] = 64,
+    chunk: Annotated[
+        int, typer.Option("--chunk", min=1, help="Trials per work unit.", rich_help_panel=_RUN)
+    ] = 64,
     jobs: Jobs = 1,
     seed: Seed = 0,
     force: Force = False,
@@ -123,17 +148,16 @@ def preprocess(
     """
     from smnet_cli.preprocess.dataset import preprocess_dataset
 
-    points = renamed(points_old, "-n", points, "--points")  # -n counts trials (simulate)
     summary = preprocess_dataset(
         raw,
         output,
         points=points,
         voxel=_voxel(voxel),
-        normalize=normalize,
-        scale=scale,
+        normalize=normalize.value,
+        scale=scale.value,
         percentile=percentile,
-        frame=frame,
-        surface=surface,
+        frame=frame.value,
+        surface=surface.value,
         fixed_order=fixed_order,
         test=test,
         seed=seed,

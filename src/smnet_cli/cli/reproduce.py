@@ -7,7 +7,6 @@ from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.aliases import renamed
 from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, command, emit_json
 from smnet_cli.log import info, warn
 
@@ -36,7 +35,6 @@ def reproduce(
             "model's device).",
         ),
     ] = None,
-    device_old: Annotated[str | None, typer.Option("--device", "-d", hidden=True)] = None,
     forward: Annotated[
         Path | None,
         typer.Option(
@@ -81,7 +79,6 @@ def reproduce(
     from smnet_cli.io.scans import write_ply
     from smnet_cli.sim.simulator import device_for_forward, make_simulator
 
-    device = renamed(device_old, "--device/-d", device, "--mech")  # --device: cpu/cuda
     if device is None and forward is None:
         raise UsageError(
             "give --mech NAME (or --forward FILE.npz)",

@@ -19,6 +19,18 @@ from smnet_cli.cli.common import (
     parse_shard,
 )
 from smnet_cli.log import info, warn
+from smnet_cli.options import choices
+
+Compression = choices("Compression", ("none", "gzip"))  # the displacements' HDF5 filter
+
+
+_DRAW, _DEVICE, _FEA, _OUT, _RUN = (
+    "Commands",
+    "Device model",
+    "FEA files for a lab",
+    "Output",
+    "Running",
+)
 
 
 @command
@@ -31,7 +43,10 @@ def simulate(
     ],
     output: Annotated[Path, typer.Option("--output", "-o", help="Raw dataset to write (.h5).")],
     n: Annotated[
-        int, typer.Option("-n", "--trials", min=1, help="Number of random trials.")
+        int,
+        typer.Option(
+            "-n", "--trials", min=1, help="Number of random trials.", rich_help_panel=_DRAW
+        ),
     ] = 1000,
     dist: Annotated[
         str,
@@ -40,6 +55,7 @@ def simulate(
             help="Command distribution: uniform, normal, sparse, binary, smooth (a Gaussian "
             "random field over the actuators' positions), or a mixture by weight, e.g. "
             "uniform:0.5,smooth:0.3,sparse:0.2.",
+            rich_help_panel=_DRAW,
         ),
     ] = "uniform",
     sigma: Annotated[
@@ -49,12 +65,17 @@ def simulate(
             min=0.0,
             help="normal, smooth: standard deviation as a fraction of the half-range (smooth: "
             "times a per-trial factor in [0.5, 2]).",
+            rich_help_panel=_DRAW,
         ),
     ] = 0.5,
     density: Annotated[
         float,
         typer.Option(
-            "--density", min=0.0, max=1.0, help="sparse: probability that an actuator is active."
+            "--density",
+            min=0.0,
+            max=1.0,
+            help="sparse: probability that an actuator is active.",
+            rich_help_panel=_DRAW,
         ),
     ] = 0.1,
     length_scale: Annotated[
@@ -63,24 +84,31 @@ def simulate(
             "--length-scale",
             help="smooth: correlation lengths as fractions of the device's size, one picked per "
             "trial (comma-separated).",
+            rich_help_panel=_DRAW,
         ),
     ] = "0.15,0.3,0.6",
     shard: Annotated[
         str | None,
         typer.Option(
-            "--shard", help="K/N: write only the K-th of N contiguous parts (SLURM array jobs)."
+            "--shard",
+            help="K/N: write only the K-th of N contiguous parts (SLURM array jobs).",
+            rich_help_panel=_RUN,
         ),
     ] = None,
     forward: Annotated[
         Path | None,
         typer.Option(
-            "--forward", help="Use this forward model (.npz) instead of the device's shipped one."
+            "--forward",
+            help="Use this forward model (.npz) instead of the device's shipped one.",
+            rich_help_panel=_DEVICE,
         ),
     ] = None,
     write_abaqus: Annotated[
         Path | None,
         typer.Option(
-            "--write-abaqus", help="Also write each trial as an Abaqus .rpt report in this folder."
+            "--write-abaqus",
+            help="Also write each trial as an Abaqus .rpt report in this folder.",
+            rich_help_panel=_FEA,
         ),
     ] = None,
     write_comsol: Annotated[
@@ -88,6 +116,7 @@ def simulate(
         typer.Option(
             "--write-comsol",
             help="Also write each trial as a COMSOL spreadsheet .txt in this folder.",
+            rich_help_panel=_FEA,
         ),
     ] = None,
     write_abaqus_inp: Annotated[
@@ -96,6 +125,7 @@ def simulate(
             "--write-abaqus-inp",
             help="Also write a runnable Abaqus input deck per trial (the device's mesh, its "
             "commands as loads) in this folder, with mesh.inp, run_all.sh and export_report.py.",
+            rich_help_panel=_FEA,
         ),
     ] = None,
     write_comsol_params: Annotated[
@@ -104,6 +134,7 @@ def simulate(
             "--write-comsol-params",
             help="Also write the commands as a COMSOL parametric-sweep table (one row per trial, "
             "one column per actuator) to this file, and its one-line-per-parameter list beside it.",
+            rich_help_panel=_FEA,
         ),
     ] = None,
     fea_mesh: Annotated[
@@ -113,16 +144,18 @@ def simulate(
             min=1,
             max=4,
             help="thermal-nl only: Hex1 elements per unit-cube edge (1 is ~8x faster but coarse).",
+            rich_help_panel=_DEVICE,
         ),
     ] = 2,
     compression: Annotated[
-        str,
+        Compression,
         typer.Option(
             "--compression",
             help="HDF5 filter for displacements: none (default: float32 FEA fields shrink by "
             "only ~7% with gzip, which costs ~10x the time) or gzip (as ingest writes).",
+            rich_help_panel=_OUT,
         ),
-    ] = "none",
+    ] = Compression.none,
     jobs: Jobs = 1,
     seed: Seed = 0,
     force: Force = False,
@@ -152,14 +185,11 @@ def simulate(
     import numpy as np
 
     from smnet_cli.atomic import check_output
-    from smnet_cli.errors import UsageError
     from smnet_cli.io.fea.export import TrialExporter
     from smnet_cli.sim.dataset import write_simulated
     from smnet_cli.sim.fields import parse_mixture, parse_scales, sample
     from smnet_cli.sim.simulator import make_simulator
 
-    if compression not in ("gzip", "none"):
-        raise UsageError(f"--compression {compression!r}: expected gzip or none")
     mixture = parse_mixture(dist)
     scales = parse_scales(length_scale)
     check_output(output, force)
@@ -231,7 +261,7 @@ def simulate(
         ids,
         extra,
         force=force,
-        compression=None if compression == "none" else compression,
+        compression=None if compression == "none" else compression.value,
         on_block=lambda s, d: _on_block(s, d),
         before_commit=lambda: _finish(),
     )

@@ -1,4 +1,4 @@
-"""How close a device comes to a target, judged through its forward model (issue 12's figure).
+"""How close a device comes to a target, judged through its forward model (the rest ratio).
 
 Both clouds are centred on their centroid and scaled to a largest norm of 1 (a scan's pose and
 size say nothing about the commands), the Chamfer distance (geometry.metrics.chamfer: the two

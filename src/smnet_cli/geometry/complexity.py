@@ -8,8 +8,7 @@ z = x^2 -/+ y^2.
 
 Clouds are re-gridded by local quadratic regression: the height at each grid node is the value at
 the node of the quadratic fitted to the points by least squares with Gaussian weights, of width
-`KERNEL` (3.5) grid spacings. Why (measurements: docs/results.md, "Shape complexity on the
-paper's scale"):
+`KERNEL` (3.5) grid spacings. Why (measurements: docs/results.md, "Shape complexity"):
 
 - Quadratic: any quadratic surface comes back exactly, at every node and for any point layout,
   so the analytic figures above survive the cloud path.

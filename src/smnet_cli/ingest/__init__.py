@@ -87,7 +87,7 @@ def ingest(opts: IngestOptions) -> dict[str, Any]:
         _find_commands(opts)
     device = resolve_device(opts)
     run = run_paper if opts.paper_csv else run_files
-    total = len(shard_range(len(set(opts.files)), opts.shard)) if opts.files else None
+    total = len(shard_range(len(set(opts.files)), opts.part)) if opts.files else None
     with progress("Ingesting", total=total) as advance:
         summary = run(opts, device, advance)
     summary["seconds"] = round(time.perf_counter() - t0, 3)

@@ -79,7 +79,7 @@ def run_paper(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str,
             ids[zero[0]],
             f"trial {ids[zero[0]]} (all commands zero)",
         )
-    sel = set(shard_range(len(ids), opts.shard))
+    sel = set(shard_range(len(ids), opts.part))
     for i in sorted(sel):
         if problems[i]:
             batch.bad(ids[i], problems[i])

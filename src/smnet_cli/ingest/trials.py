@@ -245,7 +245,7 @@ def run_files(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str,
         batch.warnings[msg] += 1
     problems = check_commands(ctl.values, device, str(opts.controls), ctl.lines)
     todo = []
-    for i in shard_range(len(files), opts.shard):
+    for i in shard_range(len(files), opts.part):
         r = int(rows[i])
         if r < 0 or problems[r]:
             batch.bad(

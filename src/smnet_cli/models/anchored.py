@@ -5,7 +5,7 @@ Device-aware, beside the paper's models. For actuator a with anchor p_a and outw
 
     neighbours  x_j, j in knn(p_a, K)           precomputed indices, no search in the network
     features    d = (x_j - p_a) / s, g d.n, |d - (d.n) n|, n      s = offset_scale (actuator pitch)
-    token       LayerNorm(Linear([max_j, mean_j] of MLP(features), height map))) + PosMLP([p_a, n_a])
+    token       LayerNorm(Linear([max_j, mean_j] of MLP(features))) + PosMLP([p_a, n_a])
     mixing      `depth` pre-norm transformer blocks over the A tokens (actuator coupling is learned)
     command     a shared head per token -> (B, A)
 
@@ -16,17 +16,6 @@ offsets span about one pitch while the bulge is a fraction of it, so d.n is scal
 `normal_gain` (g = 4) to put both at O(1); with the LayerNorm on the pooled token, this took
 the thermal cube from test R2 0.42 to 0.88 after 120 steps (0.00 to 0.42 after 60). Everything is gathers, matmuls and
 reductions: it exports to ONNX with dynamic batch and point counts.
-
-`grid` (G > 0; default 0 = off) adds a G x G height map per token: the bulge d.n resampled at
-fixed points of the anchor's tangent plane (spacing 2 * grid_extent / (G - 1) pitches), each a
-Gaussian-weighted mean of the neighbours' d.n, so uneven sampling does not bias it. A plate
-that bends needs it: each pixel commands a curvature, and one ionic3d pixel moves nodes up to an
-edge away, so the bulge near an anchor says little about its own command while the local
-shape of the surface (its Laplacian, a linear function of the map) says much. Max and mean
-pooling of an MLP can form such position-weighted sums only approximately. Measured as a linear
-read-out on ionic3d (2,200 clouds, one weight vector shared by all actuators): the token's own
-5 x 5 map gives R2 0.59, its mean bulge 0.02. Neighbours far along the normal (an adjacent face
-across an edge) are down-weighted by exp(-(d.n / grid_cut)^2 / 2).
 """
 
 from __future__ import annotations
@@ -96,11 +85,6 @@ class Anchored(nn.Module):
         heads: int = 4,
         ff_mult: int = 2,
         normal_gain: float = 4.0,
-        grid: int = 0,
-        grid_extent: float = 1.2,
-        grid_sigma: float = 0.3,
-        grid_cut: float = 0.3,
-        grid_gain: float = 4.0,
     ):
         super().__init__()
         self.register_buffer("anchors", anchors.float())  # (A, 3) normalised frame
@@ -108,10 +92,7 @@ class Anchored(nn.Module):
         self.inv_scale = 1.0 / float(offset_scale)
         self.normal_gain = float(normal_gain)
         self.point_mlp = _point_mlp([N_FEATURES, width // 2, width])
-        self.grid = int(grid)
-        if self.grid > 0:
-            self._init_grid(grid_extent, grid_sigma, grid_cut, grid_gain)
-        self.pool = nn.Linear(2 * width + self.grid**2, width)  # [max, mean, map] -> token
+        self.pool = nn.Linear(2 * width, width)  # [max, mean] -> token
         self.pool_norm = nn.LayerNorm(width)  # tokens at one scale before the position is added
         self.pos = nn.Sequential(nn.Linear(6, width), nn.GELU(), nn.Linear(width, width))
         self.blocks = nn.ModuleList(Block(width, heads, ff_mult) for _ in range(depth))
@@ -129,38 +110,12 @@ class Anchored(nn.Module):
         # sqrt(clamp) not .norm(): the gradient of a norm is NaN at 0; eps survives the exporter
         dt = torch.sqrt(torch.clamp((tang * tang).sum(-1, keepdim=True), min=1e-12))
         h = self.point_mlp(torch.cat([d, dn * self.normal_gain, dt, n], dim=-1))  # (B, A, K, C)
-        parts = [h.max(dim=2).values, h.mean(dim=2)]  # 2 x (B, A, C)
-        if self.grid > 0:
-            parts.append(self._height_map(d, dn))  # (B, A, G*G)
-        pooled = torch.cat(parts, dim=-1)  # (B, A, 2C [+ G*G])
+        pooled = torch.cat([h.max(dim=2).values, h.mean(dim=2)], dim=-1)  # (B, A, 2C)
         tok = self.pool_norm(self.pool(pooled))  # (B, A, C)
         tok = tok + self.pos(torch.cat([self.anchors, self.normals], dim=-1))[None]  # (B, A, C)
         for blk in self.blocks:
             tok = blk(tok)
         return self.head(self.norm(tok)).squeeze(-1)  # (B, A)
-
-    def _init_grid(self, extent: float, sigma: float, cut: float, gain: float) -> None:
-        """Tangent frames (a deterministic one per normal) and the map's sample points."""
-        n = self.normals  # (A, 3)
-        # a reference axis that is not along the normal, projected into the tangent plane
-        ex, ey = torch.eye(3)[0], torch.eye(3)[1]
-        ref = torch.where(n[:, :1].abs() < 0.9, ex, ey)  # (A, 3)
-        t1 = ref - (ref * n).sum(-1, keepdim=True) * n
-        t1 = t1 / t1.norm(dim=-1, keepdim=True)  # (A, 3)
-        self.register_buffer("tangents", torch.stack([t1, torch.cross(n, t1, dim=-1)], 1))
-        g = torch.linspace(-extent, extent, self.grid) if self.grid > 1 else torch.zeros(1)
-        gu, gv = torch.meshgrid(g, g, indexing="ij")
-        self.register_buffer("grid_uv", torch.stack([gu.reshape(-1), gv.reshape(-1)], -1))
-        self.grid_sigma, self.grid_cut, self.grid_gain = float(sigma), float(cut), float(gain)
-
-    def _height_map(self, d: torch.Tensor, dn: torch.Tensor) -> torch.Tensor:
-        """(B, A, K, 3) offsets (pitch units), (B, A, K, 1) bulge -> (B, A, G*G) height map."""
-        uv = torch.einsum("bakc,atc->bakt", d, self.tangents)  # (B, A, K, 2) tangent coords
-        diff = uv[:, :, :, None, :] - self.grid_uv  # (B, A, K, G*G, 2)
-        r2 = (diff * diff).sum(-1) / self.grid_sigma**2  # (B, A, K, G*G)
-        w = torch.exp(-0.5 * (r2 + (dn / self.grid_cut) ** 2))  # (B, A, K, G*G)
-        hm = (w * dn).sum(2) / (w.sum(2) + 1e-6)  # (B, A, G*G) weighted mean bulge per point
-        return hm * self.grid_gain
 
 
 def build(config: dict[str, Any], n_actuators: int, device_spec: dict | None = None) -> Anchored:
@@ -179,9 +134,4 @@ def build(config: dict[str, Any], n_actuators: int, device_spec: dict | None = N
         heads=int(config["heads"]),
         ff_mult=int(config["ff_mult"]),
         normal_gain=float(config["normal_gain"]),
-        grid=int(config.get("grid", 0)),
-        grid_extent=float(config.get("grid_extent", 1.2)),
-        grid_sigma=float(config.get("grid_sigma", 0.3)),
-        grid_cut=float(config.get("grid_cut", 0.3)),
-        grid_gain=float(config.get("grid_gain", 4.0)),
     )

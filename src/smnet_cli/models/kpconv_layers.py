@@ -1,7 +1,7 @@
 """KPConv layers and the KPConv U-Net, in plain PyTorch, on precomputed neighbourhoods.
 
 Rigid KPConv with linear influence (Thomas et al. 2019) as torch_points3d built it for the paper
-(see shared/SMNET_ARCHITECTURE.md): the 15-point kernel, Simple and ResnetB blocks, strided blocks,
+(see docs/models-architecture.md): the 15-point kernel, Simple and ResnetB blocks, strided blocks,
 the 1-NN decoder. There is no search inside: every block takes index tensors computed by
 `smnet_cli.structure.kpconv` in the "stacked batch" layout (all clouds of a batch concatenated per
 level, so BatchNorm only ever sees real points). An index equal to the level's total count is the
@@ -159,8 +159,7 @@ class KPConvUNet(nn.Module):
     copies the nearest coarse feature up (1-NN), concatenates the skip, Linear + BN(0.2) +
     LReLU(0.2) down to w * 2^(l-1); the head is Linear w->out + BN(0.1) + LReLU(0.2).
     `decoder=False` keeps only the encoder (the `kpconv` baseline pools its deepest level).
-    `xyz`: the constant and each point's coordinates (4 inputs, SMNet's input=xyz); else
-    `in_features` 4 reads the constant and a (P0, 3) `kp_feat` (SMNet's input=rest_offset).
+    `xyz`: the constant and each point's coordinates (4 inputs, SMNet's input=xyz).
     """
 
     def __init__(
@@ -172,12 +171,11 @@ class KPConvUNet(nn.Module):
         out_features: int = 6,
         kernel_seed: int = 0,
         decoder: bool = True,
-        in_features: int = 1,
         xyz: bool = False,
     ):
         super().__init__()
         self.levels, self.xyz = levels, xyz
-        in_features = 4 if xyz else in_features
+        in_features = 4 if xyz else 1  # the constant [and the coordinates]
         seeds = iter(range(1000))
         g = [grid * 2**lvl for lvl in range(levels)]
         enc = [
@@ -218,8 +216,6 @@ class KPConvUNet(nn.Module):
         x = points.new_ones((points.shape[0], 1))  # (P0, 1) the paper's constant input feature
         if self.xyz:  # input=xyz: the coordinates, so that features know where they are
             x = torch.cat([x, points], dim=1)  # (P0, 4)
-        elif t.get("kp_feat") is not None:  # input=rest_offset: (P0, 3) offsets per point
-            x = torch.cat([x, t["kp_feat"]], dim=1)  # (P0, 4)
         nbr0 = t["kp_nbr0"]
         x = self.encoder[0](pts[0], pts[0], x, nbr0)
         x = self.encoder[1](pts[0], pts[0], x, nbr0)  # (P0, 2w)

@@ -1,7 +1,7 @@
 """PointNet++ layers (single-scale grouping) on precomputed neighbourhoods, in plain PyTorch.
 
 Set abstraction, global set abstraction and feature propagation as torch_points3d's
-`unet_4_ss.yaml` built them (shared/SMNET_ARCHITECTURE.md). Sampling (FPS), ball query and 3-NN
+`unet_4_ss.yaml` built them (docs/models-architecture.md). Sampling (FPS), ball query and 3-NN
 interpolation weights come from `smnet_cli.structure.pointnet2`, in the stacked layout: cloud b's
 rows of level l are b*S_l ... (b+1)*S_l - 1 (S_l centroids per cloud, fixed by the config), and
 level 0 is the concatenation of the input clouds. Every layer is a shared 1x1 conv (a Linear over

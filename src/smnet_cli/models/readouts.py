@@ -2,7 +2,7 @@
 
 The paper reads the commands from the mean of the per-point features over the cloud. For that
 mean to say which of 152 actuators moved, the features must depend on where a point is, and
-SMNet's mostly see relative positions (docs/results.md, "Why it does not learn"). Here the token
+SMNet's mostly see relative positions (CHANGELOG.md, 0.1.0). Here the token
 of actuator a pools the features of the K points nearest its anchor (`an_idx`, structure/
 pointnet2.py), so where a feature comes from is given rather than learned:
 

@@ -1,17 +1,14 @@
 """SMNet as the paper trained it, and its compact presets (`smnet-s`, `smnet-xs`).
 
-KPConv U-Net (input: a column of ones; `input=xyz`: ones and the coordinates; `input=rest_offset`:
-ones and each point's offset from the rest surface) -> 6 features per point -> PointNet++ U-Net on
-(xyz, features) -> 1024 features per point -> mean over each cloud's points -> MLP head
-(1024-512-256-A, ReLU). `pool_norm=batch` standardises the cloud means across the batch before
-the head (not the paper's; not yet measured in training). `readout=anchors` replaces the mean and
-the head by one token per actuator (models/readouts.py; docs/results.md). Full size: 14.07M +
-2.81M + 0.71M = 17.60M parameters for 216 outputs (shared/SMNET_ARCHITECTURE.md). The presets keep every layer and shrink the widths and the
-PointNet++ centroid counts (docs/models-architecture.md).
+KPConv U-Net (input: a column of ones; `input=xyz`: ones and the coordinates) -> 6 features per
+point -> PointNet++ U-Net on (xyz, features) -> 1024 features per point -> mean over each cloud's
+points -> MLP head (1024-512-256-A, ReLU). `readout=anchors` replaces the mean and the head by one
+token per actuator (models/readouts.py; docs/results.md). Full size: 14.07M + 2.81M + 0.71M =
+17.60M parameters for 216 outputs (docs/models-architecture.md). The presets keep every layer and
+shrink the widths and the PointNet++ centroid counts (specs.py, docs/models-architecture.md).
 
 Inputs are the stacked-batch arrays of `structure.pointnet2.SMNET`, one keyword per array: the
 ONNX exporter needs a plain signature, so the 31 names are spelled out below (with
-`input=rest_offset`, the per-point offsets from the rest surface, `kp_feat`; with
 `readout=anchors`, each actuator's nearest points, `an_idx`).
 """
 
@@ -47,13 +44,6 @@ def segment_mean(x: torch.Tensor, seg: torch.Tensor, n_clouds: int) -> torch.Ten
     return sums / counts.clamp(min=1.0).unsqueeze(1)
 
 
-def pool_norm(kind: str, width: int) -> nn.Module:
-    """What the cloud means pass through before the head. The paper: nothing. `batch`: a
-    BatchNorm over the clouds of the batch, so the head sees how clouds differ, not what the
-    device's clouds share (the rest shape)."""
-    return nn.BatchNorm1d(width) if kind == "batch" else nn.Identity()
-
-
 class SMNet(nn.Module):
     """The full network; `forward` returns (B, n_actuators)."""
 
@@ -66,7 +56,6 @@ class SMNet(nn.Module):
             extent=float(config["kp_extent"]),
             out_features=int(config["kp_features"]),
             kernel_seed=int(config["kernel_seed"]),
-            in_features=kp_structure.feature_width(config),  # ones, then xyz or kp_feat
             xyz=kp_structure.input_kind(config) == "xyz",
         )
         self.centroids = [int(c) for c in config["centroids"]]
@@ -83,7 +72,6 @@ class SMNet(nn.Module):
             anchors, normals = anchors_of(config)
             self.head = AnchorReadout(c, anchors, normals, list(config["head"]))
         else:  # the paper's: the mean over each cloud's points, then an MLP
-            self.pool_norm = pool_norm(config.get("pool_norm", "none"), c)
             self.head = regression_head(c, list(config["head"]), n_actuators)
 
     # fmt: off
@@ -92,7 +80,7 @@ class SMNet(nn.Module):
                 kp_pool1, kp_pool2, kp_pool3, kp_pool4, kp_up1, kp_up2, kp_up3, kp_up4,
                 pn_center1, pn_center2, pn_center3, pn_group1, pn_group2, pn_group3,
                 pn_up0_idx, pn_up0_w, pn_up1_idx, pn_up1_w, pn_up2_idx, pn_up2_w, seg0,
-                kp_feat=None, an_idx=None):
+                an_idx=None):
         # fmt: on
         t = {k: v for k, v in locals().items() if k != "self"}  # the arrays by name
         feats = self.kpconv(points, t)  # (P0, 6) per input point
@@ -100,7 +88,7 @@ class SMNet(nn.Module):
         if self.readout == "anchors":
             return self.head(y, an_idx)  # (B, A)
         n_clouds = pn_center1.shape[0] // self.centroids[0]  # S_1 centroids per cloud
-        return self.head(self.pool_norm(segment_mean(y, seg0, n_clouds)))  # (B, A)
+        return self.head(segment_mean(y, seg0, n_clouds))  # (B, A)
 
 
 def build(config: dict[str, Any], n_actuators: int, device_spec: dict | None = None) -> SMNet:

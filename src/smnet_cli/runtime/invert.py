@@ -19,43 +19,168 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from smnet_cli.errors import InputError, SmnetError
+from smnet_cli.errors import InputError, SmnetError, UsageError
 from smnet_cli.io.commands.writer import CommandWriter
 from smnet_cli.log import info, progress, warn
+from smnet_cli.options import Choice, flag
 from smnet_cli.runtime.predict import Predictor
-from smnet_cli.runtime.scan import prepare
+from smnet_cli.runtime.scan import PreparedScan, prepare
+
+INPUT, LOOP, OUTPUT, RUNTIME = "Input", "Closed loop", "Output", "Runtime"
+
+
+class Method(Choice):
+    network = "network"  # the model's answer (refined by default)
+    optimize = "optimize"  # the closed loop from zero commands, no network
+
+
+class Orient(Choice):
+    given = "given"  # the scan's axes are the device's
+    auto = "auto"  # try the device's symmetries, keep the closest
+
+
+class Pose(Choice):
+    frame = "frame"  # none: the frame rule (centroid, largest norm) places the scan
+    shift_scale = "shift-scale"
+    similarity = "similarity"
 
 
 @dataclass
 class Options:
-    fmt: str | None = None
-    align: bool = False
-    remove_outliers: bool = False
-    keep_strays: bool = False  # keep the far strays `prepare` drops by default
-    seed: int = 0
-    batch_size: int = 32
-    skip_bad: bool = False
-    reproduce: Path | None = None  # folder for the PLY files and reproduce.csv
-    forward: str | None = None  # forward model (.npz or device name) for reproduce/refine
-    force: bool = False
-    method: str = "network"  # network | optimize (closed loop from zero commands, no network)
-    # closed-loop refinement of the network's answer; None: wherever the device has a forward model
-    refine: bool | None = None
-    starts: tuple[str, ...] = ("network", "zero")  # where --refine starts; the closest is kept
-    orient: str = "given"  # given | auto (try the device's symmetries, keep the closest)
-    # what the closed loop matches: scan (its own points) | prepared (the model's cloud)
-    against: str = "scan"
-    # what of the scan's pose the loop fits: frame (none: the frame rule places it) | rigid |
-    # shift-scale | similarity (`solver.free_pose.POSES`)
-    pose: str = "frame"
+    """How `invert_scans` reads, answers and checks each scan (the `smnet invert` options)."""
+
+    fmt: str | None = field(
+        default=None,
+        metadata=flag("--format", help="Force the scan format (needed for -).", panel=INPUT),
+    )
+    align: bool = field(
+        default=False,
+        metadata=flag(
+            "--align",
+            help="Rigidly align each scan to the rest shape (ICP, at most 15 degrees).",
+            panel=INPUT,
+        ),
+    )
+    remove_outliers: bool = field(
+        default=False,
+        metadata=flag(
+            "--remove-outliers",
+            help="Drop statistical outliers first (far strays always are).",
+            panel=INPUT,
+        ),
+    )
+    skip_bad: bool = field(
+        default=False,
+        metadata=flag(
+            "--skip-bad",
+            help="Skip unreadable or implausible scans with a warning (exit 1 if none is left).",
+            panel=INPUT,
+        ),
+    )
+    refine: bool | None = field(
+        default=None,
+        metadata=flag(
+            "--refine/--no-refine",
+            help="Refine the answer through the forward model (default: where there is one).",
+            show_default=False,
+            panel=LOOP,
+        ),
+    )
+    method: Method = field(
+        default=Method.network,
+        metadata=flag(
+            "--method",
+            help="The network's answer, or optimize: the loop from zero, no network.",
+            panel=LOOP,
+        ),
+    )
+    orient: Orient = field(
+        default=Orient.given,
+        metadata=flag(
+            "--orient",
+            help="auto: try the device's symmetries, keep the closest.",
+            panel=LOOP,
+        ),
+    )
+    pose: Pose = field(
+        default=Pose.frame,
+        metadata=flag(
+            "--pose",
+            help="The scan's pose fitted with the commands (frame: none).",
+            panel=LOOP,
+        ),
+    )
+    forward: str | None = field(
+        default=None,
+        metadata=flag(
+            "--forward",
+            help="A .npz from smnet fit-forward, or a device (default: the model's).",
+            panel=LOOP,
+        ),
+    )
+    reproduce: Path | None = field(
+        default=None,
+        metadata=flag(
+            "--reproduce",
+            help="Folder: the prepared scan, the shape at the commands (PLY) and their metrics.",
+            panel=OUTPUT,
+        ),
+    )
+    plot: Path | None = field(
+        default=None,
+        metadata=flag(
+            "--plot",
+            help="Folder: a PNG per scan (target, shape at the commands, distance).",
+            panel=OUTPUT,
+        ),
+    )
+    force: bool = field(
+        default=False,
+        metadata=flag("--force", "-f", help="Overwrite existing outputs.", panel=OUTPUT),
+    )
+    batch_size: int = field(
+        default=32,
+        metadata=flag("--batch-size", "-b", min=1, help="Scans per model call.", panel=RUNTIME),
+    )
+    seed: int = field(
+        default=0,
+        metadata=flag("--seed", help="Random seed (recorded in the output).", panel=RUNTIME),
+    )
+    # library only (the benchmarks measure them; the command line keeps the measured defaults)
+    keep_strays: bool = False  # keep the far strays `prepare` drops
+    starts: tuple[str, ...] = ("network", "zero")  # where the refining loop starts; closest kept
+    against: str = "scan"  # what the loop matches: scan (its own points) | prepared (N points)
     trim: float | None = None  # with a fitted pose: pairs further apart are cut (unit frame)
-    plot: Path | None = None  # folder for a PNG per scan (target, shape reached, distance)
+
+    def __post_init__(self) -> None:
+        if self.batch_size < 1:
+            raise UsageError(f"--batch-size {self.batch_size}: at least 1")
+        if self.method not in Method.values():
+            raise UsageError(f"--method {self.method!r}: use {' or '.join(Method.values())}")
+        if self.orient not in Orient.values():
+            raise UsageError(f"--orient {self.orient!r}: use {' or '.join(Orient.values())}")
+        if self.pose not in (*Pose.values(), "rigid"):  # rigid: solver.free_pose, library only
+            raise UsageError(f"--pose {self.pose!r}: use {', '.join(Pose.values())}")
+        if self.against not in ("scan", "prepared"):
+            raise UsageError(f"against={self.against!r}: use scan or prepared")
+        if not self.starts or not set(self.starts) <= {"network", "zero"}:
+            raise UsageError(f"starts={self.starts!r}: network and/or zero")
+        network_only = self.refine is False and self.method == "network"
+        if self.forward is not None and network_only and self.reproduce is None and not self.plot:
+            raise UsageError(
+                "--forward only applies with refining (not --no-refine), --method optimize, "
+                "--reproduce DIR or --plot DIR"
+            )
+        if self.pose != "frame" and network_only:
+            raise UsageError(f"--pose {self.pose} fits the closed loop's pose: drop --no-refine")
+        if self.trim is not None and (self.pose == "frame" or self.trim <= 0):
+            raise UsageError("trim needs a fitted pose and a distance > 0 (the scan's unit frame)")
 
     @property
     def closed_loop(self) -> bool:
@@ -96,137 +221,190 @@ def invert_scans(
     writer: CommandWriter,
     opts: Options | None = None,
 ) -> list[dict[str, Any]]:
-    """Invert every scan; returns one summary per scan (points, time, clipped, warnings, ...).
+    """Invert every scan; returns one summary per scan (points, time, clipped, warnings, ...),
+    in the order the scans were given.
 
     Warnings (a skipped scan, a sparse one) go to `smnet_cli.log` as well as into the summaries.
     """
-    with progress("Inverting", total=len(sources)) as advance:
-        return _invert(pred, sources, writer, opts or Options(), advance)
-
-
-def _invert(pred, sources, writer, o: Options, advance: Callable[[int], None]) -> list[dict]:
-    import smnet_cli.preprocess.cloud  # noqa: F401  before any clock: scipy.spatial takes 0.4 s
-    from smnet_cli.io.scans import read_scan
-
     check_model_usable(pred)
-    if o.method not in ("network", "optimize"):
-        raise SmnetError(f"--method {o.method!r}: use network or optimize")
-    if o.against not in ("scan", "prepared"):
-        raise SmnetError(f"--against {o.against!r}: use scan or prepared")
-    if o.pose not in ("frame", "rigid", "shift-scale", "similarity"):  # free_pose.POSES + frame
-        raise SmnetError(f"--pose {o.pose!r}: use frame, rigid, shift-scale or similarity")
-    forward = loop = None
-    if o.refine is None:  # by default, refine wherever there is a forward model to refine with
-        forward = _forward_if_any(pred, o) if o.method == "network" else None
-        o = replace(o, refine=forward is not None)
-    if forward is None and (
-        o.reproduce is not None or o.closed_loop or o.orient == "auto" or o.plot is not None
-    ):
-        from smnet_cli.runtime.reproduce import load_forward_for
+    run = _Run.start(pred, sources, opts or Options())
+    with progress("Inverting", total=len(sources)) as advance:
+        for start in range(0, len(sources), run.o.batch_size):
+            run.batch(list(enumerate(sources))[start : start + run.o.batch_size], writer, advance)
+    run.finish()
+    return [r for _, r in sorted(run.results, key=lambda ir: ir[0])]
 
-        forward = load_forward_for(pred.meta, o.forward)
-    if o.closed_loop or o.orient == "auto":
-        from smnet_cli.solver.closed_loop import ClosedLoop
 
-        loop = ClosedLoop(
-            forward, pred.meta.preprocess, pred.meta.command_range, pose=o.pose, trim=o.trim
-        )
-    if o.reproduce is not None:
-        plys = reproduce_paths(o.reproduce, sources)
-        metrics_rows: list[dict[str, Any]] = []
-    if o.plot is not None:
-        pngs = plot_paths(o.plot, sources)
-    results: list[tuple[int, dict[str, Any]]] = []
-    # the closed loop's target: up to twice the model's points of the scan itself (2,048 of
-    # ~4,700 left pneumatic's sculpted targets 5% further than 4,096 did)
-    n_model = int(pred.meta.preprocess.get("points") or 2048)
-    dense = 2 * n_model if o.closed_loop and o.against == "scan" else 0
-    for start in range(0, len(sources), max(1, o.batch_size)):
-        chunk = list(enumerate(sources))[start : start + o.batch_size]
-        preps, items, times, names = [], [], [], []
+@dataclass
+class _Batch:
+    """The scans of one batch that could be read: their prepared clouds and running times."""
+
+    index: list[int] = field(default_factory=list)  # position of each scan in the sources
+    preps: list[PreparedScan] = field(default_factory=list)
+    items: list[Any] = field(default_factory=list)  # the network's input per scan (or None)
+    times: list[float] = field(default_factory=list)  # seconds spent on each scan so far
+
+
+@dataclass
+class _Run:
+    """One `invert_scans` call: the options as resolved, the forward model and loop they need,
+    the output paths, and the summaries so far."""
+
+    pred: Predictor
+    o: Options
+    forward: Any = None  # solver.forward.ForwardModel, or None where nothing needs one
+    loop: Any = None  # solver.closed_loop.ClosedLoop for refine / optimize / --orient auto
+    dense: int = 0  # the closed loop's target: up to this many of the scan's own points
+    plys: list[tuple[Path, Path]] = field(default_factory=list)
+    pngs: list[Path] = field(default_factory=list)
+    metrics: list[dict[str, Any]] = field(default_factory=list)  # reproduce.csv's rows
+    results: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+
+    @classmethod
+    def start(cls, pred: Predictor, sources: Sequence[str], o: Options) -> _Run:
+        import smnet_cli.preprocess.cloud  # noqa: F401  before any clock: scipy.spatial takes 0.4 s
+
+        forward = None
+        if o.refine is None:  # by default, refine wherever there is a forward model to refine with
+            forward = _forward_if_any(pred, o) if o.method == "network" else None
+            o = replace(o, refine=forward is not None)
+        if forward is None and (
+            o.reproduce is not None or o.closed_loop or o.orient == "auto" or o.plot is not None
+        ):
+            from smnet_cli.runtime.reproduce import load_forward_for
+
+            forward = load_forward_for(pred.meta, o.forward)
+        run = cls(pred, o, forward)
+        if o.closed_loop or o.orient == "auto":
+            from smnet_cli.solver.closed_loop import ClosedLoop
+
+            run.loop = ClosedLoop(
+                forward, pred.meta.preprocess, pred.meta.command_range, pose=o.pose, trim=o.trim
+            )
+        if o.reproduce is not None:
+            run.plys = reproduce_paths(o.reproduce, sources)
+        if o.plot is not None:
+            run.pngs = plot_paths(o.plot, sources)
+        # the closed loop's target: up to twice the model's points of the scan itself (2,048 of
+        # ~4,700 left pneumatic's sculpted targets 5% further than 4,096 did)
+        n_model = int(pred.meta.preprocess.get("points") or 2048)
+        run.dense = 2 * n_model if o.closed_loop and o.against == "scan" else 0
+        return run
+
+    def batch(self, chunk: list[tuple[int, str]], writer: CommandWriter, advance) -> None:
+        """Read, answer, refine and write one batch of (position, source) scans."""
+        b = self._read(chunk, advance)
+        if b.preps:
+            commands, clipped, share = self._answer(b)
+            turns = self._orient(b, commands) if self.o.orient == "auto" else []
+            loops = self._close(b, commands) if self.o.closed_loop else []
+            writer.write(
+                [p.name for p in b.preps], commands, notes=[_note(t) for t in turns] or None
+            )
+            for k, prep in enumerate(b.preps):
+                r = _summary(prep, b.times[k] + share, int(clipped[k]))
+                if loops:
+                    r["refine" if self.o.method == "network" else "optimize"] = loops[k]
+                if turns:
+                    r["orientation"] = turns[k]
+                self._outputs(r, prep, commands[k], b.index[k])
+                self.results.append((b.index[k], r))
+        advance(len(b.preps))  # a skipped scan advanced as it was read
+
+    def _read(self, chunk: list[tuple[int, str]], advance: Callable[[int], None]) -> _Batch:
+        from smnet_cli.io.scans import read_scan
+
+        o, b = self.o, _Batch()
         for i, src in chunk:
             t0 = time.perf_counter()
             try:
                 pts = read_scan(src, o.fmt, seed=o.seed)
                 prep = prepare(
-                    pts,
-                    pred.meta,
-                    align=o.align,
-                    remove_outliers=o.remove_outliers,
-                    keep_strays=o.keep_strays,
-                    seed=o.seed,
-                    name=src,
-                    dense=dense,
-                )
+                    pts, self.pred.meta, align=o.align, remove_outliers=o.remove_outliers,
+                    keep_strays=o.keep_strays, seed=o.seed, name=src, dense=self.dense,
+                )  # fmt: skip
                 # the optimiser alone needs no network input
-                item = None if o.method == "optimize" else pred.structure(prep.points)
+                item = None if o.method == "optimize" else self.pred.structure(prep.points)
             except InputError as exc:
                 if not o.skip_bad:
                     raise
                 warn(f"skipped {src}: {exc}")
-                results.append((i, {"scan": src, "skipped": str(exc)}))
+                self.results.append((i, {"scan": src, "skipped": str(exc)}))
                 advance(1)
                 continue
             for w in prep.warnings:
                 warn(f"{src}: {w}")
-            preps.append((i, prep))
-            items.append(item)
-            times.append(time.perf_counter() - t0)
-            names.append(src)
-        if not items:
-            continue
-        t0 = time.perf_counter()
-        if o.method == "optimize":
-            raw = np.zeros((len(items), pred.meta.n_actuators), dtype=np.float32)
-        else:
-            raw = pred.run(items)  # (B, A)
-        share = (time.perf_counter() - t0) / len(items)
-        commands, n_clipped = pred.clip(raw)
-        loops, turns = [], []
-        if o.orient == "auto":  # the device's symmetries against each scan: keep the closest
-            for b, (_, prep) in enumerate(preps):
-                t1 = time.perf_counter()
-                turn, prep.points, commands[b] = _orient(pred, loop, prep.points, o)
-                if prep.dense is not None:  # the same turn for the closed loop's target
-                    from smnet_cli.solver.orient import rotate
+            b.index.append(i)
+            b.preps.append(prep)
+            b.items.append(item)
+            b.times.append(time.perf_counter() - t0)
+        return b
 
-                    prep.dense = rotate(prep.dense, np.asarray(turn["rotation"]))
-                times[b] += time.perf_counter() - t1
-                turns.append(turn)
-        if o.closed_loop:  # through the forward model, against the scan
-            for b, (_, prep) in enumerate(preps):
-                loops.append(_close(loop, prep, commands, b, o))
-                times[b] += loops[-1]["seconds"]
-        writer.write(names, commands, notes=[_note(t) for t in turns] if turns else None)
-        for b, (i, prep) in enumerate(preps):
-            r = {
-                "scan": prep.name,
-                "points_read": prep.n_input,
-                "points_used": len(prep.points),
-                "time_s": round(times[b] + share, 4),
-                "clipped": int(n_clipped[b]),
-                "warnings": prep.warnings,
-            }
-            if "icp" in prep.info:
-                r["icp_rmse"] = prep.info["icp"]["rmse"]
-            for key in ("strays_removed", "outliers_removed"):
-                if key in prep.info:
-                    r[key] = prep.info[key]
-            if loops:
-                r["refine" if o.method == "network" else "optimize"] = loops[b]
-            if turns:
-                r["orientation"] = turns[b]
-            if o.reproduce is not None:
-                r["reproduce"] = _reproduce(forward, commands[b], prep, pred, plys[i], o)
-                metrics_rows.append({"scan": prep.name, **r["reproduce"]})
-            if o.plot is not None:
-                r["plot"] = _plot(forward, commands[b], prep, pred, pngs[i], o)
-            results.append((i, r))
-        advance(len(chunk))
-    if o.reproduce is not None:
-        _write_metrics(o.reproduce / "reproduce.csv", metrics_rows, o.force)
-    # in the order the scans were given (a skipped scan is recorded before its batch's answers)
-    return [r for _, r in sorted(results, key=lambda ir: ir[0])]
+    def _answer(self, b: _Batch) -> tuple[np.ndarray, np.ndarray, float]:
+        """(commands (B, A) clipped to the range, clipped per scan (B,), each scan's share of
+        the model call's seconds)."""
+        t0 = time.perf_counter()
+        if self.o.method == "optimize":
+            raw = np.zeros((len(b.items), self.pred.meta.n_actuators), dtype=np.float32)
+        else:
+            raw = self.pred.run(b.items)  # (B, A)
+        share = (time.perf_counter() - t0) / len(b.items)
+        commands, n_clipped = self.pred.clip(raw)
+        return commands, n_clipped, share
+
+    def _orient(self, b: _Batch, commands: np.ndarray) -> list[dict]:
+        """The device's symmetries against each scan: keep the closest (in place on the
+        prepared clouds and commands)."""
+        from smnet_cli.solver.orient import rotate
+
+        turns = []
+        for k, prep in enumerate(b.preps):
+            t1 = time.perf_counter()
+            turn, prep.points, commands[k] = _orient(self.pred, self.loop, prep.points, self.o)
+            if prep.dense is not None:  # the same turn for the closed loop's target
+                prep.dense = rotate(prep.dense, np.asarray(turn["rotation"]))
+            b.times[k] += time.perf_counter() - t1
+            turns.append(turn)
+        return turns
+
+    def _close(self, b: _Batch, commands: np.ndarray) -> list[dict]:
+        """The closed loop for every scan of the batch, in place on `commands`."""
+        loops = []
+        for k, prep in enumerate(b.preps):
+            loops.append(_close(self.loop, prep, commands, k, self.o))
+            b.times[k] += loops[-1]["seconds"]
+        return loops
+
+    def _outputs(self, r: dict, prep: PreparedScan, commands: np.ndarray, i: int) -> None:
+        """--reproduce's PLY files and metrics, --plot's PNG, for scan i."""
+        if self.o.reproduce is not None:
+            r["reproduce"] = _reproduce(
+                self.forward, commands, prep, self.pred, self.plys[i], self.o
+            )
+            self.metrics.append({"scan": prep.name, **r["reproduce"]})
+        if self.o.plot is not None:
+            r["plot"] = _plot(self.forward, commands, prep, self.pred, self.pngs[i], self.o)
+
+    def finish(self) -> None:
+        if self.o.reproduce is not None:
+            _write_metrics(self.o.reproduce / "reproduce.csv", self.metrics, self.o.force)
+
+
+def _summary(prep: PreparedScan, seconds: float, clipped: int) -> dict[str, Any]:
+    r: dict[str, Any] = {
+        "scan": prep.name,
+        "points_read": prep.n_input,
+        "points_used": len(prep.points),
+        "time_s": round(seconds, 4),
+        "clipped": clipped,
+        "warnings": prep.warnings,
+    }
+    if "icp" in prep.info:
+        r["icp_rmse"] = prep.info["icp"]["rmse"]
+    for key in ("strays_removed", "outliers_removed"):
+        if key in prep.info:
+            r[key] = prep.info[key]
+    return r
 
 
 def _forward_if_any(pred: Predictor, o: Options):
@@ -247,10 +425,10 @@ def _forward_if_any(pred: Predictor, o: Options):
 
 
 def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
-    """The closed loop for scan b, in place on commands[b]: --refine from every start in
+    """The closed loop for scan b, in place on commands[b]: refining from every start in
     o.starts (the network's answer, zero commands), keeping the closest; --method optimize
     from zero (or from the orientation search's answer). Against the scan's own points in its
-    unit frame (`ClosedLoop.run(scan_frame=True)`), or with --against prepared the model's cloud."""
+    unit frame (`ClosedLoop.run(scan_frame=True)`), or (against="prepared") the model's cloud."""
     scan = prep.dense is not None
     target = prep.dense if scan else prep.points
     if o.method == "optimize":
@@ -262,24 +440,23 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
         name, res, finals = loop.best_of(target, starts, scan_frame=scan)
         out = {**res.to_dict(), "start": name, "starts": finals}
     commands[b] = res.commands
-    return {**out, "against": "scan" if scan else "prepared", "pose": o.pose}
+    return {**out, "against": "scan" if scan else "prepared", "pose": str(o.pose)}
+
+
+# a quick closed loop scores each turn when there is no network to answer it
+ORIENT_ITERATIONS = 3
 
 
 def _orient(pred: Predictor, loop, points: np.ndarray, o: Options):
     """Try the device's symmetries on one prepared scan: (what was chosen, the turned points,
     their commands). The network answers every turn in one batch and the forward model scores
-    each answer; without a network, a 3-step closed loop from zero scores each turn."""
+    each answer; without a network, a short closed loop from zero scores each turn."""
     from smnet_cli.solver.orient import describe, rotate, symmetries
 
     turns = symmetries(str(pred.meta.device_spec.get("kind", "cube")))
     cands = [rotate(points, r) for r in turns]
     if o.method == "optimize":
-        quick = loop.max_iter
-        loop.max_iter = 3
-        try:
-            res = [loop.run(p, None) for p in cands]
-        finally:
-            loop.max_iter = quick
+        res = [loop.run(p, None, max_iter=ORIENT_ITERATIONS) for p in cands]
         answers = np.stack([r.commands for r in res])
         scores = [r.chamfer_after for r in res]
     else:

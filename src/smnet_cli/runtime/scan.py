@@ -6,8 +6,8 @@ checks that the scan looks like the device the model was trained for.
     prep.warnings    # plausibility warnings (also in invert's --json summary)
 
 Far strays (isolated points farther out than any point that is not,
-`geometry.outliers.far_strays`) are dropped first unless `keep_strays`: they alone would set the
-frame's scale. Reported as a warning and in the info (`strays_removed`).
+`geometry.outliers.far_strays`) are dropped first (unless `keep_strays`, for the benchmarks that
+measure them): they alone would set the frame's scale. Reported as a warning and in the info (`strays_removed`).
 
 Checks (an error stops the scan; a warning is reported with its answer):
 
@@ -96,7 +96,7 @@ def prepare(
             p = p[keep]
             warnings.append(
                 f"dropped {strays} stray point{'s' * (strays > 1)} far outside the scan, which "
-                "would set its scale (--keep-strays keeps them)"
+                "would set its scale"
             )
     kind = str(meta.device_spec.get("kind", "cube"))
     if kind == "cube":

@@ -1,4 +1,4 @@
-"""Minimise a convex quadratic inside a box: the bounded step of `solver.refine`.
+"""Minimise a convex quadratic inside a box: refine's bounded step (`step.bounded_step`).
 
     min_x  1/2 x^T H x - q^T x    subject to  lo <= x <= hi,    H (A, A) symmetric positive definite
 

@@ -1,11 +1,11 @@
 """Closed-loop inversion in a trained model's frame: `invert --refine` and `invert --method optimize`.
 
 The forward model (the device's shipped basis or a lab's fitted surrogate) is mapped once into the
-training set's canonical frame; each prepared scan is then matched by `solver.refine.refine`, whose frame
-rule is the model's own preprocessing record: the forward shape is normalised exactly as the scan
-was (`preprocess.normalise_cloud`), so the Chamfer distance compares like with like. The frame's
-derivative uses the cheaper no-voxel rule (`preprocess.cloud_transform`), in closed form
-(`solver.refine.cloud_transform_jacobian`); only its value must be exact. numpy + scipy only.
+training set's canonical frame; each prepared scan is then matched by `solver.refine.refine`, whose
+frame rule is the model's own preprocessing record: the forward shape is normalised exactly as the
+scan was (`preprocess.normalise_cloud`), so the Chamfer distance compares like with like. The
+frame's derivative uses the cheaper no-voxel rule (`preprocess.cloud_transform`), in closed form
+(`solver.frames.cloud_transform_jacobian`); only its value must be exact. numpy + scipy only.
 """
 
 from __future__ import annotations
@@ -15,19 +15,11 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.frames import UNIT_FRAME, FrameRule, cloud_transform_jacobian, sphere_frame
 from smnet_cli.solver.free_pose import refine_free_pose
 from smnet_cli.solver.gram import LinearGram
-from smnet_cli.solver.refine import (
-    RefineResult,
-    cloud_transform_jacobian,
-    refine,
-    sphere_frame,
-)
-
-
-def _unit_frame_jacobian(y, jac, stats=None):
-    """The derivative of the centroid and largest norm (`refine.sphere_frame`) in closed form."""
-    return cloud_transform_jacobian(y, jac, "sphere", False, stats=stats)
+from smnet_cli.solver.matching import chamfer
+from smnet_cli.solver.refine import RefineResult, RefineSettings, refine
 
 
 def canonical_forward(fm: ForwardModel, record: dict[str, Any]) -> ForwardModel:
@@ -84,6 +76,17 @@ def record_frame_jacobian(record: dict[str, Any]):
     return jacobian
 
 
+def closest(runs: dict[str, RefineResult]) -> tuple[str, RefineResult, dict[str, float]]:
+    """The closest of several starts' results (name -> result, in the order run): (its name, it,
+    each start's final distance). Its `chamfer_before` becomes the first start's (the answer the
+    loop was asked to improve), its seconds all runs'. Ties: the first start."""
+    name = min(runs, key=lambda k: runs[k].chamfer_after)
+    best = runs[name]
+    best.chamfer_before = next(iter(runs.values())).chamfer_before
+    best.seconds = sum(r.seconds for r in runs.values())
+    return name, best, {k: r.chamfer_after for k, r in runs.items()}
+
+
 class ClosedLoop:
     """Refines commands for one model + forward model; reused across the scans of a run."""
 
@@ -97,67 +100,71 @@ class ClosedLoop:
         trim: float | None = None,
     ):
         """`record`: the preprocessing record the scans were prepared with (a model's
-        `meta.preprocess`); `command_range`: the bounds of every command; `pose`: "frame" puts
-        the forward shape in the scan's frame by the frame rule, "rigid", "shift-scale" or
-        "similarity" fits that much of its pose too (`solver.free_pose`), with pairs further apart than `trim`
-        (the target's unit) cut from the distance."""
+        `meta.preprocess`); `command_range`: the bounds of every command; `max_iter`: each run's
+        iterations at most, unless the run asks for fewer; `pose`: "frame" puts the forward
+        shape in the scan's frame by the frame rule, "rigid", "shift-scale" or "similarity" fits
+        that much of its pose too (`solver.free_pose`), with pairs further apart than `trim` (the
+        target's unit) cut from the distance."""
         self.fm = canonical_forward(fm, record)
-        self.frame, self.grad_frame = record_frames(record)
-        self.frame_jac = record_frame_jacobian(record)
+        exact, approx = record_frames(record)
+        self.frame = FrameRule(exact, approx, record_frame_jacobian(record))
         lo, hi = command_range
         self.bounds = (float(lo), float(hi))
         self.max_iter = max_iter
         self.pose, self.trim = pose, trim
         self._gram = None  # a linear model's normal-equation parts, built on first use
 
+    def framed(self, target: np.ndarray, scan_frame: bool) -> tuple[np.ndarray, FrameRule]:
+        """(the target as float64 (N, 3), the frame rule the forward shape is matched in): the
+        record's rule, or with `scan_frame` the target in its own unit frame and that rule."""
+        target = np.asarray(target, dtype=np.float64)
+        if not scan_frame:
+            return target, self.frame
+        mu, s = sphere_frame(target)
+        return (target - mu) / s, UNIT_FRAME
+
     def run(
         self,
         target: np.ndarray,
         start: np.ndarray | None,
-        reference: bool = False,
+        *,
         scan_frame: bool = False,
         rival: float | None = None,
+        max_iter: int | None = None,
     ) -> RefineResult:
         """target: a prepared scan (N, 3) in the normalised frame, or with `scan_frame` the scan
         at its own density (D, 3) (`PreparedScan.dense`, any centre and scale); start: (A,) or
-        None (zeros); reference: refine's first method (the speed baseline).
+        None (zeros); rival: another start's distance to race (`refine(rival=...)`, not with a
+        fitted pose); max_iter: at most this many iterations (None: the loop's own `max_iter`).
 
         `scan_frame`: match the scan as `evaluation.targets` judges an answer, both clouds
         centred on their centroid and scaled to a largest norm of 1, not the model's prepared
         cloud (voxel means, the network's N points). The two optima differ: on sculpted targets
         the scan's frame ended 19% closer to the scan for the thermal cube, 3% for pneumatic,
-        5% for ionic3d (docs/results.md, "The closed loop against the scan itself")."""
-        target = np.asarray(target, dtype=np.float64)
-        frame, grad_frame, frame_jac = self.frame, self.grad_frame, self.frame_jac
-        if scan_frame:
-            mu, s = sphere_frame(target)
-            target = (target - mu) / s
-            frame = grad_frame = sphere_frame
-            frame_jac = _unit_frame_jacobian
-        if self.pose != "frame" and not reference:
+        5% for ionic3d (CHANGELOG.md, 0.1.0)."""
+        target, frame = self.framed(target, scan_frame)
+        max_iter = self.max_iter if max_iter is None else max_iter
+        if self.pose != "frame":
             return refine_free_pose(
                 self.fm,
                 target,
                 start,
                 self.bounds,
-                frame,
+                frame.value,
                 self.pose,
-                self.max_iter,
+                max_iter,
                 gram=self.gram(),
                 trim=self.trim,
             )
         return refine(
             self.fm,
             target,
-            start=start,
-            bounds=self.bounds,
-            frame=frame,
-            grad_frame=grad_frame,
-            frame_jac=frame_jac,
-            max_iter=self.max_iter,
-            gram=None if reference else self.gram(),  # the reference builds its own Jacobian
-            reference=reference,
+            start,
+            self.bounds,
+            frame,
+            gram=self.gram(),
             rival=rival,
+            settings=RefineSettings(max_iter=max_iter),
         )
 
     def gram(self) -> LinearGram | None:
@@ -168,34 +175,28 @@ class ClosedLoop:
 
     def score(self, target: np.ndarray, commands: np.ndarray | None) -> float:
         """The Chamfer distance of the normalised forward shape at `commands` to `target`."""
-        from smnet_cli.solver.refine import chamfer
-
         c = np.zeros(self.fm.n_actuators) if commands is None else commands
         y = self.fm.shape(np.clip(c, *self.bounds)).astype(np.float64)  # (n, 3)
-        mu, s = self.frame(y)
+        mu, s = self.frame.value(y)
         return chamfer((y - mu) / s, np.asarray(target, dtype=np.float64))
 
     def best_of(
         self,
         target: np.ndarray,
         starts: dict[str, np.ndarray | None],
-        reference: bool = False,
+        *,
         scan_frame: bool = False,
         race: bool = True,
+        max_iter: int | None = None,
     ) -> tuple[str, RefineResult, dict[str, float]]:
-        """Refine from every start (name -> commands, None for zeros) and keep the closest:
-        (its name, its result, each start's final distance). The result's `chamfer_before` is
-        the first start's (the answer the loop was asked to improve), its seconds all runs'.
-        `scan_frame`: as in `run`. `race`: every start after the first stops once its projected
+        """Refine from every start (name -> commands, None for zeros) and keep the closest
+        (`closest`: its name, its result, each start's final distance). `scan_frame`,
+        `max_iter`: as in `run`. `race`: every start after the first stops once its projected
         end is not below the closest end so far (`refine(rival=...)`); its distance is where it
         stopped, never the one kept."""
         runs: dict[str, RefineResult] = {}
         for name, c in starts.items():
             # a later start races the closest end so far: it stops once it would not beat it
             rival = min((r.chamfer_after for r in runs.values()), default=None) if race else None
-            runs[name] = self.run(target, c, reference, scan_frame, rival)
-        name = min(runs, key=lambda k: runs[k].chamfer_after)  # ties: the first start
-        best = runs[name]
-        best.chamfer_before = next(iter(runs.values())).chamfer_before
-        best.seconds = sum(r.seconds for r in runs.values())
-        return name, best, {k: r.chamfer_after for k, r in runs.items()}
+            runs[name] = self.run(target, c, scan_frame=scan_frame, rival=rival, max_iter=max_iter)
+        return closest(runs)

@@ -5,7 +5,7 @@ largest norm): exact for FEA nodes, fragile for a scan. A scanner's noise and a 
 point raise the largest norm by about a per cent, a missing face or uneven density moves the
 centroid by millimetres, and a small turn is left in: for a device whose deformations are a few
 per cent of its size (ionic3d: 2.3%, pneumatic: 1.9%) that is the whole signal, and the loop bends
-the device to explain the frame's error (docs/results.md, "A user's check on fresh shapes").
+the device to explain the frame's error (docs/results.md, "Fresh shapes").
 
 Here the forward shape is mapped by a free similarity, y = a R Y(c) + t, and each bounded
 Gauss-Newton step solves for the commands and the similarity's change together; the similarity
@@ -21,13 +21,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from smnet_cli.solver.forward import ForwardModel
+from smnet_cli.solver.frames import FrameFn
 from smnet_cli.solver.gram import LinearGram
-from smnet_cli.solver.refine import (
-    FrameFn,
-    RefineResult,
-    _jacobian,
-    bounded_step,
-)
+from smnet_cli.solver.refine import RefineResult
+from smnet_cli.solver.step import bounded_step, command_jacobian
 
 # the free parts of each pose, as columns of `pose_columns`: shift (0-2), scale (3), turn (4-6);
 # refine's "frame" fits none
@@ -147,7 +144,7 @@ def refine_free_pose(
             dropped = np.flatnonzero(~keep_y)
             h, b, c_mat = gram.pose_equations(g, cols, w, counts, m, dropped, sim.a, sim.r)
         else:
-            jn = sim.a * _jacobian(model, c) @ sim.r.T  # (A, n, 3)
+            jn = sim.a * command_jacobian(model, c) @ sim.r.T  # (A, n, 3)
             jf = jn.reshape(a_count, -1).T  # (3n, A)
             h = jf.T @ (jf * np.repeat(w, 3)[:, None])  # (A, A)
             b = jf.T @ g.ravel()  # (A,)

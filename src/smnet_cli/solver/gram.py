@@ -1,6 +1,6 @@
 """Refine's normal equations for a linear forward model, assembled from precomputed parts.
 
-`refine.gauss_newton_step` builds the normalised-frame Jacobian jn = (J - d_mu - d_s y) / s
+`step.gauss_newton_step` builds the normalised-frame Jacobian jn = (J - d_mu - d_s y) / s
 (A, n, 3) every iteration and its weighted Gram over 3n rows: ~3n A^2 flops, the bulk of a
 refine iteration for the thermal cube (152 commands, 5,048 nodes). For a linear model J is the
 fixed basis, and both parts of the weight are structured: every node carries 1/n (the backward
@@ -12,12 +12,12 @@ and Gc is updated only on the nodes whose match count changed since the last cal
 the loop settles); the frame terms are a rank-4 correction (P = [e_x, e_y, e_z, y] per row):
 
     H = (J^T W J - C Dm^T - Dm C^T + Dm (P^T W P) Dm^T) / s^2,   C = J^T W P,   Dm = [d_mu, d_s]
-    b = (J^T g - Dm P^T g) / s,   g = W r summed onto the nodes (refine.weighted_residual)
+    b = (J^T g - Dm P^T g) / s,   g = W r summed onto the nodes (step.weighted_residual)
 
 C and J^T g are one product of the basis with five columns. With `count_dtype=float64` the same
 H and b as the explicit build, to rounding (tests/solver/test_solver_gram.py); by default Gc's
 updates run in single precision (~1e-6 relative error; 11-30% less time for a thermal refine;
-the loop's ends moved by at most 2e-5 over 42 cases, docs/results.md "Sixth pass").
+the loop's ends moved by at most 2e-5 over the 42 cases measured).
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ def fingerprint(path: str | os.PathLike, attrs: dict[str, Any]) -> dict[str, Any
 
 
 # Options of the layers, not of the neighbourhoods: models that differ only in them share a cache.
-LAYER_ONLY = ("head", "norm", "pool_norm", "kp_width", "kp_features", "pn_width", "pn_features")
+LAYER_ONLY = ("head", "norm", "kp_width", "kp_features", "pn_width", "pn_features")
 
 
 def cache_key(model_name: str, config: dict[str, Any], ident: dict[str, Any]) -> str:

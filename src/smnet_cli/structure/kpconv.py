@@ -2,7 +2,7 @@
 
 For one cloud (N, 3), level 0 is the points themselves and level l >= 1 is the voxel mean of
 level l-1 on the grid g_l = grid * 2^l (key round(p / g), cells sorted by key, so nothing depends
-on the input order). Per level and block (shared/SMNET_ARCHITECTURE.md):
+on the input order). Per level and block (docs/models-architecture.md):
 
     kp_pts{l}   (N_l, 3) float32  level-l points, l >= 1 (level 0 is `points`)
     kp_nbr{l}   (N_l, H) int64    level-l neighbours of level-l points, radius 2.5 g_l
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from smnet_cli.errors import InputError, SmnetError, UsageError
+from smnet_cli.errors import InputError, UsageError
 from smnet_cli.geometry.neighbors import SupportIndex
 from smnet_cli.geometry.sampling import voxel_mean
 
@@ -87,14 +87,13 @@ def level_targets(levels: int = LEVELS) -> dict[str, str]:
     return out
 
 
-# --- the U-Net's input feature: the paper's constant, the point's coordinates, or its rest offset --
+# --- the U-Net's input feature: the paper's constant, or the constant and the point's coordinates --
 # KPConv and the first set abstraction see only relative positions, so from the paper's constant
 # *where* a deformation is reaches the network only through the coarsest level's global pooling,
 # and which actuator moved is a question of where: `xyz` hands each point's coordinates to the
-# first layer; `rest_offset` the offset from the nearest rest-surface point instead (deformation,
-# not place). Measured (docs/results.md, "SMNet on thermal-nl"): a mean over the cloud can read the
-# commands from located features and not from offsets; neither made smnet-s learn in 50 CPU minutes.
-INPUTS = ("ones", "xyz", "rest_offset")
+# first layer (they are the `points` themselves: no extra input array). Measured
+# (CHANGELOG.md, 0.1.0): it did not make smnet-s learn in 50 CPU minutes.
+INPUTS = ("ones", "xyz")
 
 
 def input_kind(config: dict[str, Any]) -> str:
@@ -102,45 +101,9 @@ def input_kind(config: dict[str, Any]) -> str:
     if kind not in INPUTS:
         raise UsageError(
             f"option input={kind!r} is not one of {', '.join(INPUTS)}",
-            hint="input=ones (the paper's), xyz (ones and the coordinates) or rest_offset",
+            hint="input=ones (the paper's) or xyz (ones and the coordinates)",
         )
     return kind
-
-
-def feature_width(config: dict[str, Any]) -> int:
-    """Input features per point of the U-Net: 1 (ones), 4 (ones and xyz, or ones and the offset)."""
-    return 1 if input_kind(config) == "ones" else 4
-
-
-def feature_names(config: dict[str, Any]) -> list[str]:
-    """The extra input array of the U-Net after the structure arrays: `kp_feat` for rest_offset
-    (xyz are the `points` themselves, so they need none)."""
-    return ["kp_feat"] if input_kind(config) == "rest_offset" else []
-
-
-def rest_offsets(points: np.ndarray, config: dict[str, Any]) -> np.ndarray:
-    """(N, 3) float32: each point minus its nearest rest-surface point, in units of the grid."""
-    if config.get("rest") is None:
-        raise SmnetError(
-            "input=rest_offset needs the rest surface in the config ('rest', R x 3)",
-            hint="train fills it from the training set's /rest_points (structure.prepare_config)",
-        )
-    rest = np.asarray(config["rest"], dtype=np.float32).reshape(-1, 3)  # (R, 3)
-    nearest = SupportIndex(rest).knn(points, 1)[0][:, 0]  # (N,)
-    return ((points - rest[nearest]) / float(_opt(config, "grid"))).astype(np.float32)
-
-
-def prepare_rest(config: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
-    """Store the training set's rest surface in the config when the input needs it (train time)."""
-    if input_kind(config) == "rest_offset" and config.get("rest") is None:
-        rest = info.get("rest_points")
-        if rest is None or not len(rest):
-            raise UsageError(
-                "input=rest_offset: the training set has no /rest_points",
-                hint="re-run smnet preprocess (it writes the rest surface), or use input=xyz",
-            )
-        config["rest"] = np.round(np.asarray(rest, dtype=np.float64), 5).tolist()
-    return config
 
 
 def stack_batch(

@@ -15,7 +15,6 @@ no interpolation). `collate` stacks clouds like `structure.kpconv` (indices offs
 
 `SMNET` (registered as "smnet_cli.structure.pointnet2:SMNET") is SMNet's structure: the KPConv
 U-Net arrays, these arrays, and `seg0`, the cloud id of each input point for the final mean;
-with `input=rest_offset`, also `kp_feat` (N, 3), each point's offset from the rest surface;
 with `readout=anchors`, also `an_idx` (A, K) int64, the K points nearest each actuator's anchor
 (the anchors are placed as for the `anchored` model, structure/anchored.py).
 """
@@ -118,21 +117,15 @@ def collate(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 
 
 READOUTS = ("mean", "anchors")
-POOL_NORMS = ("none", "batch")  # what the cloud means pass through before the head (readout=mean)
 
 
 def readout_kind(config: dict[str, Any]) -> str:
-    """The read-out, checked with `pool_norm` here so a wrong value stops train before any work."""
-    kind, norm = str(config.get("readout", "mean")), str(config.get("pool_norm", "none"))
+    """The read-out, checked here so a wrong value stops train before any work."""
+    kind = str(config.get("readout", "mean"))
     if kind not in READOUTS:
         raise UsageError(
             f"option readout={kind!r} is not one of {', '.join(READOUTS)}",
             hint="readout=mean (the paper's) or anchors (one token per actuator)",
-        )
-    if norm not in POOL_NORMS:
-        raise UsageError(
-            f"option pool_norm={norm!r} is not one of {', '.join(POOL_NORMS)}",
-            hint="pool_norm=none (the paper's) or batch (standardise the cloud means)",
         )
     return kind
 
@@ -142,8 +135,8 @@ def _readout_names(config: dict[str, Any]) -> list[str]:
 
 
 def _smnet_input_names(config: dict[str, Any]) -> list[str]:
-    extra = [*kpconv.feature_names(config), *_readout_names(config)]
-    return ["points", *kpconv.level_names(), *level_names(), "seg0", *extra]
+    kpconv.input_kind(config)  # checked here so a wrong value stops train before any work
+    return ["points", *kpconv.level_names(), *level_names(), "seg0", *_readout_names(config)]
 
 
 def _smnet_compute(config: dict[str, Any], points: np.ndarray, device_spec: dict | None = None):
@@ -151,8 +144,6 @@ def _smnet_compute(config: dict[str, Any], points: np.ndarray, device_spec: dict
     pts = kpconv.check_points(points, "smnet")
     out = {"points": pts, **kpconv.kpconv_levels(pts, config), **pointnet2_levels(pts, config)}
     out["seg0"] = np.zeros(len(pts), dtype=np.int64)  # (N,) cloud id of each point
-    if kpconv.feature_names(config):
-        out["kp_feat"] = kpconv.rest_offsets(pts, config)  # (N, 3)
     if _readout_names(config):
         out["an_idx"] = anchored.compute({**config, "k": config["readout_k"]}, pts)["knn_idx"]
     return {name: out[name] for name in _smnet_input_names(config)}  # forward() order
@@ -164,8 +155,7 @@ def _smnet_collate(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 
 
 def _smnet_prepare(config: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
-    """The rest surface (input=rest_offset) and the anchors (readout=anchors), at train time."""
-    config = kpconv.prepare_rest(config, info)
+    """The anchors (readout=anchors), at train time."""
     return anchored.prepare_config(config, info) if _readout_names(config) else config
 
 

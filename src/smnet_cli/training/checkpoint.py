@@ -21,6 +21,7 @@ import torch
 
 from smnet_cli.atomic import atomic_path
 from smnet_cli.errors import InputError
+from smnet_cli.specs import stored_config
 
 FORMAT = "smnet-checkpoint"
 FORMAT_VERSION = 1
@@ -114,6 +115,8 @@ def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> dict[
     missing = [k for k in REQUIRED if k not in data]
     if missing:
         raise InputError(f"checkpoint lacks fields {missing}", p)
+    # an older checkpoint's config may carry retired keys at their neutral values
+    data["config"] = stored_config(str(data["model_name"]), dict(data["config"]))
     data["path"] = str(p)
     return data
 

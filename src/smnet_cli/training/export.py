@@ -11,7 +11,7 @@ export fails and no file is left. The file records no absolute path (`portable_m
 relative to the working folder, else bare file names; the exporter's per-node stack traces are
 dropped), so a shipped model says nothing about the machine it was built on.
 
-Exporter pitfalls (../shared/DESIGN.md section 5) live in the models: no FPS inside the graph,
+Exporter pitfalls (docs/export.md, "Exporter pitfalls") live in the models: no FPS inside the graph,
 eps >= 1e-7, no `.item()`; here: export in eval(), example batch >= 2 so no dimension is
 specialised to 0/1, and every dimension marked dynamic (`Dim.AUTO`, which keeps the ones the
 model fixes, like channel widths, static).

@@ -27,8 +27,8 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
+from enum import Enum
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -42,72 +42,12 @@ from smnet_cli.evaluation.evaluate import predict
 from smnet_cli.evaluation.metrics import Accumulator, scores
 from smnet_cli.log import info, warn
 from smnet_cli.models.norms import recompute_batchnorm
+from smnet_cli.specs import resolve_config, stored_config
 from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache, iter_batches
 from smnet_cli.training import distributed, optim, runs, shape
 from smnet_cli.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from smnet_cli.training.options import TrainOptions
 from smnet_cli.training.predictor import TorchPredictor
-
-
-@dataclass
-class TrainOptions:
-    data: str
-    model: str
-    config: dict[str, Any] = field(default_factory=dict)  # model options given by the user
-    epochs: int | None = None  # None: the model's default (optim.py)
-    batch_size: int | None = None  # per process
-    lr: float | None = None
-    optimizer: str | None = None
-    scheduler: str | None = None
-    weight_decay: float | None = None
-    momentum: float | None = None
-    seed: int = 0
-    repeats: int = 1
-    device: str = "auto"
-    threads: int = 0  # 0: torch's default (divided among local DDP processes)
-    limit_train: int | None = None
-    time_budget: float | None = None  # minutes of training (evaluation excluded); then stop
-    eval_every: float | None = None  # minutes of training between test evaluations in an epoch
-    workers: int = 0
-    jobs: int = 1  # processes for the structure cache
-    loss: str = "commands"  # commands (label MSE), shape (the rest ratio), both (their sum)
-    shape_weight: float = 1.0  # the shape term's weight
-    forward: str | None = None  # the forward model for the shape loss (default: the device's)
-    targets: str | None = None  # a training set without labels (smnet targets), shape loss only
-    cache_dir: str | None = None
-    # BatchNorm's statistics recomputed at the current weights over this many training clouds
-    # before every evaluation and checkpoint (0: the running averages; models/norms.py says why)
-    bn_clouds: int = 128
-    project: str = "runs"
-    name: str = "exp"
-
-    def resolved(self) -> TrainOptions:
-        d = optim.defaults_for(self.model, self.optimizer)
-        o = TrainOptions(**asdict(self))
-        for k in (
-            "epochs",
-            "batch_size",
-            "lr",
-            "optimizer",
-            "scheduler",
-            "weight_decay",
-            "momentum",
-        ):
-            if getattr(o, k) is None:
-                setattr(o, k, d[k])
-        for k in ("epochs", "batch_size", "repeats"):
-            if int(getattr(o, k)) < 1:
-                raise UsageError(f"--{k.replace('_', '-')} must be at least 1")
-        if o.lr <= 0:
-            raise UsageError("--lr must be positive")
-        for k in ("time_budget", "eval_every"):
-            if getattr(o, k) is not None and getattr(o, k) <= 0:
-                raise UsageError(f"--{k.replace('_', '-')} must be positive (minutes)")
-        shape.check_loss(o.loss, o.shape_weight, o.targets)
-        if o.scheduler not in optim.SCHEDULERS:
-            raise UsageError(
-                f"--scheduler {o.scheduler!r}", hint=f"choose one of {optim.SCHEDULERS}"
-            )
-        return o
 
 
 # ---------------------------------------------------------------------------------------------
@@ -166,14 +106,13 @@ def resume(
         if v is not None:
             setattr(opts, k, v)
     # The saved model config, not a re-derived one: the weights were made for exactly it.
-    return _run(opts.resolved(), folder, resuming=True, model_config=saved["model_config"])
+    cfg = stored_config(opts.model, saved["model_config"])
+    return _run(opts.resolved(), folder, resuming=True, model_config=cfg)
 
 
 def _run(
     o: TrainOptions, run_dir: Path | None, resuming: bool, model_config: dict | None = None
 ) -> dict[str, Any]:
-    from smnet_cli.specs import resolve_config
-
     dist = distributed.from_env()
     device = resolve_device(o.device, dist)
     dist = distributed.setup(device.type)
@@ -209,7 +148,7 @@ def _run(
                 {
                     "model": o.model,
                     "model_config": cfg,
-                    "options": asdict(o),
+                    "options": _plain_options(o),
                     "data": {
                         "path": str(data.path),
                         "identity": data.identity(),
@@ -266,6 +205,11 @@ def _run(
         distributed.cleanup(dist)
 
 
+def _plain_options(o: TrainOptions) -> dict[str, Any]:
+    """The options as plain data (a choice as its text), so checkpoints load with weights_only."""
+    return {k: v.value if isinstance(v, Enum) else v for k, v in asdict(o).items()}
+
+
 def _limit(train_idx: np.ndarray, n: int | None, seed: int) -> np.ndarray:
     """The first n of a seeded permutation (learning curves); all when n is None."""
     if n is None or n >= len(train_idx):
@@ -293,29 +237,77 @@ def _targets(o, data, cfg, dist):
     return tdata, tcache
 
 
-def _fit(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, ckpt, targets=None):
-    from torch.utils.data import DataLoader
+@dataclass
+class _Run:
+    """One training run (one seed): its fixed parts, made by `_set_up`, and what changes as it
+    trains (`start`, `history`, `best`, `last_plot`)."""
 
+    o: TrainOptions
+    out: Path
+    seed: int
+    dist: distributed.Dist
+    device: torch.device
+    n_actuators: int
+    model: Any  # the module itself: evaluation, checkpoints
+    net: Any  # the module as trained (wrapped for DDP)
+    opt: Any
+    sched: Any
+    clock: _Clock
+    sampler: Any
+    loader: Any
+    train_set: Any
+    objective: Any  # the shape loss (None: commands only)
+    predictor: TorchPredictor
+    test: Samples
+    held_out: Samples | None  # the --targets test split (shape ratio only)
+    bn_set: Samples  # the clouds BatchNorm's statistics are recomputed over
+    base: dict[str, Any]  # the fields every checkpoint of the run carries
+    start: int = 0  # epochs already done (a resumed run)
+    history: list[dict[str, Any]] = field(default_factory=list)  # the metrics rows
+    best: float = -math.inf  # the best row's key (test R2, or minus the shape ratio)
+    last_plot: float = 0.0  # time.monotonic() of the last learning-curve plot
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.model.input_names)
+
+
+def _fit(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, ckpt, targets=None):
+    """Train one seed from scratch or from `ckpt` (a last.pt); returns its result entry."""
+    run = _set_up(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, targets)
+    if ckpt is not None:
+        _restore(run, ckpt)
+    run.last_plot = time.monotonic()
+    _resume_clock(run)
+    for epoch in range(run.start, o.epochs):
+        if _epoch(run, epoch):
+            break
+    return {
+        "seed": seed,
+        "dir": str(out),
+        "n_params": run.base["n_params"],
+        "n_train": len(train_idx),
+        "history": run.history,
+    }
+
+
+def _build(o, cfg, data, device):
+    """The model on its device; a config value it cannot take is a usage error."""
     from smnet_cli.models.registry import build_model
 
-    torch.manual_seed(seed)
     try:
-        model = build_model(o.model, cfg, data.n_actuators, data.device_spec).to(device)
+        return build_model(o.model, cfg, data.n_actuators, data.device_spec).to(device)
     except (ValueError, TypeError) as exc:  # a config value of the right type, out of range
         raise UsageError(
             f"--config: model {o.model!r} cannot be built with {o.config}: {exc}",
             hint="see the model's options in docs/models.md, or drop --config",
         ) from None
-    names = list(model.input_names)
-    n_params = int(sum(p.numel() for p in model.parameters()))
-    net = distributed.wrap(dist, model, device)
-    opt = optim.make_optimizer(o.optimizer, model.parameters(), o.lr, o.momentum, o.weight_decay)
-    objective = None
-    train_set = Samples(data, cache, train_idx)
-    if o.loss != "commands":
-        objective = shape.ShapeObjective.for_data(data, o.forward, device)
-        if targets is not None:  # its train split joins the labelled trials
-            train_set = shape.Mixed(train_set, Samples(*targets, targets[0].indices("train")))
+
+
+def _loader(o, dist, train_set, seed):
+    """(sampler, DataLoader) of the training samples, shuffled as a function of (seed, epoch)."""
+    from torch.utils.data import DataLoader
+
     sampler = distributed.sampler(dist, len(train_set), seed)
     loader = DataLoader(
         train_set,
@@ -327,106 +319,138 @@ def _fit(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, ckpt
         # since the shuffle puts those samples into full batches in other epochs
         drop_last=len(sampler) % o.batch_size == 1 and len(sampler) > o.batch_size,
     )
+    return sampler, loader
+
+
+def _set_up(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, targets) -> _Run:
+    """The model (seeded), optimiser, loader, schedule and clock of a fresh run."""
+    torch.manual_seed(seed)
+    model = _build(o, cfg, data, device)
+    n_params = int(sum(p.numel() for p in model.parameters()))
+    net = distributed.wrap(dist, model, device)
+    opt = optim.make_optimizer(o.optimizer, model.parameters(), o.lr, o.momentum, o.weight_decay)
+    objective = None
+    train_set = Samples(data, cache, train_idx)
+    if o.loss != "commands":
+        objective = shape.ShapeObjective.for_data(data, o.forward, device)
+        if targets is not None:  # its train split joins the labelled trials
+            train_set = shape.Mixed(train_set, Samples(*targets, targets[0].indices("train")))
+    sampler, loader = _loader(o, dist, train_set, seed)
     # a budgeted run's cosine decays over its minutes (or its epochs, whichever ends first)
     clock = _Clock(0.0, o.time_budget, o.eval_every)
     sched = optim.make_scheduler(o.scheduler, opt, len(loader) * o.epochs, lambda: clock.agreed)
-    test = Samples(data, cache, test_idx)
-    start, history, best = 0, [], -math.inf
-    if ckpt is not None:
-        model.load_state_dict(ckpt["state_dict"])
-        opt.load_state_dict(ckpt["optimizer"])
-        sched.load_state_dict(ckpt["scheduler"])
-        set_rng_state(ckpt.get("rng"))
-        start, history, best = int(ckpt["epoch"]), list(ckpt["history"]), float(ckpt["best_r2"])
-        if dist.is_main:
-            info(f"Resuming {out} after epoch {start}")
     base = {
         "model_name": o.model,
         "config": cfg,
         "n_actuators": data.n_actuators,
-        "input_names": names,
+        "input_names": list(model.input_names),
         "device_spec": data.device_spec,
         "preprocess": data.preprocess,
         "seed": seed,
-        "train": asdict(o),
+        "train": _plain_options(o),
         "data": str(data.path.resolve()),
         "data_identity": data.identity(),
         "n_params": n_params,
     }
-    predictor = TorchPredictor(model, device, o.model, cfg)
-    state = {"last_plot": time.monotonic(), "best": best}
-    clock.spent = clock.last_row = float(sum(r["train_s"] for r in history))
+    return _Run(
+        o=o, out=out, seed=seed, dist=dist, device=device, n_actuators=data.n_actuators,
+        model=model, net=net, opt=opt, sched=sched, clock=clock, sampler=sampler,
+        loader=loader, train_set=train_set, objective=objective,
+        predictor=TorchPredictor(model, device, o.model, cfg),
+        test=Samples(data, cache, test_idx),
+        held_out=None if targets is None else Samples(*targets, targets[0].indices("test")),
+        bn_set=Samples(data, cache, train_idx[: max(0, o.bn_clouds)]), base=base,
+    )  # fmt: skip
+
+
+def _restore(run: _Run, ckpt: dict[str, Any]) -> None:
+    """Weights, optimiser, schedule, RNG states and history from a last.pt."""
+    run.model.load_state_dict(ckpt["state_dict"])
+    run.opt.load_state_dict(ckpt["optimizer"])
+    run.sched.load_state_dict(ckpt["scheduler"])
+    set_rng_state(ckpt.get("rng"))
+    run.start, run.history = int(ckpt["epoch"]), list(ckpt["history"])
+    run.best = float(ckpt["best_r2"])
+    if run.dist.is_main:
+        info(f"Resuming {run.out} after epoch {run.start}")
+
+
+def _resume_clock(run: _Run) -> None:
+    """The clock at the training seconds of the history; a spent budget leaves nothing to do."""
+    clock = run.clock
+    clock.spent = clock.last_row = float(sum(r["train_s"] for r in run.history))
     # from the history alone (not the running clock), so every rank starts from the same rate
     clock.agreed = 0.0 if clock.budget is None else min(1.0, clock.spent / clock.budget)
     if clock.over():
-        if dist.is_main:
-            info(f"{out}: its time budget of {o.time_budget:g} min is spent; nothing to do")
-        start = o.epochs
+        if run.dist.is_main:
+            info(f"{run.out}: its time budget of {run.o.time_budget:g} min is spent; nothing to do")
+        run.start = run.o.epochs
 
-    ctx = SimpleNamespace(
-        o=o, out=out, seed=seed, model=model, opt=opt, sched=sched, predictor=predictor,
-        test=test, base=base, history=history, state=state, objective=objective,
-        held_out=None if targets is None else Samples(*targets, targets[0].indices("test")),
-        bn_set=Samples(data, cache, train_idx[: max(0, o.bn_clouds)]), device=device,
-    )  # fmt: skip
 
-    def record(at: float, acc: Accumulator, done_epochs: int | None, final: bool = False) -> None:
-        """Score the test split and write the row; `done_epochs` set: also write last.pt."""
-        t_train = clock.pause()
-        acc_all = Accumulator(data.n_actuators)
-        acc_all.load_state(distributed.all_reduce_sum(dist, acc.state(), device))
-        if dist.is_main:
-            _write_row(ctx, at, acc_all.result(), t_train, clock.spent, done_epochs, final)
-        distributed.barrier(dist)
-        net.train()
-        clock.start()
+def _epoch(run: _Run, epoch: int) -> bool:
+    """Train one epoch, with the evaluations due inside it and the row at its end; True when
+    the time budget ran out in it (the run stops)."""
+    o, clock, n = run.o, run.clock, len(run.loader)
+    run.sampler.set_epoch(epoch)
+    run.net.train()
+    acc = Accumulator(run.n_actuators)
+    clock.start()
+    stop = False
+    with runs.epoch_bar(f"epoch {epoch + 1}/{o.epochs}", n, run.dist.is_main) as tick:
+        for step, (idx, batch, target) in enumerate(run.loader):
+            value, pred = _step(run, idx, batch, target, epoch, step)
+            lab = np.isfinite(target).all(axis=1)  # (B,) targets have no labels to score
+            acc.update(target[lab], pred.detach().float().cpu().numpy()[lab])
+            tick(value)
+            if step + 1 == n:
+                break
+            stop, due = _agree(run.dist, run.device, clock)  # every rank decides alike
+            if stop:
+                break
+            if due:  # an evaluation inside the epoch: a point of the R2-vs-minutes curve
+                _record(run, round(epoch + (step + 1) / n, 4), acc, None)
+                acc = Accumulator(run.n_actuators)
+    at = epoch + 1 if not stop else round(epoch + (step + 1) / n, 4)
+    _record(run, at, acc, epoch + 1, final=stop or epoch + 1 == o.epochs)
+    if stop and run.dist.is_main:
+        info(f"time budget of {o.time_budget:g} min spent in epoch {epoch + 1}")
+    return stop
 
-    for epoch in range(start, o.epochs):
-        sampler.set_epoch(epoch)
-        net.train()
-        acc = Accumulator(data.n_actuators)
-        clock.start()
-        stop = False
-        with runs.epoch_bar(f"epoch {epoch + 1}/{o.epochs}", len(loader), dist.is_main) as tick:
-            for step, (idx, batch, target) in enumerate(loader):
-                x = {n: torch.as_tensor(batch[n]).to(device, non_blocking=True) for n in names}
-                y = torch.as_tensor(target).to(device)
-                pred = net(**x)  # (B, A)
-                loss = shape.batch_loss(o, pred, y, idx, train_set, objective)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                sched.step()
-                value = float(loss.item())
-                if not math.isfinite(value):
-                    raise SmnetError(
-                        f"the loss became {value} at epoch {epoch + 1}, step {step + 1}",
-                        hint=f"lower --lr (now {o.lr:g}) or try --optimizer adamw",
-                    )
-                lab = np.isfinite(target).all(axis=1)  # (B,) targets have no labels to score
-                acc.update(target[lab], pred.detach().float().cpu().numpy()[lab])
-                tick(value)
-                if step + 1 == len(loader):
-                    break
-                stop, due = _agree(dist, device, clock)  # every rank decides alike
-                if stop:
-                    break
-                if due:  # an evaluation inside the epoch: a point of the R2-vs-minutes curve
-                    record(round(epoch + (step + 1) / len(loader), 4), acc, None)
-                    acc = Accumulator(data.n_actuators)
-        at = epoch + 1 if not stop else round(epoch + (step + 1) / len(loader), 4)
-        record(at, acc, epoch + 1, final=stop or epoch + 1 == o.epochs)
-        if stop:
-            if dist.is_main:
-                info(f"time budget of {o.time_budget:g} min spent in epoch {epoch + 1}")
-            break
-    return {
-        "seed": seed,
-        "dir": str(out),
-        "n_params": n_params,
-        "n_train": len(train_idx),
-        "history": history,
-    }
+
+def _step(run: _Run, idx, batch, target, epoch: int, step: int) -> tuple[float, torch.Tensor]:
+    """One optimiser step on a batch: (the loss, the (B, A) predictions)."""
+    o = run.o
+    x = {n: torch.as_tensor(batch[n]).to(run.device, non_blocking=True) for n in run.names}
+    y = torch.as_tensor(target).to(run.device)
+    pred = run.net(**x)  # (B, A)
+    loss = shape.batch_loss(o, pred, y, idx, run.train_set, run.objective)
+    run.opt.zero_grad(set_to_none=True)
+    loss.backward()
+    run.opt.step()
+    run.sched.step()
+    value = float(loss.item())
+    if not math.isfinite(value):
+        raise SmnetError(
+            f"the loss became {value} at epoch {epoch + 1}, step {step + 1}",
+            hint=f"lower --lr (now {o.lr:g}) or try --optimizer adamw",
+        )
+    return value, pred
+
+
+def _record(
+    run: _Run, at: float, acc: Accumulator, done_epochs: int | None, final: bool = False
+) -> None:
+    """Score the test split and write the row (rank 0), the clock paused meanwhile;
+    `done_epochs` set: also write last.pt."""
+    clock = run.clock
+    t_train = clock.pause()
+    acc_all = Accumulator(run.n_actuators)
+    acc_all.load_state(distributed.all_reduce_sum(run.dist, acc.state(), run.device))
+    if run.dist.is_main:
+        _write_row(run, at, acc_all.result(), t_train, done_epochs, final)
+    distributed.barrier(run.dist)
+    run.net.train()
+    clock.start()
 
 
 def _agree(dist, device, clock: _Clock) -> tuple[bool, bool]:
@@ -440,36 +464,58 @@ def _agree(dist, device, clock: _Clock) -> tuple[bool, bool]:
     return bool(flags[0]), bool(flags[1])
 
 
-def _bn_batches(ctx, o):
+def _bn_batches(run: _Run):
     """The first --bn-clouds training clouds in batches of the training size, as tensors (a
     trailing batch of one cloud is left out: BatchNorm cannot take its statistics)."""
-    for i, batch, _ in iter_batches(ctx.bn_set, o.model, o.batch_size):
+    for i, batch, _ in iter_batches(run.bn_set, run.o.model, run.o.batch_size):
         if len(i) > 1:
-            yield {n: torch.as_tensor(batch[n]).to(ctx.device) for n in ctx.model.input_names}
+            yield {n: torch.as_tensor(batch[n]).to(run.device) for n in run.names}
 
 
-def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
+def _write_row(run: _Run, at, tr, t_train, done_epochs, final) -> None:
     """Rank 0: evaluate, append the metrics row, write best.pt (if better), last.pt (at an
-    epoch's end), metrics.csv and the learning curve. `ctx`: the run's fixed parts (_fit)."""
-    o, out, opt, history, state = ctx.o, ctx.out, ctx.opt, ctx.history, ctx.state
+    epoch's end), metrics.csv and the learning curve."""
     t1 = time.perf_counter()
-    bs = max(o.batch_size, 16)
-    if len(ctx.bn_set):  # the statistics eval mode, best.pt and last.pt will use
-        recompute_batchnorm(ctx.model, _bn_batches(ctx, o))
-    ev = predict(ctx.predictor, ctx.test, bs)
+    te, shaped = _evaluate(run)
+    t_eval = time.perf_counter() - t1
+    row = _metrics_row(run, at, tr, te, shaped, t_train, t_eval)
+    run.history.append(row)
+    _log_row(run, row, shaped)
+    _save_checkpoints(run, at, tr, te, shaped, done_epochs)
+    runs.write_metrics(run.out / "metrics.csv", run.history)
+    # once a row is scored the run folder is a result (best.pt, metrics.csv; with an epoch's
+    # last.pt also a state for --resume): a stop signal (Ctrl-C, SLURM's SIGTERM) must keep it,
+    # not remove it with the outputs a stopped command leaves behind. An epoch of a large set
+    # can take an hour on a CPU, so the evaluations inside it (--eval-every) count too; the
+    # plot of those rows stays with them.
+    _plot(run, final)
+    forget_committed()
+
+
+def _evaluate(run: _Run) -> tuple[dict[str, float], dict[str, float]]:
+    """(test scores, shape ratios) at the current weights, BatchNorm's statistics recomputed
+    first (those eval mode, best.pt and last.pt will use)."""
+    bs = max(run.o.batch_size, 16)
+    if len(run.bn_set):
+        recompute_batchnorm(run.model, _bn_batches(run))
+    ev = predict(run.predictor, run.test, bs)
     te = scores(ev.y_true, ev.y_pred)
     shaped = {}  # the shape ratio on held-out samples: what a shape-loss run is chosen by
-    if ctx.objective is not None:
+    if run.objective is not None:
         shaped["test_shape"] = shape.mean_ratio(
-            ctx.objective, ctx.predictor, ctx.test, bs, ev.y_pred
+            run.objective, run.predictor, run.test, bs, ev.y_pred
         )
-        if ctx.held_out is not None and len(ctx.held_out):
+        if run.held_out is not None and len(run.held_out):
             shaped["targets_shape"] = shape.mean_ratio(
-                ctx.objective, ctx.predictor, ctx.held_out, bs
+                run.objective, run.predictor, run.held_out, bs
             )
-    t_eval = time.perf_counter() - t1
-    elapsed = (history[-1]["elapsed_s"] if history else 0.0) + t_train + t_eval
-    row = {
+    return te, shaped
+
+
+def _metrics_row(run: _Run, at, tr, te, shaped, t_train, t_eval) -> dict[str, Any]:
+    """One metrics.csv row: train and test scores, shape ratios, rate and times."""
+    elapsed = (run.history[-1]["elapsed_s"] if run.history else 0.0) + t_train + t_eval
+    return {
         "epoch": at,
         "train_loss": tr["mse"],
         "train_mae": tr["mae"],
@@ -478,19 +524,24 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
         "test_mae": te["mae"],
         "test_r2": te["r2"],
         **shaped,
-        "lr": float(opt.param_groups[0]["lr"]),
+        "lr": float(run.opt.param_groups[0]["lr"]),
         "train_s": t_train,
         "eval_s": t_eval,
         "elapsed_s": elapsed,
     }
-    history.append(row)
-    label = f"epoch {at:g}/{o.epochs}"
+
+
+def _log_row(run: _Run, row: dict[str, Any], shaped: dict[str, float]) -> None:
     extra = "".join(f"  {k} {v:.3f}" for k, v in shaped.items())
     info(
-        f"{label}  train {tr['mse']:.4g}  test {te['mse']:.4g}  MAE {te['mae']:.4g}  "
-        f"R2 {te['r2']:.4f}{extra}  ({t_train:.1f}+{t_eval:.1f} s, "
-        f"{train_total / 60:.1f} min trained)"
+        f"epoch {row['epoch']:g}/{run.o.epochs}  train {row['train_loss']:.4g}  "
+        f"test {row['test_loss']:.4g}  MAE {row['test_mae']:.4g}  R2 {row['test_r2']:.4f}{extra}"
+        f"  ({row['train_s']:.1f}+{row['eval_s']:.1f} s, {run.clock.spent / 60:.1f} min trained)"
     )
+
+
+def _save_checkpoints(run: _Run, at, tr, te, shaped, done_epochs: int | None) -> None:
+    """best.pt when the row is the best so far, last.pt (with the optimiser) at an epoch's end."""
     sc = {"mse": te["mse"], "mae": te["mae"], "r2": te["r2"], "train_loss": tr["mse"], "epoch": at}
     sc.update(shaped)
     # best.pt: the best test R2, or with a shape loss the lowest held-out ratio (negated, so
@@ -499,43 +550,39 @@ def _write_row(ctx, at, tr, t_train, train_total, done_epochs, final) -> None:
         key = -shaped.get("targets_shape", shaped["test_shape"])
     else:
         key = te["r2"]
-    improved = key > state["best"]
-    state["best"] = max(state["best"], key)
+    improved = key > run.best
+    run.best = max(run.best, key)
     payload = {
-        **ctx.base,
-        "state_dict": ctx.model.state_dict(),
+        **run.base,
+        "state_dict": run.model.state_dict(),
         "scores": sc,
         "epoch": done_epochs if done_epochs is not None else int(at),
-        "history": history,
-        "best_r2": state["best"],
+        "history": run.history,
+        "best_r2": run.best,
     }
     if improved:
         save_checkpoint(
-            out / "best.pt", {**payload, "optimizer": None, "scheduler": None, "rng": None}
+            run.out / "best.pt", {**payload, "optimizer": None, "scheduler": None, "rng": None}
         )
     if done_epochs is not None:
         save_checkpoint(
-            out / "last.pt",
+            run.out / "last.pt",
             {
                 **payload,
-                "optimizer": opt.state_dict(),
-                "scheduler": ctx.sched.state_dict(),
+                "optimizer": run.opt.state_dict(),
+                "scheduler": run.sched.state_dict(),
                 "rng": rng_state(),
             },
         )
-    runs.write_metrics(out / "metrics.csv", history)
-    # once a row is scored the run folder is a result (best.pt, metrics.csv; with an epoch's
-    # last.pt also a state for --resume): a stop signal (Ctrl-C, SLURM's SIGTERM) must keep it,
-    # not remove it with the outputs a stopped command leaves behind. An epoch of a large set
-    # can take an hour on a CPU, so the evaluations inside it (--eval-every) count too; the
-    # plot of those rows stays with them.
-    # The plot costs ~0.1 s: redraw it at most once a minute, and after the last epoch.
-    if final or time.monotonic() - state["last_plot"] > 60:
-        plots.learning_curve(
-            history, out / "learning_curve.png", title=f"{o.model} ({out.name}, seed {ctx.seed})"
-        )
-        state["last_plot"] = time.monotonic()
-    forget_committed()
+
+
+def _plot(run: _Run, final: bool) -> None:
+    """The learning curve; it costs ~0.1 s: redrawn at most once a minute, and after the last
+    epoch."""
+    if final or time.monotonic() - run.last_plot > 60:
+        title = f"{run.o.model} ({run.out.name}, seed {run.seed})"
+        plots.learning_curve(run.history, run.out / "learning_curve.png", title=title)
+        run.last_plot = time.monotonic()
 
 
 class _Clock:

@@ -1,6 +1,6 @@
 """Abaqus field-output reports (`.rpt`): nodal U and COORD per instance, for one step and frame.
 
-Parsed by structure, not by English titles or fixed columns (see ../shared/FORMATS.md):
+Parsed by structure, not by English titles or fixed columns (see docs/fea-formats.md):
 
 - a block starts at a line of `*` (each `append=ON` call adds one); its indented `key: value`
   lines name the ODB, the step and the frame (by key when English, else by position);

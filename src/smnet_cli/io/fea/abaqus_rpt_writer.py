@@ -1,4 +1,4 @@
-"""Write Abaqus field-output reports (`.rpt`) the way Abaqus lays them out (../shared/FORMATS.md).
+"""Write Abaqus field-output reports (`.rpt`) the way Abaqus lays them out (docs/fea-formats.md).
 
 One writer for every use: `smnet simulate --write-abaqus` (via `io.fea.export`), test fixtures and
 benchmark batches. A block holds one or more instance sections of `Node Label`, `U.Magnitude`,

@@ -1,6 +1,6 @@
 """Write simulated trials as FEA exports: Abaqus `.rpt` field reports, COMSOL spreadsheet `.txt`.
 
-The layouts follow ../shared/FORMATS.md (and the samples beside it), so that `smnet simulate
+The layouts follow docs/fea-formats.md (and the samples in tests/fixtures/ingest/), so that `smnet simulate
 --write-abaqus/--write-comsol` feeds `smnet ingest` end to end at any scale:
 
 - Abaqus (written by `abaqus_rpt_writer.format_block`): one block (`Field Output Report`,

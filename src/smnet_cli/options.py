@@ -1,0 +1,66 @@
+"""Options defined once: a library dataclass's fields carry their command-line spelling.
+
+A command's options live in one dataclass beside the code that uses them (`runtime.invert.
+Options`, `training.options.TrainOptions`, ...). A field that the command line exposes says how
+in its metadata, and `cli.options.takes` builds the Typer parameters from it, so the flag, its
+help, its default and its type are written once:
+
+    @dataclass
+    class Options:
+        align: bool = field(default=False, metadata=flag("--align", help="...", panel="Input"))
+        method: Method = field(default=Method.network, metadata=flag("--method", help="..."))
+        starts: tuple[str, ...] = ("network", "zero")  # no metadata: library only
+
+Choices are `Choice` enums: Typer checks them and lists them in `--help`, and they compare and
+print as their text (`Method.optimize == "optimize"`, f"{m}" is "optimize").
+
+Nothing here imports Typer: the library stays free of the CLI.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+from typing import Any
+
+from smnet_cli.errors import UsageError
+
+CLI = "smnet_cli"  # the metadata key
+
+
+class Choice(str, Enum):
+    """A str enum whose members are their text, whatever the Python version formats."""
+
+    __str__ = str.__str__
+    __format__ = str.__format__
+
+    @classmethod
+    def values(cls) -> list[str]:
+        return [m.value for m in cls]
+
+
+def flag(*decls: str, help: str, panel: str | None = None, **typer_kw: Any) -> dict[str, Any]:
+    """Field metadata for a command-line option (`decls` as Typer takes them: "--out", "-o")."""
+    return {CLI: {"kind": "option", "decls": decls, "help": help, "panel": panel, **typer_kw}}
+
+
+def argument(*, help: str, **typer_kw: Any) -> dict[str, Any]:
+    """Field metadata for a positional argument."""
+    return {CLI: {"kind": "argument", "decls": (), "help": help, "panel": None, **typer_kw}}
+
+
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """`--shard K/N` (1-based K) -> (K-1, N); None passes through."""
+    if text is None:
+        return None
+    try:
+        k, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise UsageError(f"--shard {text!r}: expected K/N, e.g. 3/8") from None
+    if not (n >= 1 and 1 <= k <= n):
+        raise UsageError(f"--shard {text!r}: need 1 <= K <= N")
+    return k - 1, n
+
+
+def choices(name: str, values: tuple[str, ...] | list[str]) -> type[Choice]:
+    """A `Choice` enum of the given texts (the library's own tuple of them, kept as the truth)."""
+    return Choice(name, [(v, v) for v in values])  # type: ignore[return-value]
