@@ -19,9 +19,7 @@ from helpers.paths import REPO
 SRC = Path(smnet_cli.__file__).resolve().parent
 # packages that may import torch at the top; everything else must import with torch blocked
 TORCH_PACKAGES = ("smnet_cli.models", "smnet_cli.training", "smnet_cli.solver.torch")
-# ... but the options of a training run: the command line is built from them without torch
-TORCH_FREE = ("smnet_cli.training.options",)
-MAX_LOOSE = 6
+MAX_LOOSE = 5
 # the allowed arrows (docs/architecture.md): a package imports only packages on lower rows
 LAYERS = [
     ["smnet_cli", "errors", "interrupts"],
@@ -142,14 +140,14 @@ def _torch_free_modules() -> list[str]:
         n
         for n in ["smnet_cli", *names]
         if n != "smnet_cli.__main__"
-        and (n in TORCH_FREE or not any(n == p or n.startswith(p + ".") for p in TORCH_PACKAGES))
+        and not any(n == p or n.startswith(p + ".") for p in TORCH_PACKAGES)
     )
 
 
 def test_torch_free_packages_import_with_torch_blocked():
     mods = _torch_free_modules()
     assert "smnet_cli.evaluation.report" in mods and "smnet_cli.training.loop" not in mods
-    assert "smnet_cli.training.options" in mods and "smnet_cli.cli.train" in mods
+    assert "smnet_cli.options.train" in mods and "smnet_cli.cli.train" in mods
     script = (
         "import importlib, sys\n"
         "sys.modules['torch'] = None  # any `import torch` now raises ImportError\n"
@@ -164,11 +162,31 @@ def test_torch_free_packages_import_with_torch_blocked():
         "    else:\n"
         "        raise AssertionError(name + ' imported without torch')\n"
     )
+    _python(script)
+
+
+def _python(script: str) -> str:
+    """Run `script` in a fresh interpreter on this source tree; its stdout (it must succeed)."""
     env = {**os.environ, "PYTHONPATH": str(SRC.parent)}
     r = subprocess.run(
         [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300
     )
     assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+def test_the_command_line_starts_without_the_numeric_libraries():
+    """Every command module is imported when `smnet` starts (`--help`, a usage error): its options
+    come from `smnet_cli.options`, and numpy, scipy, h5py, onnxruntime and torch wait until a
+    command runs."""
+    script = (
+        "import sys\n"
+        "import smnet_cli.cli.app\n"
+        "heavy = {'numpy', 'scipy', 'h5py', 'onnxruntime', 'torch', 'matplotlib', 'trimesh'}\n"
+        "print(sorted(heavy & {m.split('.')[0] for m in sys.modules}))\n"
+    )
+    out = _python(script).strip()
+    assert out == "[]", f"imported when smnet starts: {out}"
 
 
 def test_few_loose_modules_beside_the_packages():

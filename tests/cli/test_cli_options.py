@@ -14,10 +14,10 @@ import typer
 
 from smnet_cli.cli.app import app
 from smnet_cli.cli.options import cli_fields
-from smnet_cli.ingest.common import IngestOptions
 from smnet_cli.options import CLI, Choice
-from smnet_cli.runtime.invert import Options
-from smnet_cli.training.options import TrainOptions
+from smnet_cli.options.ingest import IngestOptions
+from smnet_cli.options.invert import Options
+from smnet_cli.options.train import TrainOptions
 
 ROOT = typer.main.get_command(app)
 BUILT = [("invert", Options), ("ingest", IngestOptions), ("train", TrainOptions)]
@@ -25,11 +25,40 @@ BUILT = [("invert", Options), ("ingest", IngestOptions), ("train", TrainOptions)
 PARSED = {("train", "config")}
 
 
+# what a command's own signature may still define: the flags every command shares, and what only
+# the command line parses (train's key=value --config and --resume, ingest's --merge mode,
+# fit-forward's --force for the file the command itself writes)
+SHARED = {"json_", "quiet", "debug"}
+OWN = {("train", "config"), ("train", "resume"), ("ingest", "merge"), ("fit-forward", "force")}
+
+
+def _commands():
+    def walk(t, prefix):
+        for c in t.registered_commands:
+            yield f"{prefix}{c.name or c.callback.__name__}", c.callback
+        for g in t.registered_groups:
+            yield from walk(g.typer_instance, f"{prefix}{g.name} ")
+
+    return list(walk(app, ""))
+
+
 def _params(name: str) -> dict:
-    return {p.name: p for p in ROOT.commands[name].params}
+    cmd = ROOT
+    for part in name.split():
+        cmd = cmd.commands[part]
+    return {p.name: p for p in cmd.params}
 
 
-@pytest.mark.parametrize(("name", "cls"), BUILT, ids=[n for n, _ in BUILT])
+def _all_built():
+    out = []
+    for name, callback in _commands():
+        out += [(name, cls) for cls in getattr(callback, "__smnet_options__", ())]
+    return out
+
+
+@pytest.mark.parametrize(
+    ("name", "cls"), _all_built(), ids=[f"{n}:{c.__name__}" for n, c in _all_built()]
+)
 def test_each_field_with_metadata_is_a_parameter_with_its_flags_and_default(name, cls):
     params = _params(name)
     for f in dataclasses.fields(cls):
@@ -107,3 +136,17 @@ def test_invert_help_fits_one_screen():
     ).stdout
     assert "Closed loop" in out and "--pose" in out
     assert len(out.splitlines()) <= 70, out
+
+
+@pytest.mark.parametrize(("name", "callback"), _commands(), ids=[n for n, _ in _commands()])
+def test_every_command_takes_its_options_from_one_dataclass(name, callback):
+    import inspect
+
+    classes = getattr(callback, "__smnet_options__", ())
+    fields = {f.name for c in classes for f in dataclasses.fields(c)}
+    own = set(inspect.signature(callback).parameters) - fields - SHARED
+    assert {(name, p) for p in own} <= OWN, f"{name}: options outside its dataclasses: {own}"
+    assert classes or own == set(), name  # a command with options of its own has a dataclass
+    for c in classes:  # light to import: every command module imports its options at start-up
+        mod = c.__module__
+        assert mod.startswith("smnet_cli.options.") or mod.startswith("smnet_cli.cli."), mod

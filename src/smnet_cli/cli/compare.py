@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
-import typer
-
-from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, Seed, command, emit_json
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
+from smnet_cli.errors import UsageError
 from smnet_cli.log import info
-from smnet_cli.options import choices
+from smnet_cli.options import argument, flag
+from smnet_cli.options.compare import CX, IN, OUT, CompareOptions
 
 
 def _fmt(v) -> str:
@@ -41,105 +42,63 @@ def _print_csv(rows: list[dict], keys: list[str]) -> None:
         w.writerow({k: r.get(k, "") for k in keys})
 
 
-CompareFrame = choices("CompareFrame", ("none", "sphere", "box"))
+@dataclass
+class CompareArgs:
+    """What `smnet compare` measures and writes, beside the reading's own `CompareOptions`."""
 
+    clouds: list[str] | None = field(
+        default=None,
+        metadata=argument(
+            help="Clouds: pairs A1 B1 A2 B2 ... (or single clouds with --complexity)."
+        ),
+    )
+    manifest: Path | None = field(
+        default=None,
+        metadata=flag("--manifest", help="CSV of pairs (columns A, B) to compare.", panel=IN),
+    )
+    complexity: bool = field(
+        default=False,
+        metadata=flag(
+            "--complexity", help="Shape complexity of each cloud (cube by face).", panel=CX
+        ),
+    )
+    max_complexity: Path | None = field(
+        default=None,
+        metadata=flag(
+            "--max-complexity",
+            help="Largest complexity among a dataset's shapes (raw or train).",
+            panel=CX,
+        ),
+    )
+    plot: Path | None = field(
+        default=None,
+        metadata=flag(
+            "--plot", help="PNG of the per-point error of B against A (one pair).", panel=OUT
+        ),
+    )
+    csv_: bool = field(
+        default=False, metadata=flag("--csv", help="Print CSV on stdout.", panel=OUT)
+    )
+    force: bool = field(
+        default=False, metadata=flag("--force", "-f", help="Overwrite an existing output file.")
+    )
 
-_IN, _CX, _OUT, _RUN = "Input", "Shape complexity", "Output", "Running"
+    def __post_init__(self) -> None:
+        if self.max_complexity is not None:
+            if self.clouds or self.manifest or self.complexity or self.plot:
+                raise UsageError("--max-complexity takes a dataset only (no clouds, --plot, ...)")
+        elif self.complexity:
+            if self.manifest or self.plot:
+                raise UsageError("--complexity takes clouds only (no --manifest or --plot)")
+            if not self.clouds:
+                raise UsageError("--complexity needs at least one cloud")
 
 
 @command
+@takes(CompareArgs, CompareOptions, panels=(IN, CX, OUT))
 def compare(
-    clouds: Annotated[
-        list[str] | None,
-        typer.Argument(help="Clouds: pairs A1 B1 A2 B2 ... (or single clouds with --complexity)."),
-    ] = None,
-    manifest: Annotated[
-        Path | None,
-        typer.Option(
-            "--manifest", help="CSV of pairs (columns A, B) to compare.", rich_help_panel=_IN
-        ),
-    ] = None,
-    normalize: Annotated[
-        CompareFrame,
-        typer.Option(
-            "--normalize",
-            help="Compare in a normalised frame: none, sphere or box (per cloud).",
-            rich_help_panel=_IN,
-        ),
-    ] = CompareFrame.none,
-    complexity: Annotated[
-        bool,
-        typer.Option(
-            "--complexity",
-            help="Shape complexity of each cloud (cube by face).",
-            rich_help_panel=_CX,
-        ),
-    ] = False,
-    surface: Annotated[
-        bool,
-        typer.Option(
-            "--height-field",
-            help="Complexity of a height-field surface, not a cube.",
-            rich_help_panel=_CX,
-        ),
-    ] = False,
-    grid: Annotated[
-        int,
-        typer.Option("--grid", min=3, help="Complexity grid size n (n x n).", rich_help_panel=_CX),
-    ] = 30,
-    smooth: Annotated[
-        float | None,
-        typer.Option(
-            "--smooth",
-            min=0.5,
-            help="Complexity: width of the re-gridding's Gaussian in grid spacings "
-            "(default 3.5: the paper's scale; less keeps finer detail, and noise).",
-            rich_help_panel=_CX,
-        ),
-    ] = None,
-    max_complexity: Annotated[
-        Path | None,
-        typer.Option(
-            "--max-complexity",
-            help="Largest complexity among a dataset's shapes (raw or train).",
-            rich_help_panel=_CX,
-        ),
-    ] = None,
-    sample: Annotated[
-        int | None,
-        typer.Option(
-            "--sample",
-            min=1,
-            help="With --max-complexity: a seeded subset of shapes.",
-            rich_help_panel=_IN,
-        ),
-    ] = None,
-    plot: Annotated[
-        Path | None,
-        typer.Option(
-            "--plot",
-            help="PNG of the per-point error of B against A (one pair).",
-            rich_help_panel=_OUT,
-        ),
-    ] = None,
-    csv_: Annotated[
-        bool, typer.Option("--csv", help="Print CSV on stdout.", rich_help_panel=_OUT)
-    ] = False,
-    fmt: Annotated[
-        str | None,
-        typer.Option(
-            "--format", help="Scan format, for - (stdin) or odd extensions.", rich_help_panel=_IN
-        ),
-    ] = None,
-    mesh_points: Annotated[
-        int,
-        typer.Option(
-            "--mesh-points", min=4, help="Points sampled on mesh files.", rich_help_panel=_IN
-        ),
-    ] = 20000,
-    jobs: Jobs = 1,
-    seed: Seed = 0,
-    force: Force = False,
+    args: CompareArgs,
+    opts: CompareOptions,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -155,46 +114,29 @@ def compare(
 
     Example: smnet compare target.ply reproduced.ply --plot error.png
     """
-    from smnet_cli.errors import UsageError
     from smnet_cli.evaluation import shapes as lib
     from smnet_cli.log import progress
 
-    clouds = list(clouds or [])
-    if json_ and csv_:
+    clouds, plot = list(args.clouds or []), args.plot
+    if json_ and args.csv_:
         raise UsageError("choose one of --json and --csv")
-    out_kind = "json" if json_ else "csv" if csv_ else "table"
-    if max_complexity is not None:
-        if clouds or manifest or complexity or plot:
-            raise UsageError("--max-complexity takes a dataset only (no clouds, --plot, ...)")
-        res = lib.dataset_max_complexity(
-            max_complexity,
-            surface=True if surface else None,
-            grid=grid,
-            sample=sample,
-            seed=seed,
-            jobs=jobs,
-            smoothing=smooth,
-        )
+    out_kind = "json" if json_ else "csv" if args.csv_ else "table"
+    if args.max_complexity is not None:
+        res = lib.dataset_max_complexity(args.max_complexity, opts)
         keys = ["path", "kind", "count", "max", "max_trial", "mean", "median", "min"]
         _emit([res], keys, out_kind, "largest shape complexity", single=True)
         return
-    if complexity:
-        if manifest or plot:
-            raise UsageError("--complexity takes clouds only (no --manifest or --plot)")
-        if not clouds:
-            raise UsageError("--complexity needs at least one cloud")
+    if args.complexity:
         rows = []
         for c in clouds:
-            r = lib.complexity_of(
-                c, surface=surface, grid=grid, fmt=fmt, seed=seed, smoothing=smooth
-            )
+            r = lib.complexity_of(c, opts)
             rows.append({**{f"face_{k}": v for k, v in r.pop("faces").items()}, **r})
         keys = ["path", "kind", "complexity"] + (
-            [] if surface else [f"face_{f}" for f in ("+x", "-x", "+y", "-y", "+z", "-z")]
+            [] if opts.surface else [f"face_{f}" for f in ("+x", "-x", "+y", "-y", "+z", "-z")]
         )
         _emit(rows, keys, out_kind, "shape complexity (variance of normal angles, deg^2)")
         return
-    pairs = lib.parse_pairs(clouds) + (lib.read_manifest(manifest) if manifest else [])
+    pairs = lib.parse_pairs(clouds) + (lib.read_manifest(args.manifest) if args.manifest else [])
     if not pairs:
         raise UsageError("nothing to compare", hint="give clouds A B, or --manifest pairs.csv")
     if plot is not None:
@@ -202,30 +144,18 @@ def compare(
 
         if len(pairs) != 1:
             raise UsageError("--plot draws one pair; give exactly A B")
-        check_output(plot, force)
+        check_output(plot, args.force)
     rows = []
     with progress("Comparing", len(pairs)) as advance:
         for a, b in pairs:
-            rows.append(
-                lib.compare_pair(
-                    a, b, normalize=normalize, fmt=fmt, seed=seed, mesh_points=mesh_points
-                )
-            )
+            rows.append(lib.compare_pair(a, b, opts))
             advance(1)
     if plot is not None:
-        from smnet_cli.io.scans import read_scan
-
-        pa = lib.normalise(
-            read_scan(pairs[0][0], fmt, seed=seed, mesh_points=mesh_points), normalize
-        )
-        pb = lib.normalise(
-            read_scan(pairs[0][1], fmt, seed=seed, mesh_points=mesh_points), normalize
-        )
-        lib.plot_errors(
-            pa, pb, plot, force=force, title=f"{Path(pairs[0][1]).name} vs {Path(pairs[0][0]).name}"
-        )
+        (a, b), force = pairs[0], args.force
+        pa, pb = lib.read_cloud(a, opts), lib.read_cloud(b, opts)
+        lib.plot_errors(pa, pb, plot, force=force, title=f"{Path(b).name} vs {Path(a).name}")
         info(f"error plot -> {plot}")
-    _emit(rows, ["a", "b", *lib.METRIC_COLUMNS], out_kind, f"cloud similarity ({normalize})")
+    _emit(rows, ["a", "b", *lib.METRIC_COLUMNS], out_kind, f"cloud similarity ({opts.normalize})")
 
 
 _LABELS = {

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
 from smnet_cli.log import info
+from smnet_cli.options import argument, flag
+from smnet_cli.options.devices import BuildOptions
 
 app = typer.Typer(
     name="devices",
@@ -17,7 +20,17 @@ app = typer.Typer(
     no_args_is_help=False,
 )
 
-Name = Annotated[str, typer.Argument(help="Built-in device name or a device file (.toml/.json).")]
+
+@dataclass
+class ShowArgs:
+    """What `smnet devices show` prints: which device, and as CSV or a table."""
+
+    name: str = field(
+        metadata=argument(help="Built-in device name or a device file (.toml/.json).")
+    )
+    csv: bool = field(
+        default=False, metadata=flag("--csv", help="Print the actuator table as CSV.")
+    )
 
 
 def _stdout_console():
@@ -115,9 +128,9 @@ def _print_list(json_: bool) -> None:
 
 @app.command("show")
 @command
+@takes(ShowArgs)
 def show(
-    name: Name,
-    csv: Annotated[bool, typer.Option("--csv", help="Print the actuator table as CSV.")] = False,
+    args: ShowArgs,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -131,7 +144,7 @@ def show(
     """
     from smnet_cli.devices import get_device
 
-    dev = get_device(name)
+    dev = get_device(args.name)
     if json_:
         emit_json(dev.to_dict())
         return
@@ -162,7 +175,7 @@ def show(
             *(f"{x:.6g}" for x in (*a.centre, *a.normal)),
         ]
 
-    if csv:
+    if args.csv:
         import csv as _csv
 
         w = _csv.writer(sys.stdout, lineterminator="\n")
@@ -185,27 +198,9 @@ def show(
 
 @app.command("build")
 @command
+@takes(BuildOptions)
 def build(
-    name: Annotated[
-        str, typer.Argument(help="Built-in device whose basis to rebuild (e.g. thermal).")
-    ],
-    out_dir: Annotated[
-        Path | None,
-        typer.Option(
-            "--output",
-            "-o",
-            help="Folder for NAME.npz and manifest.json (default: the package assets).",
-        ),
-    ] = None,
-    check: Annotated[
-        str | None,
-        typer.Option(
-            "--check",
-            help="Mesh-convergence levels (elements per cell edge), e.g. 2,4,6 as shipped for "
-            "thermal (the 6 costs minutes and GBs); default: the builder's own.",
-        ),
-    ] = None,
-    force: Force = False,
+    opts: BuildOptions,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -222,22 +217,18 @@ def build(
     from smnet_cli.sim import BASES_DIR, BUILDERS, save_basis
     from smnet_cli.sim import build as run_build
 
-    if name not in BUILDERS:
+    name = opts.name
+    if name not in BUILDERS:  # here too: before the folder's checks
         raise UsageError(
             f"no FEA builder for device {name!r}", hint=f"buildable: {', '.join(sorted(BUILDERS))}"
         )
-    folder = Path(out_dir) if out_dir else BASES_DIR
+    folder = Path(opts.out_dir) if opts.out_dir else BASES_DIR
     if folder.exists() and not folder.is_dir():
         raise UsageError(f"{folder}: not a folder", hint="-o names the folder for NAME.npz")
     target = folder / f"{name}.npz"
-    if target.exists() and not force:
+    if target.exists() and not opts.force:
         raise OutputExistsError(target)
-    options = {}
-    if check is not None:
-        try:
-            options["convergence"] = tuple(int(x) for x in check.split(","))
-        except ValueError:
-            raise UsageError(f"--check {check!r}: expected integers like 2,4,6") from None
+    convergence = opts.convergence  # a bad --check fails here, as it always did
     require("skfem", "sim", f"building the {name} forward model")
     created = not folder.exists()
     try:  # before the FEA: an unwritable place fails now, not after minutes of solves
@@ -247,12 +238,13 @@ def build(
     try:
         from smnet_cli.atomic import check_output
 
-        check_output(target, force)  # a read-only or immutable folder fails now, not after the FEA
+        # a read-only or immutable folder fails now, not after the FEA
+        check_output(target, opts.force)
         info(f"Building the {name} basis (FEA, one solve per actuator) ...")
         try:
-            model, meta = run_build(name, **options)
+            model, meta = run_build(opts)
         except TypeError as exc:
-            if options and "convergence" in str(exc):
+            if convergence is not None and "convergence" in str(exc):
                 raise UsageError(f"the {name} builder does not take --check") from None
             raise
         path = save_basis(name, model, meta, folder)

@@ -2,94 +2,70 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
 import typer
 
-from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
 from smnet_cli.errors import UsageError
 from smnet_cli.log import info
-from smnet_cli.options import choices
-
-Split = choices("Split", ("test", "train", "all"))
-
-
-_WHAT, _RUN = "What is scored", "Running"
+from smnet_cli.options import argument, flag
+from smnet_cli.options.eval import RUN, WHAT, EvalOptions
 
 
-@command
-def eval_(
-    paths: Annotated[
-        list[Path] | None,
-        typer.Argument(
+@dataclass
+class EvalArgs:
+    """What `smnet eval` reads and writes, beside the scoring's own `EvalOptions`."""
+
+    paths: list[Path] | None = field(
+        default=None,
+        metadata=argument(
             help="CHECKPOINT [TRAIN.h5] (a .pt, a run folder, or an .onnx from smnet "
             "export; the training set "
             "defaults to the one it was trained on), or with --compare: run folders."
         ),
-    ] = None,
-    split: Annotated[
-        Split,
-        typer.Option("--split", help="Which samples: test, train or all.", rich_help_panel=_WHAT),
-    ] = Split.test,
-    output: Annotated[
-        Path | None,
-        typer.Option(
+    )
+    output: Path | None = field(
+        default=None,
+        metadata=flag(
             "--output",
             "-o",
             help="Output folder (default: `RUN/eval_SPLIT`; with --compare: the current folder).",
         ),
-    ] = None,
-    compare: Annotated[
-        bool,
-        typer.Option(
+    )
+    compare: bool = field(
+        default=False,
+        metadata=flag(
             "--compare",
             help="Compare run folders: the paper-style table of "
             "MSE, MAE, R2 (mean ± std over repeats) and a bar chart.",
-            rich_help_panel=_WHAT,
+            panel=WHAT,
         ),
-    ] = False,
-    scores_of: Annotated[
-        str,
-        typer.Option(
-            "--scores",
-            help="With --compare: final (last epoch) or best epoch.",
-            rich_help_panel=_WHAT,
+    )
+    scores_of: str = field(
+        default="final",
+        metadata=flag(
+            "--scores", help="With --compare: final (last epoch) or best epoch.", panel=WHAT
         ),
-    ] = "final",
-    batch_size: Annotated[
-        int,
-        typer.Option(
-            "--batch-size", "-b", min=1, help="Clouds per forward pass.", rich_help_panel=_RUN
-        ),
-    ] = 16,
-    device: Annotated[
-        str, typer.Option("--device", help="cpu or cuda.", rich_help_panel=_RUN)
-    ] = "cpu",
-    reproduce: Annotated[
-        bool,
-        typer.Option(
-            "--reproduction/--no-reproduction",
-            help="Reproduction error through the device's forward model, if any.",
-            rich_help_panel=_WHAT,
-        ),
-    ] = True,
-    forward: Annotated[
-        str | None,
-        typer.Option(
-            "--forward",
-            help="Forward model for the reproduction error: a .npz (smnet "
-            "fit-forward) or a device name (default: the device's own).",
-            rich_help_panel=_WHAT,
-        ),
-    ] = None,
-    cache_dir: Annotated[
-        Path | None,
-        typer.Option(
-            "--cache-dir", help="Structure cache folder (as for train).", rich_help_panel=_RUN
-        ),
-    ] = None,
-    force: Force = False,
+    )
+    device: str = field(default="cpu", metadata=flag("--device", help="cpu or cuda.", panel=RUN))
+
+    def __post_init__(self) -> None:
+        if not self.paths:
+            raise UsageError("missing CHECKPOINT", hint="smnet eval runs/<model>/<name> [TRAIN.h5]")
+        if not self.compare and len(self.paths) > 2:
+            raise UsageError(
+                "expected CHECKPOINT [TRAIN.h5]", hint="to compare run folders, add --compare"
+            )
+
+
+@command
+@takes(EvalArgs, EvalOptions, panels=(WHAT, RUN))
+def eval_(
+    args: EvalArgs,
+    opts: EvalOptions,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -112,21 +88,16 @@ def eval_(
         smnet eval thermal.onnx thermal.h5          # an exported model, via onnxruntime
         smnet eval --compare runs/*/
     """
-    if not paths:
-        raise UsageError("missing CHECKPOINT", hint="smnet eval runs/<model>/<name> [TRAIN.h5]")
-    if compare:
-        _compare(paths, output, scores_of, force, json_)
+    paths, split = args.paths, opts.split
+    if args.compare:
+        _compare(paths, args.output, args.scores_of, opts.force, json_)
         return
-    if len(paths) > 2:
-        raise UsageError(
-            "expected CHECKPOINT [TRAIN.h5]", hint="to compare run folders, add --compare"
-        )
     from smnet_cli.errors import InputError, require
     from smnet_cli.evaluation.report import check_outputs, eval_report
 
     ckpt_path = paths[0]
-    out = output or ((ckpt_path if ckpt_path.is_dir() else ckpt_path.parent) / f"eval_{split}")
-    check_outputs(out, force)
+    out = args.output or ((ckpt_path if ckpt_path.is_dir() else ckpt_path.parent) / f"eval_{split}")
+    check_outputs(out, opts.force)
     if ckpt_path.suffix.lower() == ".onnx":  # an exported model, scored through onnxruntime
         from smnet_cli.evaluation.onnx import onnx_predictor
 
@@ -145,20 +116,9 @@ def eval_(
                 ckpt["path"],
                 hint="pass it: smnet eval CHECKPOINT TRAIN.h5",
             )
-        predictor = TorchPredictor.from_checkpoint(ckpt, device)
+        predictor = TorchPredictor.from_checkpoint(ckpt, args.device)
         source = {"checkpoint": ckpt["path"], "epoch": ckpt.get("epoch"), "seed": ckpt.get("seed")}
-    summary = eval_report(
-        predictor,
-        data,
-        out,
-        split=split,
-        force=force,
-        reproduce=reproduce,
-        batch_size=batch_size,
-        cache_dir=cache_dir,
-        forward=forward,
-        source=source,
-    )
+    summary = eval_report(predictor, data, out, opts, source=source)
     info(f"wrote {out}")
     if json_:
         emit_json(summary)

@@ -2,40 +2,31 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
-import typer
-
-from smnet_cli.cli.common import Debug, Force, Json, Quiet, Seed, command, emit_json
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
 from smnet_cli.log import info
+from smnet_cli.options import argument, flag
+from smnet_cli.options.export import ExportOptions
+
+
+@dataclass
+class ExportArgs:
+    """What `smnet export` reads and writes, beside the library's `ExportOptions`."""
+
+    checkpoint: Path = field(
+        metadata=argument(help="Checkpoint (.pt) from smnet train, or its run/weights folder.")
+    )
+    output: Path = field(metadata=flag("--output", "-o", help="ONNX file to write."))
 
 
 @command
+@takes(ExportArgs, ExportOptions)
 def export(
-    checkpoint: Annotated[
-        Path, typer.Argument(help="Checkpoint (.pt) from smnet train, or its run/weights folder.")
-    ],
-    output: Annotated[Path, typer.Option("--output", "-o", help="ONNX file to write.")],
-    data: Annotated[
-        Path | None,
-        typer.Option(
-            "--data",
-            help="Training set (.h5) whose test split feeds the parity check "
-            "(default: the one named in the checkpoint; synthetic clouds if unreadable).",
-        ),
-    ] = None,
-    tolerance: Annotated[
-        float,
-        typer.Option(
-            "--tolerance", min=0.0, help="Largest allowed |torch - onnxruntime| difference."
-        ),
-    ] = 1e-4,
-    clouds: Annotated[
-        int, typer.Option("--clouds", min=3, help="Held-out clouds used for the parity check.")
-    ] = 4,
-    seed: Seed = 0,
-    force: Force = False,
+    args: ExportArgs,
+    opts: ExportOptions,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -55,24 +46,15 @@ def export(
     from smnet_cli.atomic import check_output
     from smnet_cli.errors import require
 
-    check_output(output, force)  # an unwritable -o fails before seconds of torch imports
+    check_output(args.output, opts.force)  # an unwritable -o fails before seconds of torch imports
     require("torch", "train", "smnet export")  # before the torch package: its own message
     from smnet_cli.training.export import export_onnx
 
-    report = export_onnx(
-        checkpoint,
-        output,
-        data=data,
-        tolerance=tolerance,
-        n_clouds=clouds,
-        force=force,
-        seed=seed,
-        log=info,
-    )
+    report = export_onnx(args.checkpoint, args.output, opts, log=info)
     info(
         f"wrote {report['output']} ({report['bytes'] / 1e6:.1f} MB, {report['model_name']}, "
         f"device {report['device']}) in {report['seconds']:.1f} s; "
         f"max abs difference {report['max_abs_diff']:.3g}"
     )
     if json_:
-        emit_json(report | {"seed": seed})
+        emit_json(report | {"seed": opts.seed})

@@ -2,32 +2,30 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
-import typer
-
-from smnet_cli.cli.common import Debug, Force, Json, Quiet, RawInput, Seed, command, emit_json
+from smnet_cli.cli.common import Debug, Force, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
 from smnet_cli.log import info
+from smnet_cli.options import argument, flag
+from smnet_cli.options.fit_forward import FitForwardOptions
+
+
+@dataclass
+class FitForwardArgs:
+    """What `smnet fit-forward` reads and writes, beside the library's `FitForwardOptions`."""
+
+    raw: Path = field(metadata=argument(help="Raw dataset (from smnet ingest or simulate)."))
+    output: Path = field(metadata=flag("--output", "-o", help="Forward model to write (.npz)."))
 
 
 @command
+@takes(FitForwardArgs, FitForwardOptions)
 def fit_forward(
-    raw: RawInput,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Forward model to write (.npz).")],
-    method: Annotated[
-        str,
-        typer.Option("--method", help="linear (X = X0 + B c) or quadratic (adds c_a c_b terms)."),
-    ] = "linear",
-    test: Annotated[
-        float, typer.Option("--test", help="Held-out trials: a fraction (<1) or a count.")
-    ] = 0.1,
-    neighbours: Annotated[
-        int, typer.Option("--neighbours", help="quadratic: pair terms per actuator (nearest ones).")
-    ] = 6,
-    ridge: Annotated[float, typer.Option("--ridge", help="Relative ridge penalty.")] = 1e-6,
-    seed: Seed = 0,
-    force: Force = False,
+    args: FitForwardArgs,
+    opts: FitForwardOptions,
+    force: Force = False,  # the command writes the model, not the library
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -43,17 +41,17 @@ def fit_forward(
     from smnet_cli.atomic import atomic_path, check_output
     from smnet_cli.solver.surrogate import fit_forward as fit
 
+    output = args.output
     check_output(output, force)
-    model, report = fit(
-        raw, method=method, test=test, seed=seed, neighbours=neighbours, ridge=ridge
-    )
+    model, report = fit(args.raw, opts)
     with atomic_path(output, force) as tmp:
         model.save(tmp)
     summary = {"output": str(output), **report.to_dict()}
     info(
-        f"{method} surrogate: held-out R2 {report.r2:.5f}, node error mean {report.node_error_mean:.3g} m, "
-        f"p95 {report.node_error_p95:.3g} m, max {report.node_error_max:.3g} m "
-        f"({report.train_trials} train / {report.test_trials} test trials) -> {output}"
+        f"{opts.method} surrogate: held-out R2 {report.r2:.5f}, node error mean "
+        f"{report.node_error_mean:.3g} m, p95 {report.node_error_p95:.3g} m, max "
+        f"{report.node_error_max:.3g} m ({report.train_trials} train / {report.test_trials} test "
+        f"trials) -> {output}"
     )
     if report.linear_r2 is not None:
         info(f"linear fit on the same held-out trials: R2 {report.linear_r2:.5f}")

@@ -9,8 +9,8 @@ import typer
 
 from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
 from smnet_cli.cli.options import takes
-from smnet_cli.ingest.common import EXPORTS, PICK, REST, RUN, TABLE, IngestOptions
 from smnet_cli.log import info, warn
+from smnet_cli.options.ingest import EXPORTS, PICK, REST, RUN, TABLE, IngestOptions
 
 
 @command

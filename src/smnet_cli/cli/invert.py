@@ -13,7 +13,7 @@ from smnet_cli.cli.options import takes
 from smnet_cli.errors import InputError, UsageError
 from smnet_cli.log import info, warn
 from smnet_cli.options import argument, flag
-from smnet_cli.runtime.invert import INPUT, LOOP, OUTPUT, RUNTIME, Options
+from smnet_cli.options.invert import INPUT, LOOP, OUTPUT, RUNTIME, Options
 
 _GLOB = set("*?[")
 

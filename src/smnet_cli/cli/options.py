@@ -74,6 +74,7 @@ def takes(*classes: type, panels: tuple[str, ...] = ()) -> Callable[[Callable], 
             return fn(*made, **kwargs)
 
         wrapper.__signature__ = inspect.Signature(params)  # what Typer reads
+        wrapper.__smnet_options__ = classes  # the option classes, for the tests and the docs
         # Typer resolves the annotations with get_type_hints: the fields' are objects already,
         # the function's own may be strings, resolved in fn's globals (via __wrapped__)
         hints = {p.name: p.annotation for p in params[: len(params) - len(own)]}

@@ -2,61 +2,101 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
-import typer
-
-from smnet_cli.cli.common import Debug, Force, Jobs, Json, Quiet, command, emit_json
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
+from smnet_cli.errors import UsageError
 from smnet_cli.log import info, warn
+from smnet_cli.options import argument, flag
+
+_SUFFIXES = (".ply", ".npy", ".h5", ".hdf5")
 
 
-@command
-def reproduce(
-    commands: Annotated[
-        Path,
-        typer.Argument(
+@dataclass
+class ReproduceArgs:
+    """Everything `smnet reproduce` takes (no library function takes them: the command runs
+    `sim.simulator` and writes the shapes itself)."""
+
+    commands: Path = field(
+        metadata=argument(
             help="CSV of commands, one row per shape, one column per actuator ('-' for stdin)."
-        ),
-    ],
-    output_text: Annotated[
-        str,
-        typer.Option(
+        )
+    )
+    # text, not a Path: Path() would drop the trailing '/' that asks for a folder
+    output: str = field(
+        metadata=flag(
             "--output",
             "-o",
             help="shape.ply (one row), shapes.npy or shapes.h5 (many rows), or a folder/ for one PLY per row.",
-        ),
-    ],
-    device: Annotated[
-        str | None,
-        typer.Option(
+        )
+    )
+    device: str | None = field(
+        default=None,
+        metadata=flag(
             "--mech",
             help="The device: a built-in name or a device file (default: the --forward "
             "model's device).",
         ),
-    ] = None,
-    forward: Annotated[
-        Path | None,
-        typer.Option(
+    )
+    forward: Path | None = field(
+        default=None,
+        metadata=flag(
             "--forward",
             help="A forward model (.npz, e.g. from smnet fit-forward) instead of the shipped one.",
         ),
-    ] = None,
-    clip: Annotated[
-        bool,
-        typer.Option("--clip", help="Clip commands outside the device's range instead of failing."),
-    ] = False,
-    fea_mesh: Annotated[
-        int,
-        typer.Option(
+    )
+    clip: bool = field(
+        default=False,
+        metadata=flag(
+            "--clip", help="Clip commands outside the device's range instead of failing."
+        ),
+    )
+    fea_mesh: int = field(
+        default=2,
+        metadata=flag(
             "--fea-mesh",
             min=1,
             max=4,
             help="thermal-nl only: Hex1 elements per unit-cube edge (as in smnet simulate).",
         ),
-    ] = 2,
-    jobs: Jobs = 1,
-    force: Force = False,
+    )
+    jobs: int = field(default=1, metadata=flag("--jobs", "-j", min=1, help="Worker processes."))
+    force: bool = field(
+        default=False, metadata=flag("--force", "-f", help="Overwrite an existing output file.")
+    )
+
+    def __post_init__(self) -> None:
+        if self.device is None and self.forward is None:
+            raise UsageError(
+                "give --mech NAME (or --forward FILE.npz)",
+                hint="e.g. --mech thermal; `smnet devices` lists the devices",
+            )
+        if not self.to_dir and self.suffix not in _SUFFIXES:
+            raise UsageError(
+                f"{self.path}: unknown output type {self.suffix or '(none)'}",
+                hint="use .ply, .npy, .h5, or a folder ending in /",
+            )
+
+    @property
+    def path(self) -> Path:
+        return Path(self.output)
+
+    @property
+    def to_dir(self) -> bool:
+        """A folder: the text ends with a separator, or names an existing folder."""
+        return self.output.endswith(("/", "\\")) or self.path.is_dir()
+
+    @property
+    def suffix(self) -> str:
+        return self.path.suffix.lower()
+
+
+@command
+@takes(ReproduceArgs)
+def reproduce(
+    args: ReproduceArgs,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -74,35 +114,23 @@ def reproduce(
     import numpy as np
 
     from smnet_cli.atomic import atomic_path, check_output
-    from smnet_cli.errors import UsageError
     from smnet_cli.io.commands.reader import read_commands
     from smnet_cli.io.scans import write_ply
     from smnet_cli.sim.simulator import device_for_forward, make_simulator
 
-    if device is None and forward is None:
-        raise UsageError(
-            "give --mech NAME (or --forward FILE.npz)",
-            hint="e.g. --mech thermal; `smnet devices` lists the devices",
-        )
-    output = Path(output_text)  # a str option: Path() would drop the trailing '/' of a folder
-    to_dir = output_text.endswith(("/", "\\")) or output.is_dir()
-    suffix = output.suffix.lower()
-    if not to_dir and suffix not in (".ply", ".npy", ".h5", ".hdf5"):
-        raise UsageError(
-            f"{output}: unknown output type {suffix or '(none)'}",
-            hint="use .ply, .npy, .h5, or a folder ending in /",
-        )
+    commands, device, forward, force = args.commands, args.device, args.forward, args.force
+    output, to_dir, suffix = args.path, args.to_dir, args.suffix
     if not to_dir:
         check_output(output, force)
     dev = device if device is not None else device_for_forward(forward)
-    sim = make_simulator(dev, forward, jobs=jobs, fea_mesh=fea_mesh)
+    sim = make_simulator(dev, forward, jobs=args.jobs, fea_mesh=args.fea_mesh)
     dev = sim.device
     named = device is not None or _forward_names_device(forward)
     ids, cmds, clipped = read_commands(
         commands,
         [a.name for a in dev.actuators],
         dev.command_range,
-        clip,
+        args.clip,
         device_check=_device_check(dev, str(commands)) if named else None,
     )
     if clipped:

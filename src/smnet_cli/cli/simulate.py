@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
-import typer
-
-from smnet_cli.cli.common import (
-    Debug,
-    Force,
-    Jobs,
-    Json,
-    Quiet,
-    Seed,
-    command,
-    emit_json,
-    parse_shard,
-)
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
 from smnet_cli.log import info, warn
-from smnet_cli.options import choices
+from smnet_cli.options import argument, choices, flag, parse_shard
 
 Compression = choices("Compression", ("none", "gzip"))  # the displacements' HDF5 filter
 
@@ -33,132 +22,156 @@ _DRAW, _DEVICE, _FEA, _OUT, _RUN = (
 )
 
 
-@command
-def simulate(
-    device: Annotated[
-        str,
-        typer.Argument(
+@dataclass
+class SimulateArgs:
+    """Everything `smnet simulate` takes; the command turns them into library calls (the
+    simulator, the command sampler, `write_simulated`, the FEA exporters)."""
+
+    device: str = field(
+        metadata=argument(
             help="Built-in device (thermal, thermal-nl, pneumatic, ionic3d, ionic2d) or a device file."
-        ),
-    ],
-    output: Annotated[Path, typer.Option("--output", "-o", help="Raw dataset to write (.h5).")],
-    n: Annotated[
-        int,
-        typer.Option(
-            "-n", "--trials", min=1, help="Number of random trials.", rich_help_panel=_DRAW
-        ),
-    ] = 1000,
-    dist: Annotated[
-        str,
-        typer.Option(
+        )
+    )
+    output: Path = field(metadata=flag("--output", "-o", help="Raw dataset to write (.h5)."))
+    n: int = field(
+        default=1000,
+        metadata=flag("-n", "--trials", min=1, help="Number of random trials.", panel=_DRAW),
+    )
+    dist: str = field(
+        default="uniform",
+        metadata=flag(
             "--dist",
             help="Command distribution: uniform, normal, sparse, binary, smooth (a Gaussian "
             "random field over the actuators' positions), or a mixture by weight, e.g. "
             "uniform:0.5,smooth:0.3,sparse:0.2.",
-            rich_help_panel=_DRAW,
+            panel=_DRAW,
         ),
-    ] = "uniform",
-    sigma: Annotated[
-        float,
-        typer.Option(
+    )
+    sigma: float = field(
+        default=0.5,
+        metadata=flag(
             "--sigma",
             min=0.0,
             help="normal, smooth: standard deviation as a fraction of the half-range (smooth: "
             "times a per-trial factor in [0.5, 2]).",
-            rich_help_panel=_DRAW,
+            panel=_DRAW,
         ),
-    ] = 0.5,
-    density: Annotated[
-        float,
-        typer.Option(
+    )
+    density: float = field(
+        default=0.1,
+        metadata=flag(
             "--density",
             min=0.0,
             max=1.0,
             help="sparse: probability that an actuator is active.",
-            rich_help_panel=_DRAW,
+            panel=_DRAW,
         ),
-    ] = 0.1,
-    length_scale: Annotated[
-        str,
-        typer.Option(
+    )
+    length_scale: str = field(
+        default="0.15,0.3,0.6",
+        metadata=flag(
             "--length-scale",
             help="smooth: correlation lengths as fractions of the device's size, one picked per "
             "trial (comma-separated).",
-            rich_help_panel=_DRAW,
+            panel=_DRAW,
         ),
-    ] = "0.15,0.3,0.6",
-    shard: Annotated[
-        str | None,
-        typer.Option(
+    )
+    shard: str | None = field(
+        default=None,
+        metadata=flag(
             "--shard",
             help="K/N: write only the K-th of N contiguous parts (SLURM array jobs).",
-            rich_help_panel=_RUN,
+            panel=_RUN,
         ),
-    ] = None,
-    forward: Annotated[
-        Path | None,
-        typer.Option(
+    )
+    forward: Path | None = field(
+        default=None,
+        metadata=flag(
             "--forward",
             help="Use this forward model (.npz) instead of the device's shipped one.",
-            rich_help_panel=_DEVICE,
+            panel=_DEVICE,
         ),
-    ] = None,
-    write_abaqus: Annotated[
-        Path | None,
-        typer.Option(
+    )
+    write_abaqus: Path | None = field(
+        default=None,
+        metadata=flag(
             "--write-abaqus",
             help="Also write each trial as an Abaqus .rpt report in this folder.",
-            rich_help_panel=_FEA,
+            panel=_FEA,
         ),
-    ] = None,
-    write_comsol: Annotated[
-        Path | None,
-        typer.Option(
+    )
+    write_comsol: Path | None = field(
+        default=None,
+        metadata=flag(
             "--write-comsol",
             help="Also write each trial as a COMSOL spreadsheet .txt in this folder.",
-            rich_help_panel=_FEA,
+            panel=_FEA,
         ),
-    ] = None,
-    write_abaqus_inp: Annotated[
-        Path | None,
-        typer.Option(
+    )
+    write_abaqus_inp: Path | None = field(
+        default=None,
+        metadata=flag(
             "--write-abaqus-inp",
             help="Also write a runnable Abaqus input deck per trial (the device's mesh, its "
             "commands as loads) in this folder, with mesh.inp, run_all.sh and export_report.py.",
-            rich_help_panel=_FEA,
+            panel=_FEA,
         ),
-    ] = None,
-    write_comsol_params: Annotated[
-        Path | None,
-        typer.Option(
+    )
+    write_comsol_params: Path | None = field(
+        default=None,
+        metadata=flag(
             "--write-comsol-params",
             help="Also write the commands as a COMSOL parametric-sweep table (one row per trial, "
             "one column per actuator) to this file, and its one-line-per-parameter list beside it.",
-            rich_help_panel=_FEA,
+            panel=_FEA,
         ),
-    ] = None,
-    fea_mesh: Annotated[
-        int,
-        typer.Option(
+    )
+    fea_mesh: int = field(
+        default=2,
+        metadata=flag(
             "--fea-mesh",
             min=1,
             max=4,
             help="thermal-nl only: Hex1 elements per unit-cube edge (1 is ~8x faster but coarse).",
-            rich_help_panel=_DEVICE,
+            panel=_DEVICE,
         ),
-    ] = 2,
-    compression: Annotated[
-        Compression,
-        typer.Option(
+    )
+    compression: Compression = field(
+        default=Compression.none,
+        metadata=flag(
             "--compression",
             help="HDF5 filter for displacements: none (default: float32 FEA fields shrink by "
             "only ~7% with gzip, which costs ~10x the time) or gzip (as ingest writes).",
-            rich_help_panel=_OUT,
+            panel=_OUT,
         ),
-    ] = Compression.none,
-    jobs: Jobs = 1,
-    seed: Seed = 0,
-    force: Force = False,
+    )
+    jobs: int = field(default=1, metadata=flag("--jobs", "-j", min=1, help="Worker processes."))
+    seed: int = field(
+        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
+    )
+    force: bool = field(
+        default=False,
+        metadata=flag("--force", "-f", help="Overwrite an existing output file."),
+    )
+    mixture: dict[str, float] = field(default_factory=dict, init=False)  # --dist by weight
+    scales: tuple[float, ...] = field(default=(), init=False)  # --length-scale
+
+    def __post_init__(self) -> None:
+        from smnet_cli.sim.fields import parse_mixture, parse_scales
+
+        self.mixture = parse_mixture(self.dist)
+        self.scales = parse_scales(self.length_scale)
+
+    @property
+    def part(self) -> tuple[int, int] | None:
+        """--shard as (k, n), k 0-based (checked once the output and the device are)."""
+        return parse_shard(self.shard)
+
+
+@command
+@takes(SimulateArgs)
+def simulate(
+    args: SimulateArgs,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -187,44 +200,43 @@ def simulate(
     from smnet_cli.atomic import check_output
     from smnet_cli.io.fea.export import TrialExporter
     from smnet_cli.sim.dataset import write_simulated
-    from smnet_cli.sim.fields import parse_mixture, parse_scales, sample
+    from smnet_cli.sim.fields import sample
     from smnet_cli.sim.simulator import make_simulator
 
-    mixture = parse_mixture(dist)
-    scales = parse_scales(length_scale)
+    n, seed, force, output = args.n, args.seed, args.force, args.output
     check_output(output, force)
-    sim = make_simulator(device, forward, jobs=jobs, fea_mesh=fea_mesh)
+    sim = make_simulator(args.device, args.forward, jobs=args.jobs, fea_mesh=args.fea_mesh)
     dev = sim.device
-    part = parse_shard(shard)
+    part = args.part
     k, parts = part if part else (0, 1)
     start, stop = n * k // parts, n * (k + 1) // parts
     width = max(5, len(str(n)))
     ids = [f"trial_{i + 1:0{width}d}" for i in range(start, stop)]
     suffix = f"_shard{k + 1}of{parts}" if part else ""
-    exports = TrialExporter(write_abaqus, write_comsol, ids, force, suffix)  # checked before work
+    # the exporters check their folders now, before any work
+    exports = TrialExporter(args.write_abaqus, args.write_comsol, ids, force, suffix)
     decks = None
-    if write_abaqus_inp is not None:
+    if args.write_abaqus_inp is not None:
         from smnet_cli.sim.decks import DeckWriter
 
-        decks = DeckWriter(write_abaqus_inp, dev, ids, n, seed, force)
-    if write_comsol_params is not None:
-        check_output(write_comsol_params, force)
-        check_output(_param_list_path(write_comsol_params), force)
+        decks = DeckWriter(args.write_abaqus_inp, dev, ids, n, seed, force)
+    if args.write_comsol_params is not None:
+        check_output(args.write_comsol_params, force)
+        check_output(_param_list_path(args.write_comsol_params), force)
 
     centres = np.array([a.centre for a in dev.actuators], dtype=np.float64)  # (A, 3)
-    commands, drawn = sample(
-        n, dev.n_actuators, dev.command_range, dist, seed, sigma, density, centres, scales
-    )
+    draw = (args.dist, seed, args.sigma, args.density, centres, args.scales)
+    commands, drawn = sample(n, dev.n_actuators, dev.command_range, *draw)
     commands = commands[start:stop]  # (b, A): the same rows whichever shard asks
     extra = {
         "generator": "smnet simulate",
         "seed": seed,
         "distribution": {
-            "name": dist,
-            **({"weights": mixture, "trials": drawn} if len(mixture) > 1 else {}),
-            **({"sigma": sigma} if {"normal", "smooth"} & set(mixture) else {}),
-            **({"density": density} if "sparse" in mixture else {}),
-            **({"length_scales": list(scales)} if "smooth" in mixture else {}),
+            "name": args.dist,
+            **({"weights": args.mixture, "trials": drawn} if len(args.mixture) > 1 else {}),
+            **({"sigma": args.sigma} if {"normal", "smooth"} & set(args.mixture) else {}),
+            **({"density": args.density} if "sparse" in args.mixture else {}),
+            **({"length_scales": list(args.scales)} if "smooth" in args.mixture else {}),
         },
         "n_trials_total": n,
         "trial_range": [start, stop],
@@ -242,7 +254,7 @@ def simulate(
         exports.finish(dev, commands)
         if decks is not None:
             decks.finish()
-        if write_comsol_params is not None:
+        if args.write_comsol_params is not None:
             from smnet_cli.io.fea.export import (
                 comsol_parameter_list_text,
                 comsol_sweep_text,
@@ -250,9 +262,9 @@ def simulate(
             )
 
             names = [a.name for a in dev.actuators]
-            write_text(write_comsol_params, comsol_sweep_text(ids, names, commands), force)
+            write_text(args.write_comsol_params, comsol_sweep_text(ids, names, commands), force)
             lst = comsol_parameter_list_text(names, commands)
-            write_text(_param_list_path(write_comsol_params), lst, force)
+            write_text(_param_list_path(args.write_comsol_params), lst, force)
 
     write_simulated(
         output,
@@ -261,7 +273,7 @@ def simulate(
         ids,
         extra,
         force=force,
-        compression=None if compression == "none" else compression.value,
+        compression=None if args.compression == "none" else args.compression.value,
         on_block=lambda s, d: _on_block(s, d),
         before_commit=lambda: _finish(),
     )
@@ -273,14 +285,14 @@ def simulate(
         "trial_range": [start, stop],
         "nodes": sim.n_nodes,
         "actuators": dev.n_actuators,
-        "distribution": dist,
+        "distribution": args.dist,
         "seed": seed,
         "seconds": secs,
         "samples_per_second": round(len(ids) / secs, 1) if secs else None,
         **{k_: v for k_, v in sim.stats.items() if k_ not in ("seconds",)},
         **exports.summary(),
-        **({"abaqus_inp_folder": str(write_abaqus_inp)} if write_abaqus_inp else {}),
-        **({"comsol_params": str(write_comsol_params)} if write_comsol_params else {}),
+        **({"abaqus_inp_folder": str(args.write_abaqus_inp)} if args.write_abaqus_inp else {}),
+        **({"comsol_params": str(args.write_comsol_params)} if args.write_comsol_params else {}),
     }
     if "rescaled_trials" in sim.stats:
         warn(
@@ -293,7 +305,7 @@ def simulate(
     else:
         info(
             f"Wrote {output}: {len(ids)} trials x {sim.n_nodes} nodes of {dev.name} "
-            f"({dist}, seed {seed}) in {secs:.1f} s"
+            f"({args.dist}, seed {seed}) in {secs:.1f} s"
         )
 
 

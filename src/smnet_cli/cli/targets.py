@@ -3,59 +3,16 @@ held-out tests; optionally written as scanner-like PLY scans."""
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated
-
-import typer
-
-from smnet_cli.cli.common import Debug, Force, Json, Quiet, Seed, command, emit_json
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.options import takes
 from smnet_cli.log import info
+from smnet_cli.options.targets import TargetOptions
 
 
 @command
+@takes(TargetOptions)
 def targets(
-    device: Annotated[
-        str,
-        typer.Argument(help="Built-in device (thermal, thermal-nl, pneumatic, ionic3d, ionic2d)."),
-    ],
-    output: Annotated[
-        Path, typer.Option("--output", "-o", help="Targets dataset to write (.h5, raw schema).")
-    ] = Path("targets.h5"),
-    n: Annotated[int, typer.Option("-n", "--trials", min=1, help="Number of targets.")] = 100,
-    amplitude: Annotated[
-        float,
-        typer.Option(
-            "--amplitude",
-            min=0.0,
-            help="Feature size as a multiple of the device's reach (each feature is drawn at "
-            "0.3-2 times reach x this).",
-        ),
-    ] = 1.0,
-    write_ply: Annotated[
-        Path | None,
-        typer.Option(
-            "--write-ply",
-            help="Also write each target as a scan (target_00001.ply ...) in this folder.",
-        ),
-    ] = None,
-    forward: Annotated[
-        Path | None,
-        typer.Option(
-            "--forward",
-            help="The device's forward model (.npz from smnet fit-forward): its rest shape is "
-            "sculpted and its reach sets the sizes (needed for a device file).",
-        ),
-    ] = None,
-    clean: Annotated[
-        bool,
-        typer.Option(
-            "--clean",
-            help="With --write-ply: the exact surface nodes, without the scanner's noise, holes, "
-            "density, missing face, strays and pose.",
-        ),
-    ] = False,
-    seed: Seed = 0,
-    force: Force = False,
+    opts: TargetOptions,
     json_: Json = False,
     quiet: Quiet = False,
     debug: Debug = False,
@@ -86,15 +43,15 @@ def targets(
     from smnet_cli.sim.targets import target_scan, write_targets
     from smnet_cli.solver.bases import load_forward
 
-    if clean and write_ply is None:
-        raise UsageError("--clean applies to --write-ply scans", hint="add --write-ply DIR")
-    dev = get_device(device)
+    output, forward, write_ply = opts.output, opts.forward, opts.write_ply
+    clean, seed = opts.clean, opts.seed
+    dev = get_device(opts.device)
     if forward is None and dev.name not in {*BUILTIN, *VARIANTS}:
         raise UsageError(
             f"device {dev.name} (a device file) has no shipped forward model",
             hint="pass --forward FILE.npz (smnet fit-forward on its FEA trials)",
         )
-    check_output(output, force)
+    check_output(output, opts.force)
     # thermal-nl is sculpted on the surface nodes it shares with the thermal basis
     fm = make_simulator(dev, forward).forward if forward is not None else None
     fm = fm or load_forward(dev.name if dev.name != "thermal-nl" else "thermal")
@@ -111,15 +68,13 @@ def targets(
         if not clean:
             pts = target_scan(pts, normals, seed, i)
         note = f"smnet targets {dev.name} seed={seed} target={tid}" + (" clean" if clean else "")
-        write(write_ply / f"{tid}.ply", pts, force=force, comment=note)
+        write(write_ply / f"{tid}.ply", pts, force=opts.force, comment=note)
 
-    summary = write_targets(
-        output, dev, fm, n, seed, amplitude, force, scan if write_ply is not None else None
-    )
+    summary = write_targets(output, dev, fm, opts, scan if write_ply is not None else None)
     if write_ply is not None:
         summary["ply_folder"] = str(write_ply)
     if json_:
         emit_json(summary)
     else:
         feats = ", ".join(f"{k} {v}" for k, v in summary["features"].items() if v)
-        info(f"Wrote {output}: {n} targets of {dev.name} (seed {seed}; {feats})")
+        info(f"Wrote {output}: {opts.n} targets of {dev.name} (seed {seed}; {feats})")

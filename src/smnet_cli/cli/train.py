@@ -13,7 +13,7 @@ from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
 from smnet_cli.cli.options import takes
 from smnet_cli.errors import UsageError
 from smnet_cli.log import info
-from smnet_cli.training.options import DATA, MODEL, OPTIM, OUTPUT, RUNTIME, SHAPE, TrainOptions
+from smnet_cli.options.train import DATA, MODEL, OPTIM, OUTPUT, RUNTIME, SHAPE, TrainOptions
 
 
 def parse_config(items: list[str] | None) -> dict[str, Any]:

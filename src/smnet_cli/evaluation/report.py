@@ -23,6 +23,7 @@ from smnet_cli.atomic import atomic_open, check_output
 from smnet_cli.evaluation import plots
 from smnet_cli.evaluation.evaluate import Predictor, evaluate
 from smnet_cli.log import info, progress, warn
+from smnet_cli.options.eval import EvalOptions
 from smnet_cli.structure.batches import TrainData
 
 FILES = {
@@ -78,19 +79,21 @@ def eval_report(
     predictor: Predictor,
     trainset: str | os.PathLike | TrainData,
     out_dir,
-    split: str = "test",
-    force: bool = False,
-    reproduce: bool = True,
-    batch_size: int = 16,
-    cache_dir=None,
+    opts: EvalOptions | None = None,
+    *,
     source: dict[str, Any] | None = None,
-    forward: str | None = None,
+    **kw,
 ) -> dict[str, Any]:
-    """Evaluate and write every output; returns the JSON summary (also scores.json)."""
+    """Evaluate and write every output; returns the JSON summary (also scores.json).
+
+    Without `opts`, EvalOptions(**kw) (split=..., force=...); `source` is merged into the
+    summary (the checkpoint, its epoch and seed)."""
+    opts = opts or EvalOptions(**kw)
+    split, force, reproduce = opts.split, opts.force, opts.reproduce
     out = check_outputs(out_dir, force)
     data = trainset if isinstance(trainset, TrainData) else TrainData.open(trainset)
-    fwd = forward_for(data.device_spec, forward) if reproduce else None
-    ev = evaluate(predictor, data, split, batch_size=batch_size, cache_dir=cache_dir)
+    fwd = forward_for(data.device_spec, opts.forward) if reproduce else None
+    ev = evaluate(predictor, data, split, batch_size=opts.batch_size, cache_dir=opts.cache_dir)
     out.mkdir(parents=True, exist_ok=True)
     spec = data.device_spec or {}
     names = [a["name"] for a in spec.get("actuators", [])]

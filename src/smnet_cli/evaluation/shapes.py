@@ -21,6 +21,7 @@ from smnet_cli.geometry.metrics import compare_clouds, nn_distances
 from smnet_cli.interrupts import worker_pool
 from smnet_cli.io.scans import read_scan
 from smnet_cli.log import progress
+from smnet_cli.options.compare import CompareOptions
 
 METRIC_COLUMNS = (
     "chamfer",
@@ -92,35 +93,29 @@ def read_manifest(path: str | os.PathLike) -> list[tuple[str, str]]:
     return pairs
 
 
-def compare_pair(
-    a: str,
-    b: str,
-    *,
-    normalize: str = "none",
-    fmt: str | None = None,
-    seed: int = 0,
-    mesh_points: int = 20000,
-) -> dict[str, Any]:
-    """Read two clouds and compute every metric: {"a", "b", chamfer, ...}."""
-    pa = normalise(read_scan(a, fmt, seed=seed, mesh_points=mesh_points), normalize)
-    pb = normalise(read_scan(b, fmt, seed=seed, mesh_points=mesh_points), normalize)
+def read_cloud(path: str, opts: CompareOptions) -> np.ndarray:
+    """A cloud as `compare_pair` reads it: meshes sampled, then put in the `normalize` frame."""
+    pts = read_scan(path, opts.fmt, seed=opts.seed, mesh_points=opts.mesh_points)
+    return normalise(pts, opts.normalize)
+
+
+def compare_pair(a: str, b: str, opts: CompareOptions | None = None, **kw) -> dict[str, Any]:
+    """Read two clouds and compute every metric: {"a", "b", chamfer, ...} (without `opts`,
+    CompareOptions(**kw): normalize=..., fmt=..., seed=..., mesh_points=...)."""
+    opts = opts or CompareOptions(**kw)
+    pa, pb = read_cloud(a, opts), read_cloud(b, opts)
     return {"a": str(a), "b": str(b), **compare_clouds(pa, pb)}
 
 
-def complexity_of(
-    path: str,
-    *,
-    surface: bool = False,
-    grid: int = 30,
-    fmt: str | None = None,
-    seed: int = 0,
-    smoothing: float | None = None,
-) -> dict[str, Any]:
-    """Complexity of one cloud: a cube (per face, mean) or, with `surface`, a height field.
+def complexity_of(path: str, opts: CompareOptions | None = None, **kw) -> dict[str, Any]:
+    """Complexity of one cloud: a cube (per face, mean) or, with `surface`, a height field
+    (without `opts`, CompareOptions(**kw): surface=..., grid=..., fmt=..., seed=...).
 
     `smoothing`: the re-gridding's Gaussian width in grid spacings (None: `KERNEL`, the scale on
     which scans and simulated shapes compare, see `geometry.complexity`)."""
-    pts = read_scan(path, fmt, seed=seed)
+    opts = opts or CompareOptions(**kw)
+    surface, grid, smoothing = bool(opts.surface), opts.grid, opts.smoothing
+    pts = read_scan(path, opts.fmt, seed=opts.seed)
     try:
         res = shape_complexity(pts, "surface" if surface else "cube", grid, smoothing)
     except ValueError as exc:
@@ -154,21 +149,16 @@ def _complexity_chunk(args) -> list[float]:
 
 
 def dataset_max_complexity(
-    path: str | os.PathLike,
-    *,
-    surface: bool | None = None,
-    grid: int = 30,
-    sample: int | None = None,
-    seed: int = 0,
-    jobs: int = 1,
-    chunk: int = 32,
-    smoothing: float | None = None,
+    path: str | os.PathLike, opts: CompareOptions | None = None, **kw
 ) -> dict[str, Any]:
-    """Complexity of every shape in a raw dataset or training set (or a seeded `sample` of them).
+    """Complexity of every shape in a raw dataset or training set (or a seeded `sample` of them;
+    without `opts`, CompareOptions(**kw): grid=..., sample=..., seed=..., jobs=...).
 
     The shape kind comes from the device (`cube`, or `plate` -> height field) unless `surface`
-    forces it. Returns max (with its trial id), mean, median, count.
+    (True or False) forces it. Returns max (with its trial id), mean, median, count.
     """
+    opts = opts or CompareOptions(**kw)
+    surface, grid, smoothing, sample = opts.surface, opts.grid, opts.smoothing, opts.sample
     from smnet_cli.io.datasets.raw import RawDataset
     from smnet_cli.io.datasets.trainset import TrainSet, is_trainset
 
@@ -192,19 +182,19 @@ def dataset_max_complexity(
         shape = "surface" if surface else "cube"
     idx = np.arange(n)
     if sample is not None and sample < n:
-        idx = np.sort(np.random.default_rng(seed).choice(n, int(sample), replace=False))
+        idx = np.sort(np.random.default_rng(opts.seed).choice(n, int(sample), replace=False))
     tasks = [
-        (str(p), kind, idx[s : s + chunk], shape, grid, surf, smoothing)
-        for s in range(0, len(idx), chunk)
+        (str(p), kind, idx[s : s + opts.chunk], shape, grid, surf, smoothing)
+        for s in range(0, len(idx), opts.chunk)
     ]
     values: list[float] = []
     with progress("Complexity", len(idx)) as advance:
-        if jobs <= 1:
+        if opts.jobs <= 1:
             for t in tasks:
                 values += _complexity_chunk(t)
                 advance(len(t[2]))
         else:
-            with worker_pool(jobs) as pool:  # a signal stops the workers at once
+            with worker_pool(opts.jobs) as pool:  # a signal stops the workers at once
                 for t, v in zip(tasks, pool.map(_complexity_chunk, tasks), strict=True):
                     values += v
                     advance(len(t[2]))

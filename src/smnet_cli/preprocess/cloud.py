@@ -36,11 +36,10 @@ from smnet_cli.errors import InputError
 from smnet_cli.geometry.align import icp
 from smnet_cli.geometry.outliers import statistical_outliers
 from smnet_cli.geometry.sampling import random_subsample, voxel_mean
+from smnet_cli.options.preprocess import NORMALIZE, SCALES  # noqa: F401  re-exported
 
 RECORD_SCHEMA = "smnet-preprocess"
 RECORD_VERSION = 1
-NORMALIZE = ("sphere", "box")
-SCALES = ("per-cloud", "robust", "rest")
 
 
 def cloud_transform(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -26,11 +27,10 @@ from smnet_cli.io.datasets.raw import RawDataset
 from smnet_cli.io.datasets.trainset import SPLIT_TEST, SPLIT_TRAIN, TrainMeta, TrainSetWriter
 from smnet_cli.io.digest import sha256_file
 from smnet_cli.log import progress
+from smnet_cli.options.preprocess import PreprocessOptions
 from smnet_cli.preprocess.cloud import (
-    NORMALIZE,
     RECORD_SCHEMA,
     RECORD_VERSION,
-    SCALES,
     normalise_cloud,
     process_cloud,
     sample_rng,
@@ -67,13 +67,8 @@ def build_record(
     fixed_order: bool,
     seed: int,
 ) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
-    """The record (without N when it must be measured), surface node indices, rest points."""
-    if normalize not in NORMALIZE:
-        raise UsageError(f"--normalize {normalize!r}: choose sphere or box")
-    if scale not in SCALES:
-        raise UsageError(f"--scale {scale!r}: choose one of {', '.join(SCALES)}")
-    if not 50 < percentile <= 100:
-        raise UsageError(f"--percentile {percentile}: needs 50 < p <= 100")
+    """The record (without N when it must be measured), surface node indices, rest points;
+    the options as `PreprocessOptions` checked them."""
     if fixed_order and not ds.meta.fixed_node_order:
         raise UsageError(
             f"{ds.path}: raw data without a fixed node order cannot give --fixed-order samples",
@@ -110,8 +105,6 @@ def build_record(
     _, c_r, s_r = normalise_cloud(rest_can, own)
     rec["rest_transform"] = {"centre": c_r.tolist(), "scale": s_r}
     if fixed_order:
-        if voxel not in (None, "auto", 0, 0.0):
-            raise UsageError("--fixed-order keeps raw nodes: it cannot take --voxel")
         n = len(surf) if points is None else int(points)
         if not 1 <= n <= len(surf):
             raise UsageError(f"--points {n}: the rest has {len(surf)} surface nodes")
@@ -214,72 +207,26 @@ def _map(fn, tasks, jobs: int, advance: Callable[[int], None]):
 def preprocess_dataset(
     raw_path: str | os.PathLike,
     out_path: str | os.PathLike,
-    *,
-    points: int | None = None,
-    voxel: float | str | None = "auto",
-    normalize: str = "sphere",
-    scale: str = "per-cloud",
-    percentile: float = 99.0,
-    frame: str = "auto",
-    surface: str = "auto",
-    fixed_order: bool = False,
-    test: str | float = 0.1,
-    seed: int = 0,
-    jobs: int = 1,
-    chunk: int = 64,
-    force: bool = False,
-    scan_like: float = 0.0,
+    opts: PreprocessOptions | None = None,
+    **kw: Any,
 ) -> dict[str, Any]:
     """Write a training set from a raw dataset; returns a JSON-able summary (progress bars go to
-    `smnet_cli.log`). `scan_like`: the fraction of training samples prepared as scans of
-    themselves (`preprocess.scan_sample`); the test split stays as the FEA gave it."""
-    if not 0.0 <= scan_like <= 1.0:
-        raise UsageError(f"--scan-like {scan_like}: a fraction in [0, 1]")
-    if scan_like and fixed_order:
-        raise UsageError("--scan-like resamples the surface: it cannot keep --fixed-order")
-    check_output(out_path, force)
+    `smnet_cli.log`). `opts.scan_like`: the fraction of training samples prepared as scans of
+    themselves (`preprocess.scan_sample`); the test split stays as the FEA gave it. Keywords
+    (`points=2048`, ...) build the options, or replace some of `opts`."""
+    opts = PreprocessOptions(**kw) if opts is None else replace(opts, **kw)
+    check_output(out_path, opts.force)
     try:
-        return _run(
-            raw_path,
-            out_path,
-            points,
-            voxel,
-            normalize,
-            scale,
-            percentile,
-            frame,
-            surface,
-            fixed_order,
-            test,
-            seed,
-            jobs,
-            chunk,
-            force,
-            scan_like,
-        )
+        return _run(raw_path, out_path, opts)
     finally:
         while _OPEN:  # files opened by the in-process (jobs=1) path
             _OPEN.popitem()[1].close()
 
 
-def _run(
-    raw_path,
-    out_path,
-    points,
-    voxel,
-    normalize,
-    scale,
-    percentile,
-    frame,
-    surface,
-    fixed_order,
-    test,
-    seed,
-    jobs,
-    chunk,
-    force,
-    scan_like,
-) -> dict[str, Any]:
+def _run(raw_path, out_path, o: PreprocessOptions) -> dict[str, Any]:
+    # plain texts for the record, as the library always wrote them
+    normalize, scale, test, seed = str(o.normalize), str(o.scale), o.test, o.seed
+    fixed_order, jobs, chunk = o.fixed_order, o.jobs, o.chunk
     with RawDataset(raw_path) as ds:
         n_trials = ds.n_trials
         if n_trials < 2:
@@ -287,13 +234,13 @@ def _run(
         n_test = parse_test(test, n_trials)
         rec, surf, rest_pts = build_record(
             ds,
-            points=points,
-            voxel=voxel,
+            points=o.points,
+            voxel=o.voxel_size,
             normalize=normalize,
             scale=scale,
-            percentile=percentile,
-            frame=frame,
-            surface=surface,
+            percentile=o.percentile,
+            frame=str(o.frame),
+            surface=str(o.surface),
             fixed_order=fixed_order,
             seed=seed,
         )
@@ -314,7 +261,7 @@ def _run(
         split[np.random.default_rng([int(seed), 1]).choice(n_trials, n_test, replace=False)] = (
             SPLIT_TEST
         )
-        scan, normals = _scan_plan(ds, rec, surf, split, scan_like)
+        scan, normals = _scan_plan(ds, rec, surf, split, o.scan_like)
         tasks = [(p, s, e, rec, surf, scan[s:e], normals) for p, s, e, _, _ in tasks]
         rec["test"] = {"requested": str(test), "count": n_test}
         sha = sha256_file(raw_path)
@@ -334,7 +281,7 @@ def _run(
         commands, ids = ds.commands, ds.trial_ids
         node_index = surf[np.asarray(rec["surface_subset"])] if fixed_order else None
         n = int(rec["points"])
-        with TrainSetWriter(out_path, n_trials, n, meta, rest_pts, node_index, force=force) as w:
+        with TrainSetWriter(out_path, n_trials, n, meta, rest_pts, node_index, force=o.force) as w:
             with progress("Preprocessing", n_trials) as advance:
                 for start, pts, cen, sc in _map(_process_chunk, tasks, jobs, advance):
                     e = start + len(pts)

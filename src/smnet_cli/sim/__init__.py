@@ -20,6 +20,7 @@ from typing import Any
 
 from smnet_cli.atomic import atomic_path
 from smnet_cli.errors import UsageError, require
+from smnet_cli.options.devices import BuildOptions
 from smnet_cli.solver.bases import BASES_DIR
 from smnet_cli.solver.forward import ForwardModel
 
@@ -32,8 +33,16 @@ BUILDERS: dict[str, str] = {
 }
 
 
-def build(name: str, **options: Any) -> tuple[ForwardModel, dict[str, Any]]:
-    """Run the FEA for a built-in device; returns the model and info (incl. `build_seconds`)."""
+def build(opts: BuildOptions | str, **options: Any) -> tuple[ForwardModel, dict[str, Any]]:
+    """Run the FEA for a built-in device; returns the model and info (incl. `build_seconds`).
+
+    `opts`: the `smnet devices build` options, or just the device's name; `options`: keywords of
+    its builder (`convergence` comes from --check where one was given)."""
+    if isinstance(opts, str):
+        opts = BuildOptions(opts)
+    name = opts.name
+    if opts.convergence is not None:
+        options = {"convergence": opts.convergence, **options}
     if name not in BUILDERS:
         raise UsageError(
             f"no FEA builder for device {name!r}", hint=f"buildable: {', '.join(sorted(BUILDERS))}"

@@ -13,10 +13,12 @@ A target is a displacement of the rest nodes, so targets are stored in the raw-d
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 from smnet_cli.geometry.scanner import scan_like, surface_normals
+from smnet_cli.options.targets import TargetOptions
 
 KINDS = ("bump", "ridge", "stroke", "letter", "twist", "bend", "taper")
 AMPLITUDE = (0.3, 2.0)  # times the device's reach
@@ -162,13 +164,12 @@ def write_targets(
     path,
     device,
     forward,
-    n: int,
-    seed: int,
-    amplitude: float = 1.0,
-    force: bool = False,
+    opts: TargetOptions | None = None,
     on_target: Callable[[int, str, np.ndarray], None] | None = None,
+    **kw,
 ) -> dict:
-    """Sculpt n targets of `device` (rest surface from its forward model) into a raw dataset.
+    """Sculpt `opts.n` targets of `device` (rest surface from its forward model) into a raw
+    dataset at `path` (without `opts`, TargetOptions(**kw) for this device: n=..., seed=...).
 
     Target i is drawn from the stream (seed, i), so any subset reproduces; `on_target(i, id,
     displacement)` sees each one (e.g. to write it as a scan). Returns the run's summary."""
@@ -176,6 +177,8 @@ def write_targets(
     from smnet_cli.log import progress
     from smnet_cli.sim.dataset import device_meta
 
+    opts = opts or TargetOptions(device.name, Path(path), **kw)
+    n, seed, amplitude, force = opts.n, opts.seed, opts.amplitude, opts.force
     rest = np.asarray(forward.rest, dtype=np.float64)
     scale = reach(forward, device.command_range, seed) * amplitude
     sculptor = Sculptor(rest, surface_normals(rest, device.kind), scale)

@@ -9,13 +9,14 @@ faster than linearly" and neighbour coupling. Both are `ForwardModel`s, like the
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from smnet_cli.errors import InputError, UsageError
 from smnet_cli.io.datasets.raw import RawDataset
+from smnet_cli.options.fit_forward import FitForwardOptions
 from smnet_cli.solver.forward import ForwardModel
 
 
@@ -113,15 +114,13 @@ def held_out(test: float, n_trials: int) -> int:
 
 
 def fit_forward(
-    path,
-    method: str = "linear",
-    test: float = 0.1,
-    seed: int = 0,
-    neighbours: int = 6,
-    ridge: float = 1e-6,
-    chunk: int = 512,
+    path, opts: FitForwardOptions | None = None, **kw: Any
 ) -> tuple[ForwardModel, FitReport]:
-    """Fit a linear or quadratic surrogate on the raw dataset at `path`; score on held-out trials."""
+    """Fit a linear or quadratic surrogate on the raw dataset at `path`; score on held-out trials.
+    Keywords (`method="quadratic"`, ...) build the options, or replace some of `opts`."""
+    o = FitForwardOptions(**kw) if opts is None else replace(opts, **kw)
+    method, test, seed = o.method, o.test, o.seed
+    neighbours, ridge, chunk = o.neighbours, o.ridge, o.chunk
     if method not in ("linear", "quadratic"):
         raise InputError(f"unknown method {method!r}", hint="use linear or quadratic")
     with RawDataset(path) as ds:

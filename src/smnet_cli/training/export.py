@@ -1,6 +1,6 @@
 """Checkpoint -> ONNX: one file, dynamic batch and point counts, metadata, parity-checked.
 
-    report = export_onnx("runs/anchored/exp/best.pt", "model.onnx", data=None)
+    report = export_onnx("runs/anchored/exp/best.pt", "model.onnx", ExportOptions(data=None))
 
 Uses the default (dynamo) exporter with `external_data=False` (a single file) and writes the
 runtime's metadata (`runtime/metadata.py`) into `metadata_props["smnet"]`. Before the file
@@ -25,6 +25,7 @@ import os
 import sys
 import time
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ from smnet_cli import __version__
 from smnet_cli.atomic import atomic_path, check_output
 from smnet_cli.errors import SmnetError, require
 from smnet_cli.io.digest import sha256_file
+from smnet_cli.options.export import ExportOptions
 from smnet_cli.runtime.metadata import METADATA_KEY, ModelMeta
 
 
@@ -216,15 +218,15 @@ def parity(
 def export_onnx(
     checkpoint: str | os.PathLike,
     output: str | os.PathLike,
+    opts: ExportOptions | None = None,
     *,
-    data: str | os.PathLike | None = None,
-    tolerance: float = 1e-4,
-    n_clouds: int = 4,
-    force: bool = False,
-    seed: int = 0,
     log=lambda msg: None,
+    **kw: Any,
 ) -> dict[str, Any]:
-    """Export, check parity, write `output` atomically; returns a report (JSON-able)."""
+    """Export, check parity, write `output` atomically; returns a report (JSON-able). Keywords
+    (`tolerance=1e-3`, ...) build the options, or replace some of `opts`."""
+    o = ExportOptions(**kw) if opts is None else replace(opts, **kw)
+    data, tolerance, n_clouds, force, seed = o.data, o.tolerance, o.n_clouds, o.force, o.seed
     require("torch", "train", "smnet export")
     require("onnxscript", "train", "the ONNX exporter")
     require("onnx", "train", "the ONNX exporter")

@@ -42,12 +42,43 @@ from smnet_cli.evaluation.evaluate import predict
 from smnet_cli.evaluation.metrics import Accumulator, scores
 from smnet_cli.log import info, warn
 from smnet_cli.models.norms import recompute_batchnorm
+from smnet_cli.options.train import TrainOptions
 from smnet_cli.specs import resolve_config, stored_config
 from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache, iter_batches
 from smnet_cli.training import distributed, optim, runs, shape
 from smnet_cli.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from smnet_cli.training.options import TrainOptions
 from smnet_cli.training.predictor import TorchPredictor
+
+
+def resolved(opts: TrainOptions) -> TrainOptions:
+    """The options with the model's defaults filled in and checked (a usage error otherwise)."""
+    if not opts.model:
+        raise UsageError("missing --model", hint="e.g. --model anchored (smnet train -h)")
+    d = optim.defaults_for(opts.model, opts.optimizer)
+    o = TrainOptions(**asdict(opts))
+    for k in (
+        "epochs",
+        "batch_size",
+        "lr",
+        "optimizer",
+        "scheduler",
+        "weight_decay",
+        "momentum",
+    ):
+        if getattr(o, k) is None:
+            setattr(o, k, d[k])
+    for k in ("epochs", "batch_size", "repeats"):
+        if int(getattr(o, k)) < 1:
+            raise UsageError(f"--{k.replace('_', '-')} must be at least 1")
+    if o.lr <= 0:
+        raise UsageError("--lr must be positive")
+    for k in ("time_budget", "eval_every"):
+        if getattr(o, k) is not None and getattr(o, k) <= 0:
+            raise UsageError(f"--{k.replace('_', '-')} must be positive (minutes)")
+    shape.check_loss(o.loss, o.shape_weight, o.targets)
+    if o.scheduler not in optim.SCHEDULERS:
+        raise UsageError(f"--scheduler {o.scheduler!r}", hint=f"choose one of {optim.SCHEDULERS}")
+    return o
 
 
 # ---------------------------------------------------------------------------------------------
@@ -70,7 +101,7 @@ def resolve_device(spec: str, dist: distributed.Dist):
 # ---------------------------------------------------------------------------------------------
 def train(opts: TrainOptions, run_dir: str | os.PathLike | None = None) -> dict[str, Any]:
     """Train `opts.repeats` models; returns the run summary (also written as summary.json)."""
-    return _run(opts.resolved(), None if run_dir is None else Path(run_dir), resuming=False)
+    return _run(resolved(opts), None if run_dir is None else Path(run_dir), resuming=False)
 
 
 def resume(
@@ -107,7 +138,7 @@ def resume(
             setattr(opts, k, v)
     # The saved model config, not a re-derived one: the weights were made for exactly it.
     cfg = stored_config(opts.model, saved["model_config"])
-    return _run(opts.resolved(), folder, resuming=True, model_config=cfg)
+    return _run(resolved(opts), folder, resuming=True, model_config=cfg)
 
 
 def _run(

@@ -1,16 +1,12 @@
-"""The options of one training run (`smnet train`), resolved against the model's defaults.
-
-Torch-free (the optimiser tables are imported when an option is resolved), so that `smnet`
-builds its command line where torch is not installed: each field with metadata is a flag of
-`smnet train` (`smnet_cli.options`).
+"""`smnet train`'s options: one training run. `training.loop` resolves them against the model's
+defaults (`resolved`); each field with metadata is a flag of the command (`smnet_cli.options`).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
-from smnet_cli.errors import UsageError
 from smnet_cli.options import Choice, argument, flag
 
 MODEL, OPTIM, SHAPE, DATA, RUNTIME, OUTPUT = (
@@ -233,36 +229,3 @@ class TrainOptions:
         default="exp",
         metadata=flag("--name", help="Run name; exp2, exp3, ... when it exists.", panel=OUTPUT),
     )
-
-    def resolved(self) -> TrainOptions:
-        from smnet_cli.training import optim, shape
-
-        if not self.model:
-            raise UsageError("missing --model", hint="e.g. --model anchored (smnet train -h)")
-        d = optim.defaults_for(self.model, self.optimizer)
-        o = TrainOptions(**asdict(self))
-        for k in (
-            "epochs",
-            "batch_size",
-            "lr",
-            "optimizer",
-            "scheduler",
-            "weight_decay",
-            "momentum",
-        ):
-            if getattr(o, k) is None:
-                setattr(o, k, d[k])
-        for k in ("epochs", "batch_size", "repeats"):
-            if int(getattr(o, k)) < 1:
-                raise UsageError(f"--{k.replace('_', '-')} must be at least 1")
-        if o.lr <= 0:
-            raise UsageError("--lr must be positive")
-        for k in ("time_budget", "eval_every"):
-            if getattr(o, k) is not None and getattr(o, k) <= 0:
-                raise UsageError(f"--{k.replace('_', '-')} must be positive (minutes)")
-        shape.check_loss(o.loss, o.shape_weight, o.targets)
-        if o.scheduler not in optim.SCHEDULERS:
-            raise UsageError(
-                f"--scheduler {o.scheduler!r}", hint=f"choose one of {optim.SCHEDULERS}"
-            )
-        return o

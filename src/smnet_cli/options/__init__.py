@@ -1,9 +1,9 @@
-"""Options defined once: a library dataclass's fields carry their command-line spelling.
+"""Options defined once: each command's options dataclass, its fields carrying their spelling.
 
-A command's options live in one dataclass beside the code that uses them (`runtime.invert.
-Options`, `training.options.TrainOptions`, ...). A field that the command line exposes says how
-in its metadata, and `cli.options.takes` builds the Typer parameters from it, so the flag, its
-help, its default and its type are written once:
+A command's options are one dataclass in this package (`options.invert.Options`,
+`options.train.TrainOptions`, ...), which the library doing the work takes. A field that the
+command line exposes says how in its metadata, and `cli.options.takes` builds the Typer
+parameters from it, so the flag, its help, its default and its type are written once:
 
     @dataclass
     class Options:
@@ -14,7 +14,8 @@ help, its default and its type are written once:
 Choices are `Choice` enums: Typer checks them and lists them in `--help`, and they compare and
 print as their text (`Method.optimize == "optimize"`, f"{m}" is "optimize").
 
-Nothing here imports Typer: the library stays free of the CLI.
+Nothing here imports Typer (the library stays free of the CLI) or anything beyond the standard
+library: every command module imports its options when `smnet` starts, before any work.
 """
 
 from __future__ import annotations

@@ -1,0 +1,35 @@
+"""`smnet fit-forward`'s options: which surrogate is fitted and how it is scored.
+
+The library behind the command is `solver.surrogate` (`fit_forward(raw, opts)`); each field with
+metadata is a flag of the command (`smnet_cli.options`). The raw dataset, -o and --force are the
+command's (`cli.fit_forward`): the library returns the model, the command writes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from smnet_cli.options import flag
+
+
+@dataclass
+class FitForwardOptions:
+    """How `fit_forward` fits and scores a surrogate (the `smnet fit-forward` options)."""
+
+    method: str = field(  # checked by fit_forward (an input error, as for a bad dataset)
+        default="linear",
+        metadata=flag("--method", help="linear (X = X0 + B c) or quadratic (adds c_a c_b terms)."),
+    )
+    test: float = field(
+        default=0.1,
+        metadata=flag("--test", help="Held-out trials: a fraction (<1) or a count."),
+    )
+    neighbours: int = field(
+        default=6,
+        metadata=flag("--neighbours", help="quadratic: pair terms per actuator (nearest ones)."),
+    )
+    ridge: float = field(default=1e-6, metadata=flag("--ridge", help="Relative ridge penalty."))
+    seed: int = field(
+        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
+    )
+    chunk: int = 512  # trials per block of the normal equations (memory, not the result)

@@ -1,0 +1,73 @@
+"""`smnet targets`' options: which device, how many targets, how large, where they go.
+
+The library behind the command is `sim.targets.write_targets(path, device, forward, opts)`; each
+field with metadata is a flag of the command (`smnet_cli.options`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from smnet_cli.errors import UsageError
+from smnet_cli.options import argument, flag
+
+
+@dataclass
+class TargetOptions:
+    """Everything `smnet targets` takes. `write_targets` reads the count, seed, amplitude and
+    --force; the command resolves the device and its forward model and writes the scans."""
+
+    device: str = field(
+        metadata=argument(
+            help="Built-in device (thermal, thermal-nl, pneumatic, ionic3d, ionic2d)."
+        )
+    )
+    output: Path = field(
+        default=Path("targets.h5"),
+        metadata=flag("--output", "-o", help="Targets dataset to write (.h5, raw schema)."),
+    )
+    n: int = field(default=100, metadata=flag("-n", "--trials", min=1, help="Number of targets."))
+    amplitude: float = field(
+        default=1.0,
+        metadata=flag(
+            "--amplitude",
+            min=0.0,
+            help="Feature size as a multiple of the device's reach (each feature is drawn at "
+            "0.3-2 times reach x this).",
+        ),
+    )
+    write_ply: Path | None = field(
+        default=None,
+        metadata=flag(
+            "--write-ply",
+            help="Also write each target as a scan (target_00001.ply ...) in this folder.",
+        ),
+    )
+    forward: Path | None = field(
+        default=None,
+        metadata=flag(
+            "--forward",
+            help="The device's forward model (.npz from smnet fit-forward): its rest shape is "
+            "sculpted and its reach sets the sizes (needed for a device file).",
+        ),
+    )
+    clean: bool = field(
+        default=False,
+        metadata=flag(
+            "--clean",
+            help="With --write-ply: the exact surface nodes, without the scanner's noise, holes, "
+            "density, missing face, strays and pose.",
+        ),
+    )
+    seed: int = field(
+        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
+    )
+    force: bool = field(
+        default=False,
+        metadata=flag("--force", "-f", help="Overwrite an existing output file."),
+    )
+
+    def __post_init__(self) -> None:
+        if self.clean and self.write_ply is None:
+            raise UsageError("--clean applies to --write-ply scans", hint="add --write-ply DIR")
