@@ -123,15 +123,20 @@ def invert(
     check: bool = False,
 ) -> dict[str, Answer] | None:
     """{scan stem: Answer} of `smnet invert SCANS FLAGS` (a file or a folder), the CSV written
-    to `out`; None where invert refuses (e.g. a plate's scan for a cube device), or with
-    `check` a stop with invert's message."""
+    to `out`; None, with invert's reason on stderr, where invert refuses the data (exit 1, e.g.
+    a plate's scan for a cube device); a usage error or a bug stops the benchmark."""
     r = smnet(
         "invert", scans, *device_flags(mech, flags, models), *flags,
         "--wide", "-o", out, "--json", "-q", "--force",
         check=check,
     )  # fmt: skip
     if r.returncode:
-        return None
+        lines = r.stderr.strip().splitlines() or ["no message"]
+        why = next((ln for ln in lines if ln.startswith("Error:")), lines[-1])
+        if r.returncode != 1 or "internal error" in r.stderr:  # a usage error or a bug: stop
+            raise SystemExit(f"smnet invert {scans} ({mech}) failed ({r.returncode}): {why}")
+        print(f"  invert refused {Path(scans).name} for {mech}: {why}", file=sys.stderr)
+        return None  # the data's refusal (a plate's scan for a cube): the case is left out
     commands = read_answers(out)
     answers = {}
     for s in json.loads(r.stdout)["scans"]:

@@ -31,15 +31,13 @@ from smnet_cli.options import parse_shard  # noqa: F401  re-exported for the com
 
 # ---------------------------------------------------------------------------------------------
 # Shared options: add them to a command's signature; `@command` reads quiet/debug from them.
+# (--seed, --force, --jobs of a command's options dataclass: `options.seed_flag` and friends.)
 Quiet = Annotated[
     bool, typer.Option("--quiet", "-q", help="No logs, warnings or progress on stderr.")
 ]
 Debug = Annotated[bool, typer.Option("--debug", help="Print the full traceback on errors.")]
 Json = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
 Force = Annotated[bool, typer.Option("--force", "-f", help="Overwrite an existing output file.")]
-Seed = Annotated[int, typer.Option("--seed", help="Random seed (recorded in the output).")]
-Jobs = Annotated[int, typer.Option("--jobs", "-j", min=1, help="Worker processes.")]
-RawInput = Annotated[Path, typer.Argument(help="Raw dataset (from smnet ingest or simulate).")]
 
 
 def _jsonable(obj: Any) -> Any:

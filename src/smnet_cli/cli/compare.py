@@ -10,7 +10,7 @@ from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
 from smnet_cli.cli.options import takes
 from smnet_cli.errors import UsageError
 from smnet_cli.log import info
-from smnet_cli.options import argument, flag
+from smnet_cli.options import argument, flag, force_flag
 from smnet_cli.options.compare import CX, IN, OUT, CompareOptions
 
 
@@ -79,9 +79,7 @@ class CompareArgs:
     csv_: bool = field(
         default=False, metadata=flag("--csv", help="Print CSV on stdout.", panel=OUT)
     )
-    force: bool = field(
-        default=False, metadata=flag("--force", "-f", help="Overwrite an existing output file.")
-    )
+    force: bool = field(default=False, metadata=force_flag())
 
     def __post_init__(self) -> None:
         if self.max_complexity is not None:

@@ -9,7 +9,7 @@ from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
 from smnet_cli.cli.options import takes
 from smnet_cli.errors import UsageError
 from smnet_cli.log import info, warn
-from smnet_cli.options import argument, flag
+from smnet_cli.options import argument, flag, force_flag, jobs_flag
 
 _SUFFIXES = (".ply", ".npy", ".h5", ".hdf5")
 
@@ -62,10 +62,8 @@ class ReproduceArgs:
             help="thermal-nl only: Hex1 elements per unit-cube edge (as in smnet simulate).",
         ),
     )
-    jobs: int = field(default=1, metadata=flag("--jobs", "-j", min=1, help="Worker processes."))
-    force: bool = field(
-        default=False, metadata=flag("--force", "-f", help="Overwrite an existing output file.")
-    )
+    jobs: int = field(default=1, metadata=jobs_flag())
+    force: bool = field(default=False, metadata=force_flag())
 
     def __post_init__(self) -> None:
         if self.device is None and self.forward is None:

@@ -8,7 +8,7 @@ from pathlib import Path
 from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
 from smnet_cli.cli.options import takes
 from smnet_cli.log import info, warn
-from smnet_cli.options import argument, choices, flag, parse_shard
+from smnet_cli.options import argument, choices, flag, force_flag, jobs_flag, parse_shard, seed_flag
 
 Compression = choices("Compression", ("none", "gzip"))  # the displacements' HDF5 filter
 
@@ -145,13 +145,11 @@ class SimulateArgs:
             panel=_OUT,
         ),
     )
-    jobs: int = field(default=1, metadata=flag("--jobs", "-j", min=1, help="Worker processes."))
-    seed: int = field(
-        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
-    )
+    jobs: int = field(default=1, metadata=jobs_flag())
+    seed: int = field(default=0, metadata=seed_flag())
     force: bool = field(
         default=False,
-        metadata=flag("--force", "-f", help="Overwrite an existing output file."),
+        metadata=force_flag(),
     )
     mixture: dict[str, float] = field(default_factory=dict, init=False)  # --dist by weight
     scales: tuple[float, ...] = field(default=(), init=False)  # --length-scale

@@ -65,3 +65,16 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
 def choices(name: str, values: tuple[str, ...] | list[str]) -> type[Choice]:
     """A `Choice` enum of the given texts (the library's own tuple of them, kept as the truth)."""
     return Choice(name, [(v, v) for v in values])  # type: ignore[return-value]
+
+
+# the flags many commands share, spelt and explained once
+def seed_flag(panel: str | None = None) -> dict[str, Any]:
+    return flag("--seed", help="Random seed (recorded in the output).", panel=panel)
+
+
+def force_flag(help: str = "Overwrite an existing output file.", panel: str | None = None):
+    return flag("--force", "-f", help=help, panel=panel)
+
+
+def jobs_flag(help: str = "Worker processes.", panel: str | None = None) -> dict[str, Any]:
+    return flag("--jobs", "-j", min=1, help=help, panel=panel)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import choices, flag
+from smnet_cli.options import choices, flag, jobs_flag, seed_flag
 
 IN, CX, OUT = "Input", "Shape complexity", "Output"
 FRAMES = ("none", "sphere", "box")
@@ -66,10 +66,8 @@ class CompareOptions:
         default=20000,
         metadata=flag("--mesh-points", min=4, help="Points sampled on mesh files.", panel=IN),
     )
-    jobs: int = field(default=1, metadata=flag("--jobs", "-j", min=1, help="Worker processes."))
-    seed: int = field(
-        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
-    )
+    jobs: int = field(default=1, metadata=jobs_flag())
+    seed: int = field(default=0, metadata=seed_flag())
     chunk: int = 32  # library only: a dataset's shapes per worker task
 
     def __post_init__(self) -> None:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import argument, flag
+from smnet_cli.options import argument, flag, force_flag
 
 
 @dataclass
@@ -39,7 +39,7 @@ class BuildOptions:
     )
     force: bool = field(
         default=False,
-        metadata=flag("--force", "-f", help="Overwrite an existing output file."),
+        metadata=force_flag(),
     )
 
     @property

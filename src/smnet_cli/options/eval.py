@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import choices, flag
+from smnet_cli.options import choices, flag, force_flag
 
 WHAT, RUN = "What is scored", "Running"
 SPLITS = ("test", "train", "all")
@@ -53,7 +53,7 @@ class EvalOptions:
     )
     force: bool = field(
         default=False,
-        metadata=flag("--force", "-f", help="Overwrite an existing output file."),
+        metadata=force_flag(),
     )
 
     def __post_init__(self) -> None:

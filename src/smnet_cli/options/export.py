@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from smnet_cli.options import flag
+from smnet_cli.options import flag, force_flag, seed_flag
 
 
 @dataclass
@@ -36,9 +36,5 @@ class ExportOptions:
         default=4,
         metadata=flag("--clouds", min=3, help="Held-out clouds used for the parity check."),
     )
-    seed: int = field(
-        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
-    )
-    force: bool = field(
-        default=False, metadata=flag("--force", "-f", help="Overwrite an existing output file.")
-    )
+    seed: int = field(default=0, metadata=seed_flag())
+    force: bool = field(default=False, metadata=force_flag())

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from smnet_cli.options import flag
+from smnet_cli.options import flag, seed_flag
 
 
 @dataclass
@@ -29,7 +29,5 @@ class FitForwardOptions:
         metadata=flag("--neighbours", help="quadratic: pair terms per actuator (nearest ones)."),
     )
     ridge: float = field(default=1e-6, metadata=flag("--ridge", help="Relative ridge penalty."))
-    seed: int = field(
-        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
-    )
+    seed: int = field(default=0, metadata=seed_flag())
     chunk: int = 512  # trials per block of the normal equations (memory, not the result)

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import argument, flag, parse_shard
+from smnet_cli.options import argument, flag, force_flag, jobs_flag, parse_shard
 
 EXPORTS, TABLE, REST, PICK, RUN = (
     "Export files",
@@ -164,9 +164,7 @@ class IngestOptions:
             panel=RUN,
         ),
     )
-    jobs: int = field(
-        default=1, metadata=flag("--jobs", "-j", min=1, help="Worker processes.", panel=RUN)
-    )
+    jobs: int = field(default=1, metadata=jobs_flag(panel=RUN))
     shard: str | None = field(
         default=None,
         metadata=flag(
@@ -178,7 +176,7 @@ class IngestOptions:
     )
     force: bool = field(
         default=False,
-        metadata=flag("--force", "-f", help="Overwrite an existing output file."),
+        metadata=force_flag(),
     )
     decks: list[Path] | None = None  # commands from each report's input deck (sources.py)
     command_line: str = ""

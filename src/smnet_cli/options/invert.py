@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import Choice, flag
+from smnet_cli.options import Choice, flag, force_flag, seed_flag
 
 INPUT, LOOP, OUTPUT, RUNTIME = "Input", "Closed loop", "Output", "Runtime"
 
@@ -122,7 +122,7 @@ class Options:
     )
     force: bool = field(
         default=False,
-        metadata=flag("--force", "-f", help="Overwrite existing outputs.", panel=OUTPUT),
+        metadata=force_flag("Overwrite existing outputs.", OUTPUT),
     )
     batch_size: int = field(
         default=32,
@@ -130,7 +130,7 @@ class Options:
     )
     seed: int = field(
         default=0,
-        metadata=flag("--seed", help="Random seed (recorded in the output).", panel=RUNTIME),
+        metadata=seed_flag(RUNTIME),
     )
     # library only (the benchmarks measure them; the command line keeps the measured defaults)
     keep_strays: bool = False  # keep the far strays `prepare` drops

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import choices, flag
+from smnet_cli.options import choices, flag, force_flag, jobs_flag, seed_flag
 
 SAMPLE, FRAME, RUN = "Points", "Frame and scale", "Split and running"
 NORMALIZE = ("sphere", "box")  # preprocess.cloud.normalise_cloud
@@ -125,13 +125,9 @@ class PreprocessOptions:
     chunk: int = field(
         default=64, metadata=flag("--chunk", min=1, help="Trials per work unit.", panel=RUN)
     )
-    jobs: int = field(default=1, metadata=flag("--jobs", "-j", min=1, help="Worker processes."))
-    seed: int = field(
-        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
-    )
-    force: bool = field(
-        default=False, metadata=flag("--force", "-f", help="Overwrite an existing output file.")
-    )
+    jobs: int = field(default=1, metadata=jobs_flag())
+    seed: int = field(default=0, metadata=seed_flag())
+    force: bool = field(default=False, metadata=force_flag())
 
     def __post_init__(self) -> None:
         parse_voxel(self.voxel)

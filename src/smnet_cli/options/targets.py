@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import argument, flag
+from smnet_cli.options import argument, flag, force_flag, seed_flag
 
 
 @dataclass
@@ -60,12 +60,10 @@ class TargetOptions:
             "density, missing face, strays and pose.",
         ),
     )
-    seed: int = field(
-        default=0, metadata=flag("--seed", help="Random seed (recorded in the output).")
-    )
+    seed: int = field(default=0, metadata=seed_flag())
     force: bool = field(
         default=False,
-        metadata=flag("--force", "-f", help="Overwrite an existing output file."),
+        metadata=force_flag(),
     )
 
     def __post_init__(self) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from smnet_cli.options import Choice, argument, flag
+from smnet_cli.options import Choice, argument, flag, jobs_flag, seed_flag
 
 MODEL, OPTIM, SHAPE, DATA, RUNTIME, OUTPUT = (
     "Model",
@@ -97,7 +97,7 @@ class TrainOptions:
     momentum: float | None = None
     seed: int = field(
         default=0,
-        metadata=flag("--seed", help="Random seed (recorded in the output).", panel=RUNTIME),
+        metadata=seed_flag(RUNTIME),
     )
     repeats: int = field(
         default=1,
@@ -163,9 +163,7 @@ class TrainOptions:
     )
     jobs: int = field(
         default=1,
-        metadata=flag(
-            "--jobs", "-j", min=1, help="Processes that compute the structure cache.", panel=RUNTIME
-        ),
+        metadata=jobs_flag("Processes that compute the structure cache.", RUNTIME),
     )
     loss: Loss = field(
         default=Loss.commands,
