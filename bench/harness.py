@@ -157,23 +157,32 @@ class Targets:
     scans: list[Path]
 
 
-def sculpt(mech: str, n: int, seed: int, tmp: Path) -> Targets:
+# the held-out seed of each `smnet targets --regime`: no choice of the project saw these targets
+HELD_OUT = {"features": 424242, "all-over": 535353}
+
+
+def sculpt(mech: str, n: int, seed: int, tmp: Path, regime: str = "features") -> Targets:
     """`n` sculpted targets of `mech` with `seed` (pick one no training used)."""
     folder, h5 = tmp / f"targets_{mech}", tmp / f"{mech}.h5"
-    smnet("targets", mech, "-n", n, "--seed", seed, "--write-ply", folder, "-o", h5, "-q",
-          check=True)  # fmt: skip
+    smnet("targets", mech, "-n", n, "--seed", seed, "--regime", regime, "--write-ply", folder,
+          "-o", h5, "-q", check=True)  # fmt: skip
     return Targets(folder, h5, sorted(folder.glob("*.ply")))
 
 
 def cases(
-    scans: Path | None, mechs: list[str], n_targets: int, seed: int, tmp: Path
+    scans: Path | None,
+    mechs: list[str],
+    n_targets: int,
+    seed: int,
+    tmp: Path,
+    regime: str = "features",
 ) -> tuple[list[tuple[str, str, Path]], dict[str, Targets]]:
     """(label, mechanism, scan) for every scan (a file, a folder's .ply files or None) x
-    mechanism, then `n_targets` sculpted targets per mechanism (labels target_NNNNN); and the
-    targets by mechanism."""
+    mechanism, then `n_targets` sculpted targets of `regime` per mechanism (labels
+    target_NNNNN); and the targets by mechanism."""
     files = [] if scans is None else sorted(scans.glob("*.ply")) if scans.is_dir() else [scans]
     out = [(s.stem, m, s) for s in files for m in mechs]
-    targets = {m: sculpt(m, n_targets, seed, tmp) for m in mechs} if n_targets else {}
+    targets = {m: sculpt(m, n_targets, seed, tmp, regime) for m in mechs} if n_targets else {}
     for m, t in targets.items():
         out += [(p.stem, m, p) for p in t.scans]
     return out, targets

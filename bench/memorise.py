@@ -11,6 +11,7 @@ continuation), so one run gives the whole curve. Every call is a subprocess, as 
     python bench/memorise.py                                  # every point-cloud model
     python bench/memorise.py --models smnet-xs anchored --steps 100,300,1200 --batch-size 16
     python bench/memorise.py --models smnet-xs --optimizer adamw --lr 1e-3 --json out.json
+    python bench/memorise.py --models smnet-xs --batch-size 4 --config norm=batch  # the paper's norm
     python bench/memorise.py --models pointnet --steps 20 --batch-size 16      # a quick look
 
 Prints model, the train R2 after each stage, the minutes, and whether it reached --target (0.9).

@@ -21,6 +21,7 @@ invert is a subprocess with one thread, as a user runs it. Run:
     python bench/real_scans.py                        # example scans + 10 targets per device
     python bench/real_scans.py --scans DIR --targets 0
     python bench/real_scans.py --mechs thermal --targets 30 --seed 424242
+    python bench/real_scans.py --regime all-over        # example scans + 10 all-over targets
     python bench/real_scans.py --mechs pneumatic --model pneumatic=candidate.onnx
     python bench/real_scans.py --mechs thermal --fea      # judged through the nonlinear FEA
     python bench/real_scans.py --methods network refine --extra 'pose=--pose similarity'
@@ -36,6 +37,10 @@ all: where one sets the scan's largest norm it sets the judge's frame too. So ea
 is also judged against the same scan without the points the scanner model made strays (found by
 replaying its seeded draws, `stray_free`), the shape as sculpted and scanned: the `w/o strays`
 lines and means.
+
+`--regime` picks the held-out targets' kind (`smnet targets --regime`): `features` (1-4 features
+on the rest shape, seed 424242) or `all-over` (every face worded or dented, often on a pressed,
+tilted or bulged body, seed 535353); the two are reported separately.
 """
 
 from __future__ import annotations
@@ -66,18 +71,31 @@ def stray_free(h5: Path, folder: Path, seed: int, mech: str) -> dict[str, np.nda
 
     from smnet_cli.devices import get_device
     from smnet_cli.geometry.scanner import surface_normals
+    from smnet_cli.io.datasets.raw import RawDataset
     from smnet_cli.io.scans import read_scan
-    from smnet_cli.sim.targets import target_scan
+    from smnet_cli.sim.targets import draw_target, sculptor_for, target_scan
+    from smnet_cli.solver.bases import load_forward
 
     dev = get_device(mech)
     with h5py.File(h5, "r") as f:
         rest = f["rest"][()].astype(np.float64)  # (n, 3) the forward model's rest surface
         disp = f["displacement"][()].astype(np.float64)  # (K, n, 3)
         ids = [t.decode() if isinstance(t, bytes) else str(t) for t in f["trial_id"][()]]
+    with RawDataset(h5) as ds:
+        extra = ds.meta.extra
     normals = surface_normals(rest, dev.kind)
+    sculptor = None
+    if extra.get("regime") == "all-over":  # its scans are drawn from the field, not the nodes
+        fm = load_forward(dev.name if dev.name != "thermal-nl" else "thermal")
+        scale = extra["reach_m"] * extra["amplitude"]
+        sculptor = sculptor_for(dev, fm, "all-over", scale, normals)
     out = {}
     for i, tid in enumerate(ids):
-        scan, strays = target_scan(rest + disp[i], normals, seed, i, return_strays=True)
+        if sculptor is None:
+            scan, strays = target_scan(rest + disp[i], normals, seed, i, return_strays=True)
+        else:
+            fld = draw_target(sculptor, seed, i)[2]
+            scan, strays = target_scan(rest, normals, seed, i, return_strays=True, field=fld)
         written = read_scan(folder / f"{tid}.ply")
         # the file holds float32 displacements: the replay is the scan to ~1e-7 of its size
         if scan.shape != written.shape or np.abs(scan - written).max() > 1e-5 * np.ptp(rest):
@@ -91,7 +109,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--scans", type=Path, default=harness.EXAMPLE_SCANS)
     ap.add_argument("--mechs", nargs="+", default=["thermal", "pneumatic", "ionic3d"])
     ap.add_argument("--targets", type=int, default=10, help="held-out sculpted targets per device")
-    ap.add_argument("--seed", type=int, default=424242, help="the targets' seed (held out)")
+    ap.add_argument(
+        "--regime",
+        choices=list(harness.HELD_OUT),
+        default="features",
+        help="the held-out targets' `smnet targets --regime`",
+    )
+    ap.add_argument(
+        "--seed", type=int, default=None, help="the targets' seed (default: the regime's held-out)"
+    )
     ap.add_argument(
         "--fea", action="store_true", help="judge thermal through its nonlinear FEA (thermal-nl)"
     )
@@ -107,6 +133,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.seed is None:
+        args.seed = harness.HELD_OUT[args.regime]
     extra = harness.extra_methods(args.extra)
     methods = {**METHODS, **extra}
     chosen = list(dict.fromkeys([*args.methods, *extra]))
@@ -129,7 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     judges: dict[str, harness.Judge] = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        cases, targets = harness.cases(args.scans, args.mechs, args.targets, args.seed, tmp)
+        cases, targets = harness.cases(
+            args.scans, args.mechs, args.targets, args.seed, tmp, args.regime
+        )
         clean = {m: stray_free(t.h5, t.folder, args.seed, m) for m, t in targets.items()}
         held_out = {(p.stem, m) for m, t in targets.items() for p in t.scans}
         for label, mech, scan in cases:

@@ -26,6 +26,29 @@ Generated from `--help` by `python docs/gen_cli_reference.py`: do not edit by ha
 after changing a command; `tests/cli/test_cli_reference.py` fails while this file is stale. The same
 text, with colour and panels, is what `smnet COMMAND -h` prints.
 
+## Grammar
+
+One rule for each, in every command (`tests/cli/test_cli_grammar.py` checks them):
+
+- **Arguments are what a command acts on.** Files for `ingest`, `preprocess`, `train`, `eval`,
+  `export`, `invert`, `reproduce`, `compare`, `correct` and `fit-forward`, where the mech (the
+  shape-morphing device: a built-in name or a device file) is `--mech`; the mech itself for
+  `simulate`, `targets`, `devices show` and `devices build` (`smnet simulate thermal -n 20000 -o
+  raw.h5`).
+- **`--accelerator auto|cpu|cuda`** is the compute device of every command that runs torch
+  (`train`, `eval`), default auto (CUDA when present). `--device` works for one more version,
+  with a warning.
+- **`-o/--output`** is what a command writes. A command that writes a dataset, a model or a file
+  needs it (`targets` and `ingest` still default to targets.h5 / raw.h5 for one version, with a
+  warning); a command whose answer is a table (`invert`, `compare`) prints it on stdout unless
+  `-o` names a file (`devices show` prints only; `eval` prints its scores and writes its report
+  into the folder `-o`, default `RUN/eval_SPLIT`).
+- **`-t` is `--threads`**, `-j` is `--jobs` (worker processes), `-f` is `--force`, `-n` a count.
+- **Data on stdout, logs on stderr**; `--json` prints a summary instead of the table; `-q`
+  silences the logs and warnings.
+- `smnet --help` lists the commands in pipeline order: simulate, ingest, targets, preprocess,
+  train, eval, export, invert, reproduce, compare, correct, fit-forward, devices.
+
 ## One meaning per option
 
 An option name or short flag means the same thing in every command that has it
@@ -34,7 +57,7 @@ An option name or short flag means the same thing in every command that has it
 | option | means | commands | old spelling (removed: a usage error, CHANGELOG.md) |
 |---|---|---|---|
 | `--mech NAME` | the physical device: a built-in name or a device file | invert, ingest, reproduce | `--device`/`-d` (ingest, reproduce) |
-| `--device` | the torch compute device: auto, cpu, cuda | train, eval | - |
+| `--accelerator` | the torch compute device: auto, cpu, cuda | train, eval | `--device` (train, eval: deprecated, warns) |
 | `-c`, `--config` | a training option `key=value` | train | - |
 | `--controls` (no short flag) | the commands table of FEA trials | ingest | `-c` (ingest) |
 | `-n`, `--trials` | a number of trials (of target shapes in targets) | simulate, targets | - |
@@ -47,11 +70,10 @@ An option name or short flag means the same thing in every command that has it
 | `--reproduce DIR` | a folder for the reproduced shapes | invert | - |
 | `--reproduction` / `--no-reproduction` | score the reproduction through the forward model | eval | `--reproduce`/`--no-reproduce` (eval) |
 
-The device is a positional argument where a command is about one device (`smnet simulate
-thermal`, `smnet devices show thermal`). Options shared by several commands keep one meaning as
+Options shared by several commands keep one meaning as
 well: `-o/--output` (what the command writes), `--forward` (a forward model), `--test` (held-out
 trials or samples: a fraction or a count), `-b/--batch-size`, `-j/--jobs` (worker processes),
-`--threads`, `--format` (force the input reader), `--shard K/N`, `--skip-bad`, `--json`, `-q`,
+`-t/--threads`, `--format` (force the input reader), `--shard K/N`, `--skip-bad`, `--json`, `-q`,
 `-f/--force`, `--seed`.
 """
 
@@ -67,7 +89,7 @@ def root_command():
 
 def walk(cmd=None, ctx=None) -> Iterator[tuple[object, object]]:
     """Yield (command, context) for the root and every visible command and group, depth first,
-    subcommands in name order."""
+    subcommands in the order `--help` lists them (the pipeline's)."""
     if cmd is None:
         cmd = root_command()
     if ctx is None:
@@ -76,7 +98,7 @@ def walk(cmd=None, ctx=None) -> Iterator[tuple[object, object]]:
             cmd, info_name="smnet", terminal_width=WIDTH, max_content_width=WIDTH, **settings
         )
     yield cmd, ctx
-    for name in sorted(getattr(cmd, "commands", {})):
+    for name in cmd.list_commands(ctx) if hasattr(cmd, "list_commands") else ():
         sub = cmd.commands[name]
         if sub.hidden:
             continue

@@ -12,6 +12,14 @@ from helpers.paths import FIXTURES
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # 2-core CI: one thread per test process is faster
 
 
+@pytest.fixture(autouse=True)
+def _no_terminal_size(monkeypatch):
+    """pytest-xdist's workers run with COLUMNS=80 LINES=24, a plain run with neither: rich
+    tables honour COLUMNS, so every test starts without them (a test of COLUMNS sets it)."""
+    monkeypatch.delenv("COLUMNS", raising=False)
+    monkeypatch.delenv("LINES", raising=False)
+
+
 @pytest.fixture
 def fixtures() -> Path:
     return FIXTURES

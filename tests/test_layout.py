@@ -19,10 +19,10 @@ from helpers.paths import REPO
 SRC = Path(smnet_cli.__file__).resolve().parent
 # packages that may import torch at the top; everything else must import with torch blocked
 TORCH_PACKAGES = ("smnet_cli.models", "smnet_cli.training", "smnet_cli.solver.torch")
-MAX_LOOSE = 5
+MAX_LOOSE = 6  # errors, interrupts, resources, atomic, log, specs: the layers below the packages
 # the allowed arrows (docs/architecture.md): a package imports only packages on lower rows
 LAYERS = [
-    ["smnet_cli", "errors", "interrupts"],
+    ["smnet_cli", "errors", "interrupts", "resources"],
     ["atomic", "log", "specs", "options"],
     ["io", "geometry", "devices"],
     ["preprocess", "structure", "ingest"],

@@ -40,6 +40,13 @@ def info(message: str) -> None:
         console().print(message, markup=False)
 
 
+def detail(message: str) -> None:
+    """A line only --debug (or SMNET_DEBUG) shows: how a result was made, which no run needs
+    repeated (e.g. the forward model a variant device is checked through)."""
+    if STATE.debug and not STATE.quiet:
+        console().print(message, markup=False)
+
+
 def warn(message: str) -> None:
     """A warning line on stderr (silenced by --quiet; put warnings in the JSON summary too)."""
     if not STATE.quiet:

@@ -62,7 +62,7 @@ class SMNetConfig(ModelConfig):
     pn_width: float = 1.0
     pn_features: int = 1024
     head: tuple[int, ...] = (512, 256)
-    norm: str = "batch"  # or layer: no batch statistics (models/norms.py)
+    norm: str = "batch"  # the paper's; group: per cloud; layer (models/norms.py)
     input: str = "ones"  # or xyz: ones + coordinates
     readout: str = "mean"  # or anchors: one token per actuator (models/readouts.py)
     readout_k: int = 32  # points per actuator token (readout=anchors)
@@ -103,7 +103,7 @@ class KPConvConfig(ModelConfig):
     kp_width: int = 64
     kernel_seed: int = 0
     head: tuple[int, ...] = (512, 256)
-    norm: str = "batch"  # or layer: no batch statistics (models/norms.py)
+    norm: str = "batch"  # the paper's; group: per cloud; layer (models/norms.py)
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class PointNet2Config(ModelConfig):
     samples: tuple[int, ...] = (64, 32, 16)
     pn_width: float = 1.0
     head: tuple[int, ...] = (512, 256)
-    norm: str = "batch"  # or layer: no batch statistics (models/norms.py)
+    norm: str = "batch"  # the paper's; group: per cloud; layer (models/norms.py)
 
 
 @dataclass(frozen=True)
@@ -338,6 +338,11 @@ _RETIRED: dict[str, dict[str, Any]] = {
     "smnet-s": _SMNET_RETIRED,
     "smnet-xs": _SMNET_RETIRED,
 }
+# Keys added since configs were first stored, by model, with the value their absence meant: the
+# paper's point networks normalised with BatchNorm before `norm` existed.
+_ADDED: dict[str, dict[str, Any]] = {
+    n: {"norm": "batch"} for n in ("smnet", "smnet-s", "smnet-xs", "kpconv", "pointnet2")
+}
 # retired values of kept keys
 _RETIRED_VALUES: dict[str, dict[str, tuple[Any, ...]]] = {
     n: {"input": ("rest_offset",)} for n in ("smnet", "smnet-s", "smnet-xs")
@@ -346,10 +351,11 @@ _RETIRED_VALUES: dict[str, dict[str, tuple[Any, ...]]] = {
 
 def stored_config(name: str, config: dict[str, Any]) -> dict[str, Any]:
     """A config read back from a checkpoint, an ONNX file or a run's config.json, without the
-    retired keys it may carry at their neutral values; a retired key or value in use is an error
-    (the model needs a feature that was removed). Other keys are passed through unchecked."""
+    retired keys it may carry at their neutral values and with the keys added since at the value
+    their absence meant (`norm`: batch); a retired key or value in use is an error (the model
+    needs a feature that was removed). Other keys are passed through unchecked."""
     retired, values = _RETIRED.get(name, {}), _RETIRED_VALUES.get(name, {})
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = {k: v for k, v in _ADDED.get(name, {}).items() if k not in config}
     for k, v in config.items():
         if k in values and v in values[k]:
             raise SmnetError(

@@ -26,13 +26,17 @@ def test_bad_steps_are_refused_in_one_line():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model, steps", [("pointnet", 150), ("smnet-xs", 600)])
-def test_model_memorises_16_clouds(tmp_path, model, steps):
+@pytest.mark.parametrize(
+    "model, steps, extra",
+    [("pointnet", 150, []), ("smnet-xs", 600, ["--config", "norm=batch"])],
+)
+def test_model_memorises_16_clouds(tmp_path, model, steps, extra):
     """Full batches (16 of 16 clouds): BatchNorm's batch statistics are the population's, so
-    eval mode sees what training saw (docs/results.md, "Memorisation")."""
+    eval mode sees what training saw (docs/results.md, "Memorisation"). smnet-xs with the
+    paper's BatchNorm, named: norm=group learns slower there (0.022 after 150 steps)."""
     out = tmp_path / "m.json"
     r = _run("--models", model, "--steps", steps, "--batch-size", 16, "--dir", tmp_path,
-             "--json", out)  # fmt: skip
+             "--json", out, *extra)  # fmt: skip
     assert r.returncode == 0, r.stderr
     rows = json.loads(out.read_text())["models"][0]["rows"]
     assert rows[-1]["train_r2"] >= 0.9, rows

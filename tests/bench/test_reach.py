@@ -1,13 +1,9 @@
-"""bench/reach.py on one sculpted target: gradient descent on the judged figure starts from
-refine's answer and keeps its best iterate, so it can only match or lower refine's ratio."""
+"""bench/reach.py on one sculpted target: `smnet reach`'s search starts from refine's answer and
+keeps its best iterate, so it can only match or lower refine's ratio (numpy + scipy, no torch)."""
 
 from __future__ import annotations
 
-import pytest
-
 from helpers.paths import REPO, load_script
-
-pytest.importorskip("torch")
 
 
 def test_reach_bench_never_ends_above_refine(capsys):

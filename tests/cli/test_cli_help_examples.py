@@ -31,6 +31,7 @@ TINY_SIZES = {
     "--epochs 4": "--epochs 1",
     "--jobs 4": "--jobs 1",
     "-j 2": "-j 1",
+    "--starts 4": "--starts 0 --steps 20",
 }
 SLOW = ("smnet devices build",)  # the FEA of a basis: 20 s
 
@@ -113,6 +114,13 @@ def material(tmp_path_factory):
     table = root / "commands.csv"
     with open(table, "w", newline="") as f:
         CommandWriter(f, get_device("thermal").to_dict()).write(["a.ply"], np.full((1, 152), 0.2))
+    # smnet correct: a pneumatic target, the commands applied and the rescan they gave
+    pneumatic = get_device("pneumatic")
+    for name, value in (("pn_target", 0.3), ("pn_applied", 0.1)):
+        with open(root / f"{name}.csv", "w", newline="") as f:
+            rows = np.full((1, len(pneumatic.actuators)), value)
+            CommandWriter(f, pneumatic.to_dict()).write(["target.ply"], rows)
+        smnet("reproduce", root / f"{name}.csv", "--mech", "pneumatic", "-o", root / f"{name}.ply")
     return {
         "raw": sim / "raw.h5",
         "raw_many": sim / "ionic2d.h5",
@@ -129,6 +137,9 @@ def material(tmp_path_factory):
         "scan": scans / "s0.ply",
         "scan2": scans / "s1.ply",
         "commands": table,
+        "pn_target": root / "pn_target.ply",
+        "pn_applied": root / "pn_applied.csv",
+        "pn_rescan": root / "pn_applied.ply",
     }
 
 
@@ -140,16 +151,22 @@ INPUTS: dict[str, dict[str, str]] = {
     "smnet reproduce commands.csv": {"commands.csv": "commands"},
     "smnet fit-forward raw.h5": {"raw.h5": "raw_many"},
     "smnet preprocess raw.h5": {"raw.h5": "raw"},
-    "smnet train thermal.h5": {"thermal.h5": "trainset"},
+    "smnet train train.h5": {"train.h5": "trainset"},
     "smnet eval runs/anchored/exp/best.pt": {
         "runs/anchored/exp/best.pt": "checkpoint",
-        "thermal.h5": "trainset",
+        "train.h5": "trainset",
     },
-    "smnet eval thermal.onnx": {"thermal.onnx": "onnx", "thermal.h5": "trainset"},
+    "smnet eval thermal.onnx": {"thermal.onnx": "onnx", "train.h5": "trainset"},
     "smnet eval --compare": {"runs": "run_folders"},
     "smnet export runs/anchored/exp/best.pt": {"runs/anchored/exp/best.pt": "checkpoint"},
     "smnet compare target.ply": {"target.ply": "scan", "reproduced.ply": "scan2"},
     "smnet invert scans/": {"scans": "scans"},
+    "smnet reach scans/": {"scans": "scans"},
+    "smnet correct target.ply": {
+        "target.ply": "pn_target",
+        "c0.csv": "pn_applied",
+        "s0.ply": "pn_rescan",
+    },
     "smnet ingest --abaqus out/": {"out": "out", "inputs.csv": "inputs"},
     "smnet ingest --comsol runs/": {"runs": "runs_txt", "inputs.csv": "inputs"},
     "smnet ingest --merge part": {"part1.h5": "part1", "part2.h5": "part2"},
@@ -211,3 +228,64 @@ def test_flags_show_no_value_in_help(cli):
         code, out, _ = cli(*path.split()[1:], "--help")
         assert code == 0, path
         assert "<bool>" not in out, f"{path} --help shows a flag as taking a value"
+
+
+# what a user brings (scans, FEA exports and their tables, shards from an array job, shapes to
+# compare): every other input of an example is what an earlier example wrote
+BROUGHT = ("scans/", "out/", "runs/*.txt", "inputs.csv", "part", "target.ply", "reproduced.ply")
+BROUGHT += ("s0.ply", "c0.csv")  # smnet correct: a rescan, and the commands it was made with
+
+
+def _words(example: str) -> tuple[str, list[str], str | None]:
+    """(command, positional arguments, -o) of an example (no option here takes two values)."""
+    words = shlex.split(example)[1:]
+    cmd, rest = words[0], words[1:]
+    positional, output, i = [], None, 0
+    while i < len(rest):
+        w = rest[i]
+        if w in ("-o", "--output"):
+            output, i = rest[i + 1], i + 2
+        elif w == ">":
+            output, i = rest[i + 1], i + 2
+        elif w.startswith("-"):
+            flag = not (i + 1 < len(rest)) or rest[i + 1].startswith("-")
+            i += 1 if flag or w in ("--json", "--csv", "--compare", "--abaqus", "--comsol") else 2
+        else:
+            positional.append(w)
+            i += 1
+    if cmd == "devices":  # `devices show NAME`: the argument is a mech
+        positional = []
+    return cmd, positional, output
+
+
+def test_help_examples_chain_as_written():
+    """Together the examples form one session: each file an example reads is one that another
+    writes (a raw set by simulate/ingest, a training set by preprocess, a run folder by train,
+    an .onnx by export), and raw and training sets have different names."""
+    kind_of = {"simulate": "raw set", "ingest": "raw set", "preprocess": "training set"}
+    written: dict[str, str] = {}  # file -> what it is
+    problems = []
+    for ex in EXAMPLES:
+        cmd, _, output = _words(ex)
+        if cmd == "train":
+            words = shlex.split(ex)
+            written[f"runs/{words[words.index('--model') + 1]}/exp/best.pt"] = "checkpoint"
+        if output is None:
+            continue
+        kind = kind_of.get(cmd, cmd)
+        if written.setdefault(output, kind) != kind:
+            problems.append(f"{ex!r} writes {output}, also the name of a {written[output]}")
+    needs = {"preprocess": "raw set", "fit-forward": "raw set", "train": "training set"}
+    for ex in EXAMPLES:
+        cmd, inputs, _ = _words(ex)
+        if cmd in ("simulate", "targets", "devices") or "--compare" in ex:
+            continue  # their argument is the mech; run folders by glob
+        for path in inputs:
+            if path.startswith(BROUGHT):
+                continue
+            want = needs.get(cmd) or ("training set" if path.endswith(".h5") else None)
+            if path not in written:
+                problems.append(f"{ex!r} reads {path}, which no example writes")
+            elif want and written[path] != want:
+                problems.append(f"{ex!r} reads {path} as a {want}; it is a {written[path]}")
+    assert not problems, "\n".join(problems)

@@ -13,7 +13,7 @@ import pytest
 import typer
 
 from smnet_cli.cli.app import app
-from smnet_cli.cli.options import cli_fields
+from smnet_cli.cli.options import OLD, cli_fields
 from smnet_cli.options import CLI, Choice
 from smnet_cli.options.ingest import IngestOptions
 from smnet_cli.options.invert import Options
@@ -73,6 +73,8 @@ def test_each_field_with_metadata_is_a_parameter_with_its_flags_and_default(name
             d for d in meta["decls"] if "/" in d
         }
         default = f.default if f.default is not dataclasses.MISSING else None
+        if meta.get("required_soon"):  # left out: the default, with a warning (takes)
+            default = None
         if isinstance(default, Choice):
             assert p.type_descriptor.annotation is type(default)  # Typer checks and lists it
         assert p.default == default or str(p.default) == str(default), (name, f.name)
@@ -145,6 +147,7 @@ def test_every_command_takes_its_options_from_one_dataclass(name, callback):
     classes = getattr(callback, "__smnet_options__", ())
     fields = {f.name for c in classes for f in dataclasses.fields(c)}
     own = set(inspect.signature(callback).parameters) - fields - SHARED
+    own = {p for p in own if not (p.endswith(OLD) and p[: -len(OLD)] in fields)}  # renamed
     assert {(name, p) for p in own} <= OWN, f"{name}: options outside its dataclasses: {own}"
     assert classes or own == set(), name  # a command with options of its own has a dataclass
     for c in classes:  # light to import: every command module imports its options at start-up

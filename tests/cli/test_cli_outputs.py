@@ -67,36 +67,6 @@ def test_a_folder_that_refuses_files_is_reported_before_the_work(cli, tmp_path, 
     assert list(out.parent.iterdir()) == []
 
 
-@pytest.fixture
-def read_only(tmp_path):
-    d = tmp_path / "ro"
-    d.mkdir()
-    if os.geteuid() != 0:
-        d.chmod(0o555)
-        yield d
-        d.chmod(0o755)
-        return
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(d)], **_quiet())
-    if r.returncode:
-        pytest.skip("root ignores chmod, and a read-only tmpfs cannot be mounted here")
-    yield d
-    subprocess.run(["umount", str(d)], check=True)
-
-
-@pytest.fixture
-def immutable(tmp_path):
-    d = tmp_path / "imm"
-    d.mkdir()
-    if subprocess.run(["chattr", "+i", str(d)], **_quiet()).returncode:
-        pytest.skip("chattr +i needs root and a file system that supports it")
-    yield d
-    subprocess.run(["chattr", "-i", str(d)], check=True)
-
-
-def _quiet() -> dict:
-    return {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
-
-
 @pytest.mark.parametrize("folder", ["read_only", "immutable"])
 def test_read_only_and_immutable_folders(folder, request, cli, raw, monkeypatch):
     d = request.getfixturevalue(folder)
@@ -217,23 +187,11 @@ def test_text_outputs_on_a_full_disk(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.fixture
-def tiny_disk(tmp_path):
-    d = tmp_path / "full"
-    d.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a 1 MB tmpfs needs root (the monkeypatched variant runs everywhere)")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(d)], **_quiet())
-    if r.returncode:
-        pytest.skip("a tmpfs cannot be mounted here (the monkeypatched variant runs everywhere)")
-    yield d
-    subprocess.run(["umount", str(d)], check=True)
-
-
 def test_a_real_full_disk(tiny_disk, tmp_path):
     """Before: simulate crashed in HDF5 (exit 139) leaving its temporary file; preprocess left a
     corrupt file under the final name."""
-    r = _smnet("simulate", "thermal", "-n", "200", "-o", tiny_disk / "a.h5")
+    # 22 trials pass simulate's free-space check before the work, and fill the disk while written
+    r = _smnet("simulate", "thermal", "-n", "22", "-o", tiny_disk / "a.h5")
     assert r.returncode == 1
     _one_error(r.stderr, f"no space left on device writing {tiny_disk / 'a.h5'}")
     raw = make_raw(tmp_path / "raw.h5", trials=400)

@@ -69,9 +69,12 @@ def _sigint_default() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def stop_at_random(args: list[str], folder: Path, sig: int, delay: float, group: bool) -> None:
-    """Run `smnet ARGS`, send `sig` `delay` seconds after its handlers are in place (to the
-    whole process group, as a terminal's Ctrl-C, when `group`), check the exit and the folder."""
+def stop_at_random(
+    args: list[str], folder: Path, sig: int, delay: float, group: bool, ready=lambda: True
+) -> None:
+    """Run `smnet ARGS`, send `sig` `delay` seconds after its handlers are in place and
+    `ready()` holds (to the whole process group, as a terminal's Ctrl-C, when `group`), check
+    the exit and the folder."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "smnet_cli", *args],
         stdout=subprocess.PIPE,
@@ -82,7 +85,7 @@ def stop_at_random(args: list[str], folder: Path, sig: int, delay: float, group:
         preexec_fn=_sigint_default,
     )
     deadline = time.monotonic() + 60
-    while not _handlers_installed(proc.pid):
+    while not (_handlers_installed(proc.pid) and ready()):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.01)
     time.sleep(delay)
@@ -125,6 +128,22 @@ def test_stop_signals_at_random_moments_leave_nothing(raw, tmp_path):
 def test_stop_signals_sweep(raw, tmp_path):
     for args, sig, delay, group in _runs(raw, tmp_path, 48, seed=1):
         stop_at_random(args, tmp_path, sig, delay, group)
+
+
+def test_a_set_of_files_stopped_at_random_moments_leaves_no_folder(tmp_path):
+    """--write-ply and --write-abaqus write a file per target or trial: a stop used to leave the
+    folder with part of the set (or empty); now neither it nor its hidden stand-in stays."""
+    rng = random.Random()
+    runs = [
+        ["targets", "thermal", "-n", "400", "-o", str(tmp_path / "t.h5")]
+        + ["--write-ply", str(tmp_path / "ply")],
+        ["simulate", "thermal", "-n", "400", "-o", str(tmp_path / "a.h5")]
+        + ["--write-abaqus", str(tmp_path / "new" / "abaqus")],
+    ]
+    for i, args in enumerate(runs * 2):
+        sig = (signal.SIGINT, signal.SIGTERM)[i % 2]
+        writing = lambda: any(tmp_path.iterdir())  # noqa: E731  the set's folder, or a stand-in
+        stop_at_random(args, tmp_path, sig, rng.uniform(0.0, 0.6), i == 3, writing)
 
 
 def test_sigterm_removes_the_temporary_output(tmp_path):

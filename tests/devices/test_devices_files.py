@@ -113,3 +113,46 @@ def test_user_device_with_forward_file(tmp_path, cli):
     assert code == 0, err
     s = np.load(tmp_path / "s.npy")
     assert np.allclose(s[0, :, 2], 0.0005, atol=1e-7)
+
+
+_PLATE = """name = "g"
+kind = "plate"
+{field}
+[[actuators]]
+centre = [0.0, 0.0, 0.0]
+"""
+
+
+@pytest.mark.parametrize(
+    "field, words",
+    [
+        ("size = inf", "size: expected a positive number of metres, at most 1000, found inf"),
+        ("size = nan", "size: expected a positive number of metres"),
+        ("command_range = [-1e308, 1e308]", "command_range: expected [low, high]"),
+        ("command_range = [0, inf]", "command_range: expected [low, high]"),
+        ("fixed_points = [[1e300, 0, 0]]", "fixed_points[0]: expected 3 finite numbers"),
+    ],
+)
+def test_non_finite_or_absurd_values_are_refused_naming_the_field(cli, tmp_path, field, words):
+    p = tmp_path / "dev.toml"
+    p.write_text(_PLATE.format(field=field))
+    code, out, err = cli("devices", "show", p, "--json")
+    assert code == 1 and f"{p}: {words}" in err and out == "", err
+
+
+@pytest.mark.parametrize("suffix, text", [(".json", "[" * 100_000 + "]" * 100_000),
+                                          (".toml", "a = " + "[" * 100_000 + "]" * 100_000)])  # fmt: skip
+def test_a_file_nested_thousands_deep_is_refused(cli, tmp_path, suffix, text):
+    p = tmp_path / f"deep{suffix}"
+    p.write_text(text)
+    code, _, err = cli("devices", "show", p)
+    assert code == 1 and f"{p}: nested too deeply" in err and "internal" not in err, err
+
+
+def test_json_output_is_strict_json(capsys):
+    from smnet_cli.cli.common import emit_json
+
+    emit_json({"r2": float("nan"), "size": np.float32(np.inf), "v": np.array([1.0, -np.inf])})
+    out = capsys.readouterr().out
+    assert "NaN" not in out and "Infinity" not in out
+    assert json.loads(out) == {"r2": None, "size": None, "v": [1.0, None]}

@@ -198,3 +198,55 @@ def test_complexity_of_a_plane_and_of_a_surface_on_edge_say_so(cli, tmp_path):
     assert code == 0 and json.loads(out)[0]["complexity"] == pytest.approx(0.0, abs=1e-9)
     code, _, err = cli("compare", tmp_path / "edge.npy", "--complexity", "--height-field")
     assert code == 1 and "stands on edge" in err and "faces +z" in err
+
+
+def test_clouds_of_different_sizes_warn_once(cli, clouds):
+    """A scan in metres against a cloud in a model's normalised frame (~20x larger) gave a
+    Chamfer distance with no word."""
+    np.save(clouds / "big.npy", np.load(clouds / "a.npy") * 20.0)
+    code, out, err = cli("compare", clouds / "a.npy", clouds / "big.npy", "--csv")
+    assert code == 0 and len(list(csv.DictReader(io.StringIO(out)))) == 1
+    (line,) = [ln for ln in err.splitlines() if ln.strip()]
+    assert line.startswith(f"Warning: {clouds / 'big.npy'} is 20x the size of {clouds / 'a.npy'}")
+    assert "--normalize sphere" in line
+    code, _, err = cli("compare", clouds / "a.npy", clouds / "shift.npy", "--csv")
+    assert code == 0 and "size" not in err
+    code, _, err = cli("compare", clouds / "a.npy", clouds / "big.npy", "--normalize", "box")
+    assert code == 0 and "size" not in err
+
+
+def test_tables_honour_columns(cli, clouds, monkeypatch):
+    monkeypatch.delenv("COLUMNS", raising=False)
+    code, out, _ = cli("compare", clouds / "a.npy", clouds / "shift.npy")
+    assert code == 0 and max(len(ln) for ln in out.splitlines()) > 120  # whole rows for a pipe
+    monkeypatch.setenv("COLUMNS", "120")
+    code, out, _ = cli("compare", clouds / "a.npy", clouds / "shift.npy")
+    assert code == 0 and "Chamfer" in out
+    assert max(len(ln) for ln in out.splitlines()) <= 120
+    code, out, _ = cli("devices", "list")  # the other command that prints rich tables
+    assert code == 0 and "thermal" in out and max(len(ln) for ln in out.splitlines()) <= 120
+
+
+def test_a_grid_too_large_for_memory_is_refused_first(cli, tmp_path):
+    """--grid 100000 ran for a minute, then died with MemoryError."""
+    from smnet_cli.errors import UsageError
+    from smnet_cli.evaluation.shapes import check_grid, grid_bytes
+
+    code, out, err = cli("compare", "--complexity", "--grid", "100000", SCAN)
+    assert code == 2 and out == "" and "--grid 100000 needs about" in err and "--grid" in err
+    assert "MemoryError" not in err and "internal error" not in err
+    check_grid(30, 20000, available=10**9)  # the paper's grid: a few MB
+    with pytest.raises(UsageError, match="per job"):
+        check_grid(400, 3000, jobs=4, available=grid_bytes(400, 3000) * 4)
+
+
+def test_max_complexity_says_what_it_measures(cli, tmp_path):
+    """Off a terminal (no bar) it ran for seconds to minutes with nothing on stderr."""
+    from helpers.grid_raw import make_raw
+
+    raw = make_raw(tmp_path / "raw.h5", trials=3)
+    code, _, err = cli("compare", "--max-complexity", raw, "--json")
+    assert code == 0, err
+    assert f"{raw}: the complexity of all 3 shapes" in err and "measured 3 shapes in" in err
+    code, _, err = cli("compare", "--max-complexity", raw, "--json", "-q")
+    assert code == 0 and err == ""

@@ -151,3 +151,26 @@ def test_compare_table_and_chart(cli, tiny, trained, tmp_path, monkeypatch):
     assert rows[1]["repeats"] == 2 and rows[1]["r2_std"] is not None
     code, out, err = cli("eval", "--compare", tmp_path / "nothing")
     assert code == 1 and "no such folder" in err
+
+
+@pytest.mark.parametrize(
+    "kind, words",
+    [
+        ("actuators", "the model is for toyplate (9 actuators), the training set for toyplate (4)"),
+        ("device", "the model is for toyplate (9 actuators), the training set for otherplate (9)"),
+        ("points", "the model takes 32 points per cloud, the training set has 24"),
+    ],
+)
+def test_eval_refuses_a_set_of_another_device_naming_both(
+    cli, tiny, trained, tmp_path, kind, words
+):
+    _, run, _, _ = trained
+    spec = tiny.plate_spec(2, 2) if kind == "actuators" else tiny.plate_spec()
+    if kind == "device":
+        spec["name"] = "otherplate"
+    other = tiny.make_trainset(
+        tmp_path / "other.h5", spec=spec, n_points=24 if kind == "points" else 32
+    )
+    code, _, err = cli("eval", run / "best.pt", other, "-o", tmp_path / "e")
+    assert code == 1 and words in err and str(other) in err, err
+    assert "internal error" not in err and not (tmp_path / "e").exists()

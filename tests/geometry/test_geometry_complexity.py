@@ -161,3 +161,18 @@ def test_errors():
         shape_complexity(_cube_surface(), "sphere")
     with pytest.raises(ValueError):
         surface_complexity(np.zeros((10, 3)))
+
+
+def test_a_scan_missing_the_face_it_stood_on_is_the_mean_of_five():
+    p = _cube_surface(6000)
+    top = p[:, 2] > 0.99
+    p[top, 2] += 0.4 * (p[top, 0] ** 2 - p[top, 1] ** 2)  # a saddle on +z
+    bottom = p[:, 2] < -0.99
+    full, r = cube_complexity(p), cube_complexity(p[~bottom])
+    assert r["missing"] == ["-z"] and len(r["faces"]) == 5 and "missing" not in full
+    assert full["faces"]["+z"] > 0.01
+    # the frame is found from five faces, so it moves a little
+    assert r["faces"]["+z"] == pytest.approx(full["faces"]["+z"], rel=0.1)
+    assert r["complexity"] == pytest.approx(np.mean(list(r["faces"].values())), rel=1e-12)
+    with pytest.raises(ValueError, match="almost no points"):
+        cube_complexity(p[~bottom & (p[:, 0] < 0.99)])

@@ -122,3 +122,21 @@ def test_a_displacement_far_beyond_the_model_is_refused(cli, lab):
     (lab / "trial_3.rpt").write_text("\n".join(lines))
     code, _, err = _ingest(cli, lab)
     assert code == 1 and "trial_3.rpt" in err and "times the model's size" in err, err
+
+
+def test_a_single_report_cut_on_a_line_boundary_is_refused_for_a_known_device(cli, tmp_path):
+    """One thermal report cut after 21 rows (and no footer to miss): alone, it has no other
+    trial to differ from, but thermal's model has 3458 surface nodes."""
+    from smnet_cli.solver.bases import load_forward
+
+    rest = load_forward("thermal").rest[:21]
+    text = format_block([("THERMAL", np.arange(1, 22), np.zeros((21, 3)), rest)], footer=False)
+    (tmp_path / "trial_1.rpt").write_text(text)
+    (tmp_path / "inputs.csv").write_text(",".join(["0"] * 152) + "\n")
+    args = ["ingest", "--abaqus", str(tmp_path / "trial_1.rpt"), "--controls"]
+    args += [str(tmp_path / "inputs.csv"), "--mech", "thermal", "-o", str(tmp_path / "raw.h5")]
+    code, _, err = cli(*args)
+    assert code == 1, err
+    line = next(ln for ln in err.splitlines() if ln.startswith("Error:"))
+    assert "trial_1.rpt" in line and "21 nodes" in line and "3458" in line, err
+    assert not (tmp_path / "raw.h5").exists()

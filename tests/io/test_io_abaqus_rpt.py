@@ -292,3 +292,16 @@ def test_manual_style_without_blank_lines():
     assert nd.frame == "step 'Apply pressure', frame 'Increment 1: Step Time = 1.000'"
     assert nd.instances == ["PLATE-1"] and nd.labels.tolist() == [1, 7]
     np.testing.assert_allclose(nd.u[0], [-2.68697e-3, -747.394e-6, -49.4696e-3])
+
+
+def test_a_stated_length_unit_is_read_and_wins():
+    """smnet's own reports say `Length unit:` under the Frame line (Abaqus says none)."""
+    labels, u = np.arange(1, 4), np.full((3, 3), 2.0)
+    text = format_block([("P-1", labels, u, u + 10.0)], unit="mm")
+    nd = read_buffer(text, "t.rpt")
+    assert nd.unit == "file: mm" and np.allclose(nd.u, 2e-3) and np.allclose(nd.coord, 12e-3)
+    nd = read_buffer(text, "t.rpt", length_unit="m")
+    assert np.allclose(nd.u, 2e-3) and any("ignored" in w for w in nd.warnings)
+    assert read_buffer(format_block([("P-1", labels, u, u)]), "t.rpt").unit == "m (assumed)"
+    with pytest.raises(ReadError, match="unknown length unit 'furlong'"):
+        read_buffer(text.replace("Length unit: mm", "Length unit: furlong"), "t.rpt")

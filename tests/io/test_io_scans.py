@@ -215,3 +215,27 @@ def test_write_ply_is_atomic_and_refuses_to_clobber(tmp_path, cloud):
     assert len(read_scan(out)) == 10
     write_ply(out, cloud[:5], force=True)
     assert len(read_scan(out)) == 5
+
+
+def test_a_face_past_the_vertices_is_a_read_error_naming_it(tmp_path):
+    """It was an IndexError from deep in the sampler (an "internal error")."""
+    from smnet_cli.errors import ReadError
+    from smnet_cli.io.scans import read_scan
+
+    head = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+    head += "property float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n"
+    p = tmp_path / "m.ply"
+    p.write_text(head + "0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 3 9\n")
+    with pytest.raises(ReadError, match=r"m.ply: face 1 \(counting from 0\) uses vertex 9"):
+        read_scan(p)
+
+
+def test_written_plys_record_their_frame(tmp_path):
+    from smnet_cli.io.scans import read_scan, write_ply
+
+    pts = np.random.default_rng(0).normal(size=(10, 3))
+    write_ply(tmp_path / "a.ply", pts, comment="note")
+    raw = (tmp_path / "a.ply").read_bytes()
+    lines = raw[: raw.index(b"end_header")].decode().splitlines()
+    assert "comment smnet frame=metres" in lines and "comment note" in lines
+    assert np.allclose(read_scan(tmp_path / "a.ply"), pts)

@@ -59,11 +59,18 @@ def test_forward_signature_is_the_structure_order(name):
     cfg = resolve_config(name, {k: v for k, v in TINY.items() if k in SPECS[name].defaults})
     model = build_model(name, cfg, 3)
     params = list(inspect.signature(model.forward).parameters)
-    # SMNet's optional last argument is an input only with readout=anchors (an_idx)
-    assert params[: len(model.input_names)] == model.input_names
-    assert set(params[len(model.input_names) :]) <= {"an_idx"}
-    assert model.input_names == structure.input_names(name, cfg)
-    assert list(structure.compute(name, cfg, cloud(120))) == model.input_names
+    # the optional arguments are inputs only with readout=anchors (an_idx) or norm=group (the
+    # KPConv levels' kp_cloud): every config's inputs keep the signature's order
+    optional = {"an_idx"} | {f"kp_cloud{lvl}" for lvl in range(5)}
+    for norm in ("group", "batch"):
+        c = resolve_config(name, {**cfg, "norm": norm})
+        names = structure.input_names(name, c)
+        assert [p for p in params if p in names] == names
+        assert set(params) - set(names) <= optional
+        assert names == build_model(name, c, 3).input_names
+        # the structure gives the inputs in that order, then any cloud index this norm ignores
+        got = list(structure.compute(name, c, cloud(120)))
+        assert got[: len(names)] == names and set(got[len(names) :]) <= optional
 
 
 @pytest.mark.parametrize("name, count", [("smnet-s", 1_119_364), ("smnet-xs", 286_388)])
@@ -89,7 +96,7 @@ def test_forward_batch_equals_single_and_order_free():
 
 
 def test_smnet_learns_and_train_mode_batchnorm_sees_real_points_only():
-    cfg = resolve_config("smnet", TINY)
+    cfg = resolve_config("smnet", {**TINY, "norm": "batch"})  # the paper's BatchNorm
     torch.manual_seed(0)
     clouds = [cloud(120, seed=s) * (1 + 0.2 * (s % 3)) / 1.4 for s in range(8)]
     target = torch.tensor([[(s % 3) / 2.0, 1 - (s % 3) / 2.0] for s in range(8)])
@@ -192,6 +199,7 @@ def test_layer_norm_has_no_batch_statistics(name):
         evaluated = model(**batch_of(name, cfg, clouds[:1]))
     assert torch.allclose(both[:1], alone, atol=1e-5)
     assert torch.allclose(evaluated, alone, atol=1e-5)
-    assert sum(isinstance(m, torch.nn.BatchNorm1d) for m in build_model(name, None, 4).modules())
+    paper = build_model(name, {"norm": "batch"}, 4)
+    assert sum(isinstance(m, torch.nn.BatchNorm1d) for m in paper.modules())
     with pytest.raises(UsageError, match="norm"):
-        build_model(name, {"norm": "group"}, 4)
+        build_model(name, {"norm": "instance"}, 4)

@@ -48,10 +48,12 @@ def test_input_xyz_needs_no_rest_and_sees_where_the_cloud_is():
     # with input=xyz the first layer reads the coordinates, so a shift changes the features
     cfg = resolve_config("smnet-xs", {**TINY["smnet-xs"], "input": "xyz"})
     cfg = structure.prepare_config("smnet-xs", cfg, {"rest_points": None})
-    assert structure.input_names("smnet-xs", cfg)[-1] == "seg0"
+    ones = resolve_config("smnet-xs", {**TINY["smnet-xs"], "input": "ones"})
+    assert structure.input_names("smnet-xs", cfg) == structure.input_names("smnet-xs", ones)
     outs = {}
     for kind in ("ones", "xyz"):
-        c = resolve_config("smnet-xs", {**TINY["smnet-xs"], "input": kind})
+        # the paper's BatchNorm, its statistics set from one batch below
+        c = resolve_config("smnet-xs", {**TINY["smnet-xs"], "input": kind, "norm": "batch"})
         torch.manual_seed(0)
         model = build_model("smnet-xs", c, 3)
         assert model.kpconv.encoder[0].conv.weight.shape[1] == (4 if kind == "xyz" else 1)

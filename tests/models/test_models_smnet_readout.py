@@ -52,12 +52,13 @@ def test_the_default_is_the_papers_mean():
 def test_anchor_tokens_read_the_points_nearest_each_actuator():
     cfg = anchored_config()
     names = structure.input_names("smnet-xs", cfg)
-    assert names[-1] == "an_idx"
+    assert names[names.index("seg0") + 1] == "an_idx"  # after seg0, before any kp_cloud
     one = structure.compute("smnet-xs", cfg, REST)
     assert np.array_equal(one["an_idx"], knn(ANCHORS, REST, 8)[0])  # (A, K) nearest first
     torch.manual_seed(0)
     model = build_model("smnet-xs", cfg, len(ANCHORS)).eval()
-    assert list(inspect.signature(model.forward).parameters)[-1] == "an_idx"
+    params = list(inspect.signature(model.forward).parameters)
+    assert [p for p in params if p in names] == names  # the ONNX inputs' order
     y, batch = run(model, cfg, [REST, REST[:200] * 1.05])
     assert y.shape == (2, len(ANCHORS))
     # the second cloud's tokens index its own rows of the stacked points
@@ -86,7 +87,8 @@ def test_stored_configs_drop_the_retired_pool_norm_and_rest_keys_at_their_neutra
         stored_config("smnet-xs", {**cfg, "pool_norm": "batch", "rest": None})
     with pytest.raises(SmnetError, match="input=rest_offset"):
         stored_config("smnet", {**cfg, "input": "rest_offset", "rest": [[0.0, 0.0, 1.0]]})
-    assert stored_config("kpconv", {"grid": 0.02}) == {"grid": 0.02}  # another model's grid
+    # another model's grid is kept; a config without `norm` was stored before it: BatchNorm
+    assert stored_config("kpconv", {"grid": 0.02}) == {"norm": "batch", "grid": 0.02}
 
 
 def test_a_wrong_read_out_is_a_usage_error():

@@ -65,16 +65,20 @@ def test_orient_auto_keeps_the_closest_turn(cli, turned, tmp_path):
     turns = symmetries("cube")
     assert o["tried"] == 24 and np.allclose(o["rotation"], turns[o["chosen"]])
     assert o["chamfer"] <= o["chamfer_as_given"]
-    lines = (tmp_path / "b.csv").read_text().splitlines()
-    assert lines[1].startswith('"# ') and o["axes"] in lines[1] and "of 24" in lines[1]
-    c = np.array([float(x) for x in lines[2].split(",")[1:-1]])
+    import csv
+
+    (row,) = list(csv.DictReader((tmp_path / "b.csv").open()))  # every row is data
+    assert row["orientation"] == o["axes"] and row["scan"] == str(d / "turned.ply")
+    from smnet_cli.devices import get_device
+
+    c = np.array([float(row[a.name]) for a in get_device("thermal").actuators])
     fm = load_forward("thermal")
     scan = read_scan(d / "turned.ply")
     reached = fm.shape(c)
     assert rest_ratio(rotate(scan, np.array(o["rotation"])), reached, fm.rest) < 0.5
 
 
-def test_reproduce_reads_a_table_with_the_orientation_line(cli, turned, tmp_path):
+def test_reproduce_reads_a_table_with_the_orientation_column(cli, turned, tmp_path):
     d, _ = turned
     _run(cli, d / "turned.ply", tmp_path / "b.csv", "--orient", "auto")
     code, _, err = cli(

@@ -9,21 +9,10 @@ import sys
 from pathlib import Path
 
 import h5py
-import pytest
 
 from helpers.paths import FIXTURES
 
 FIX = FIXTURES / "training"
-
-
-@pytest.fixture
-def tiny(monkeypatch):
-    pytest.importorskip("torch")
-    monkeypatch.syspath_prepend(str(FIX))
-    import smnet_training_tiny as t
-
-    t.registered(monkeypatch)
-    return t
 
 
 def test_train_writes_a_run_and_prints_its_folder(cli, tiny, tmp_path):

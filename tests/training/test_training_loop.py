@@ -17,15 +17,6 @@ FIX = FIXTURES / "training"
 
 
 @pytest.fixture
-def tiny(monkeypatch):
-    monkeypatch.syspath_prepend(str(FIX))
-    import smnet_training_tiny as t
-
-    t.registered(monkeypatch)
-    return t
-
-
-@pytest.fixture
 def toy(tiny, tmp_path):
     return tiny.make_trainset(tmp_path / "toy.h5", n_train=96, n_test=32)
 

@@ -10,18 +10,6 @@ import pytest
 from smnet_cli.errors import InputError, UsageError
 from smnet_cli.specs import resolve_config
 
-from helpers.paths import FIXTURES
-
-
-@pytest.fixture
-def tiny(monkeypatch):
-    pytest.importorskip("torch")
-    monkeypatch.syspath_prepend(str(FIXTURES / "training"))
-    import smnet_training_tiny as t
-
-    t.registered(monkeypatch)
-    return t
-
 
 def test_config_values_must_have_the_defaults_type():
     with pytest.raises(UsageError, match=r"width=abc: model 'anchored' expects an integer") as e:
@@ -83,3 +71,39 @@ def test_an_unwritable_project_is_refused_before_the_data_is_read(cli, tiny, tmp
 
 def _never(*args, **kwargs):
     raise AssertionError("the run started")
+
+
+@pytest.mark.parametrize(
+    "option, words",
+    [
+        (("-c", "hidden=-5"), "hidden=-5: model 'tiny' needs a value >= 0 for 'hidden'"),
+        (("-c", "hidden=100000000"), "hidden=100000000: model 'tiny' needs at most 1048576"),
+        (("-c", "k=0"), "k=0: model 'tiny' needs a value above 0 for 'k'"),
+        (("-c", "dropout=1.5"), "needs a rate in [0, 1) for 'dropout'"),
+        (("-c", "dropout=NaN"), "needs a finite number for 'dropout'"),
+        (("--lr", "nan"), "--lr nan: needs a finite number"),
+        (("--lr", "inf"), "--lr inf: needs a finite number"),
+    ],
+)
+def test_absurd_values_are_refused_naming_the_option(cli, tiny, tmp_path, option, words):
+    toy = tiny.make_trainset(tmp_path / "toy.h5")
+    runs = tmp_path / "runs"
+    code, _, err = cli("train", toy, "-m", "tiny", *option, "--project", runs)
+    assert code == 2 and words in err, err
+    assert "internal error" not in err and not runs.exists()
+
+
+def test_a_model_too_large_for_memory_is_refused_before_it_is_built(tiny, tmp_path, monkeypatch):
+    from smnet_cli.options.train import TrainOptions
+    from smnet_cli.training import loop
+
+    toy = tiny.make_trainset(tmp_path / "toy.h5")
+    monkeypatch.setattr(loop, "_memory_bytes", lambda device: 2**20)  # a 1 MiB machine
+    monkeypatch.setattr(loop, "ensure_cache", lambda *a, **k: pytest.fail("cache built"))
+    o = TrainOptions(data=str(toy), model="tiny", config={"hidden": 5000}, epochs=1)
+    o.project = str(tmp_path / "runs")
+    with pytest.raises(
+        UsageError, match=r"hidden=5000: model 'tiny' would have 1.01e\+06 parameters"
+    ):
+        loop.train(o)
+    assert not (tmp_path / "runs" / "tiny" / "exp").exists()

@@ -40,22 +40,28 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     rich_markup_mode="markdown",
+    epilog="Commands in pipeline order. Arguments are what a command acts on: files, or the mech "
+    "(the shape-morphing device) for simulate, targets and devices show/build, which is --mech "
+    "elsewhere; --accelerator is the compute device; -o is what a command writes. "
+    "`smnet COMMAND -h` for each command's options and an example.",
 )
 
-# (name, "module:function") for single commands; (name, "module:app") for command groups.
-# Register a command here only when it works.
+# (name, "module:function") for single commands; (name, "module:app") for command groups, in
+# pipeline order (what `smnet --help` lists). Register a command here only when it works.
 COMMANDS: list[tuple[str, str]] = [
     ("simulate", ".simulate:simulate"),
+    ("ingest", ".ingest:ingest"),
     ("targets", ".targets:targets"),
-    ("reproduce", ".reproduce:reproduce"),
-    ("fit-forward", ".fit_forward:fit_forward"),
+    ("preprocess", ".preprocess:preprocess"),
     ("train", ".train:train"),
     ("eval", ".eval:eval_"),
-    ("preprocess", ".preprocess:preprocess"),
-    ("compare", ".compare:compare"),
-    ("ingest", ".ingest:ingest"),
     ("export", ".export:export"),
     ("invert", ".invert:invert"),
+    ("reach", ".reach:reach"),
+    ("reproduce", ".reproduce:reproduce"),
+    ("compare", ".compare:compare"),
+    ("correct", ".correct:correct"),
+    ("fit-forward", ".fit_forward:fit_forward"),
 ]
 GROUPS: list[tuple[str, str]] = [
     ("devices", ".devices:app"),
@@ -79,8 +85,8 @@ def _root(
 ) -> None:
     """Shape-morphing inverse design from the shell.
 
-    Pipeline: simulate/ingest -> preprocess -> train -> eval -> export -> invert -> compare.
-    Run `smnet COMMAND -h` for each command's options and an example.
+    Pipeline: simulate/ingest (targets) -> preprocess -> train -> eval -> export -> invert ->
+    reproduce/compare. Run `smnet COMMAND -h` for each command's options and an example.
     """
 
 

@@ -14,6 +14,7 @@ import errno
 import functools
 import io
 import json
+import math
 import os
 import stat
 import sys
@@ -48,9 +49,43 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def table_console(width: int | None = None):
+    """A stdout console for rich tables: as wide as COLUMNS says when it is set (the user's
+    terminal, or `COLUMNS=100 smnet ...`), else `width` (a table's natural width, so that a
+    pipe gets whole rows; None: the terminal's)."""
+    from rich.console import Console
+
+    cols = os.environ.get("COLUMNS", "").strip()
+    if cols.isdigit() and int(cols) > 0:
+        width = int(cols)
+    return Console(file=sys.stdout, highlight=False, soft_wrap=False, width=width)
+
+
+def strict_json(obj: Any) -> Any:
+    """`obj` with every NaN or infinite float as None (null): standard JSON has no NaN or
+    Infinity, which Python would write and `jq` or a browser refuse. An undefined score (an R2
+    without test trials) is null; a non-finite input value was refused when it was read."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "tolist"):  # numpy scalars and arrays
+        return strict_json(obj.tolist())
+    return obj
+
+
+def dumps(obj: Any, **kw: Any) -> str:
+    """The one way a command writes JSON: strict (see `strict_json`), numpy and paths as data."""
+    return json.dumps(strict_json(obj), allow_nan=False, default=_jsonable, **kw)
+
+
 def emit_json(obj: Any) -> None:
     """Write a JSON document on stdout (the data channel)."""
-    sys.stdout.write(json.dumps(obj, indent=2, default=_jsonable) + "\n")
+    sys.stdout.write(dumps(obj, indent=2) + "\n")
     sys.stdout.flush()
 
 
@@ -86,10 +121,22 @@ def _stdout_is_full() -> bool:
         return False
 
 
+def _stdout_file() -> str | None:
+    """The file stdout was sent to (`> FILE`), if it is one and it can be named (Linux)."""
+    try:
+        fd = sys.stdout.fileno()
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        return os.readlink(f"/proc/self/fd/{fd}")
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        return None
+
+
 def _stdout_fault(exc: OSError | None = None) -> OutputError:
     why = "no space left on device" if exc is None else (exc.strerror or str(exc)).lower()
+    name = _stdout_file()
     return OutputError(
-        f"cannot write to stdout: {why}",
+        f"cannot write to stdout{f' ({name})' if name else ''}: {why}",
         hint="send stdout somewhere that takes it (a file on another disk, a pipe)",
     )
 
@@ -144,8 +191,9 @@ def command(fn: Callable) -> Callable:
         except OSError as exc:
             if not _stdout_error(exc):
                 _internal(exc)
+            fault = _stdout_fault(exc)  # while stdout is still the file it names
             _quiet_stdout()
-            fail(_stdout_fault(exc))
+            fail(fault)
         except KeyboardInterrupt:  # raised by hand, or before the handlers were installed
             raise _stopped(interrupts.Interrupted()) from None
         except Exception as exc:  # a bug, not the user's fault: say so, keep it one line

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import sys
+from contextlib import redirect_stdout
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
+from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json, table_console
 from smnet_cli.cli.options import takes
 from smnet_cli.errors import UsageError
 from smnet_cli.log import info
@@ -20,7 +22,6 @@ def _fmt(v) -> str:
 
 def _print_table(rows: list[dict], columns: list[tuple[str, str]], title: str) -> None:
     """A rich table on stdout (the table is the data)."""
-    from rich.console import Console
     from rich.table import Table
 
     t = Table(title=title, title_justify="left")
@@ -30,7 +31,7 @@ def _print_table(rows: list[dict], columns: list[tuple[str, str]], title: str) -
     for r in rows:
         t.add_row(*(_fmt(r.get(k, "")) for k, _ in columns))
     width = sum(max([len(lab)] + [len(_fmt(r.get(k, ""))) for r in rows]) + 3 for k, lab in columns)
-    Console(file=sys.stdout, width=max(80, width + 2)).print(t)
+    table_console(max(80, width + 2)).print(t)
 
 
 def _print_csv(rows: list[dict], keys: list[str]) -> None:
@@ -79,6 +80,15 @@ class CompareArgs:
     csv_: bool = field(
         default=False, metadata=flag("--csv", help="Print CSV on stdout.", panel=OUT)
     )
+    output: Path | None = field(
+        default=None,
+        metadata=flag(
+            "--output",
+            "-o",
+            help="Write the answer to this file instead of stdout (CSV, or JSON with --json).",
+            panel=OUT,
+        ),
+    )
     force: bool = field(default=False, metadata=force_flag())
 
     def __post_init__(self) -> None:
@@ -118,31 +128,44 @@ def compare(
     clouds, plot = list(args.clouds or []), args.plot
     if json_ and args.csv_:
         raise UsageError("choose one of --json and --csv")
-    out_kind = "json" if json_ else "csv" if args.csv_ else "table"
+    out_kind = "json" if json_ else "csv" if args.csv_ or args.output else "table"
+    if args.output is not None:
+        from smnet_cli.atomic import check_output
+
+        check_output(args.output, args.force)  # before any reading
+    emit = functools.partial(_emit, output=args.output, force=args.force)
     if args.max_complexity is not None:
         res = lib.dataset_max_complexity(args.max_complexity, opts)
         keys = ["path", "kind", "count", "max", "max_trial", "mean", "median", "min"]
-        _emit([res], keys, out_kind, "largest shape complexity", single=True)
+        emit([res], keys, out_kind, "largest shape complexity", single=True)
         return
     if args.complexity:
         rows = []
-        for c in clouds:
-            r = lib.complexity_of(c, opts)
-            rows.append({**{f"face_{k}": v for k, v in r.pop("faces").items()}, **r})
+        lib.check_grid(opts.grid)  # before any cloud is read
+        with progress("Complexity", len(clouds)) as advance:
+            for c in clouds:
+                r = lib.complexity_of(c, opts)
+                rows.append({**{f"face_{k}": v for k, v in r.pop("faces").items()}, **r})
+                advance(1)
         keys = ["path", "kind", "complexity"] + (
             [] if opts.surface else [f"face_{f}" for f in ("+x", "-x", "+y", "-y", "+z", "-z")]
         )
-        _emit(rows, keys, out_kind, "shape complexity (variance of normal angles, deg^2)")
+        emit(rows, keys, out_kind, "shape complexity (variance of normal angles, deg^2)")
         return
     pairs = lib.parse_pairs(clouds) + (lib.read_manifest(args.manifest) if args.manifest else [])
     if not pairs:
         raise UsageError("nothing to compare", hint="give clouds A B, or --manifest pairs.csv")
     if plot is not None:
         from smnet_cli.atomic import check_output
+        from smnet_cli.errors import OutputExistsError
 
         if len(pairs) != 1:
             raise UsageError("--plot draws one pair; give exactly A B")
-        check_output(plot, args.force)
+        try:
+            check_output(plot, args.force)
+        except OutputExistsError as err:  # the clash is --plot's: name it, not -o
+            err.hint = "pass --force to overwrite it, or choose another --plot path"
+            raise
     rows = []
     with progress("Comparing", len(pairs)) as advance:
         for a, b in pairs:
@@ -153,7 +176,7 @@ def compare(
         pa, pb = lib.read_cloud(a, opts), lib.read_cloud(b, opts)
         lib.plot_errors(pa, pb, plot, force=force, title=f"{Path(b).name} vs {Path(a).name}")
         info(f"error plot -> {plot}")
-    _emit(rows, ["a", "b", *lib.METRIC_COLUMNS], out_kind, f"cloud similarity ({opts.normalize})")
+    emit(rows, ["a", "b", *lib.METRIC_COLUMNS], out_kind, f"cloud similarity ({opts.normalize})")
 
 
 _LABELS = {
@@ -181,9 +204,24 @@ _LABELS = {
 }
 
 
-def _emit(rows: list[dict], keys: list[str], kind: str, title: str, single: bool = False) -> None:
-    """JSON: a list of rows (one per pair or cloud), or one object for `single` results."""
-    if kind == "json":
+def _emit(
+    rows: list[dict],
+    keys: list[str],
+    kind: str,
+    title: str,
+    single: bool = False,
+    output: Path | None = None,
+    force: bool = False,
+) -> None:
+    """JSON: a list of rows (one per pair or cloud), or one object for `single` results; to
+    stdout, or with -o to that file (written whole or not at all)."""
+    if output is not None:
+        from smnet_cli.atomic import atomic_open
+
+        with atomic_open(output, "w", force=force, newline="") as f, redirect_stdout(f):
+            _emit(rows, keys, kind, title, single)
+        info(f"wrote {output}")
+    elif kind == "json":
         emit_json(rows[0] if single else rows)
     elif kind == "csv":
         _print_csv(rows, keys)

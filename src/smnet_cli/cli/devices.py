@@ -34,9 +34,9 @@ class ShowArgs:
 
 
 def _stdout_console():
-    from rich.console import Console
+    from smnet_cli.cli.common import table_console
 
-    return Console(file=sys.stdout, highlight=False, soft_wrap=False, width=200)
+    return table_console(200)
 
 
 def _rows() -> list[dict]:

@@ -11,7 +11,7 @@ from smnet_cli.cli.common import Debug, Json, Quiet, command, emit_json
 from smnet_cli.cli.options import takes
 from smnet_cli.errors import UsageError
 from smnet_cli.log import info
-from smnet_cli.options import argument, flag
+from smnet_cli.options import accelerator_flag, argument, flag
 from smnet_cli.options.eval import RUN, WHAT, EvalOptions
 
 
@@ -50,7 +50,7 @@ class EvalArgs:
             "--scores", help="With --compare: final (last epoch) or best epoch.", panel=WHAT
         ),
     )
-    device: str = field(default="cpu", metadata=flag("--device", help="cpu or cuda.", panel=RUN))
+    device: str = field(default="auto", metadata=accelerator_flag(panel=RUN))  # compute device
 
     def __post_init__(self) -> None:
         if not self.paths:
@@ -84,8 +84,8 @@ def eval_(
 
     Example:
 
-        smnet eval runs/anchored/exp/best.pt thermal.h5 --json
-        smnet eval thermal.onnx thermal.h5          # an exported model, via onnxruntime
+        smnet eval runs/anchored/exp/best.pt train.h5 --json
+        smnet eval thermal.onnx train.h5            # an exported model, via onnxruntime
         smnet eval --compare runs/*/
     """
     paths, split = args.paths, opts.split
@@ -93,7 +93,7 @@ def eval_(
         _compare(paths, args.output, args.scores_of, opts.force, json_)
         return
     from smnet_cli.errors import InputError, require
-    from smnet_cli.evaluation.report import check_outputs, eval_report
+    from smnet_cli.evaluation.report import check_fits, check_outputs, eval_report
 
     ckpt_path = paths[0]
     out = args.output or ((ckpt_path if ckpt_path.is_dir() else ckpt_path.parent) / f"eval_{split}")
@@ -116,7 +116,13 @@ def eval_(
                 ckpt["path"],
                 hint="pass it: smnet eval CHECKPOINT TRAIN.h5",
             )
-        predictor = TorchPredictor.from_checkpoint(ckpt, args.device)
+        check_fits(
+            data,
+            (ckpt.get("device_spec") or {}).get("name"),
+            ckpt.get("n_actuators"),
+            (ckpt.get("config") or {}).get("n_points"),
+        )
+        predictor = TorchPredictor.from_checkpoint(ckpt, _accelerator(args.device))
         source = {"checkpoint": ckpt["path"], "epoch": ckpt.get("epoch"), "seed": ckpt.get("seed")}
     summary = eval_report(predictor, data, out, opts, source=source)
     info(f"wrote {out}")
@@ -135,6 +141,21 @@ def eval_(
             f"reproduction: Chamfer {rep['chamfer']:.4g} {u}^2  Hausdorff "
             f"{rep['hausdorff']:.4g} {u}  mean point error {rep['point_error']:.4g} {u}"
         )
+
+
+def _accelerator(spec: str) -> str:
+    """--accelerator auto|cpu|cuda[:N] -> a torch device name (cuda only when there is one)."""
+    import torch
+
+    if spec == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if spec.startswith("cuda") and not torch.cuda.is_available():
+        raise UsageError(
+            f"--accelerator {spec}: no CUDA device is available", hint="use --accelerator cpu"
+        )
+    if spec != "cpu" and not spec.startswith("cuda"):
+        raise UsageError(f"--accelerator {spec!r}", hint="use auto, cpu or cuda")
+    return spec
 
 
 def _compare(paths, output, which, force, json_) -> None:

@@ -45,10 +45,13 @@ def ingest(
     Without --controls the commands come from a table beside the reports (inputs.csv,
     controls.csv, commands.csv or the paper's input*.csv), else from each report's input deck
     (same name, .inp: its *Parameter block, as `smnet simulate --write-abaqus-inp` writes).
+    Without --mech the device is the one those decks (or smnet's own reports) name, else
+    'custom', whose actuator places are derived from the trials (where each actuator's response
+    is largest), so the anchored model trains on it.
 
     Examples:
 
-        smnet ingest --abaqus out/*.rpt
+        smnet ingest --abaqus out/*.rpt -o raw.h5
 
         smnet ingest --abaqus out/*.rpt --controls inputs.csv -o raw.h5
 

@@ -137,7 +137,12 @@ def invert(
     from smnet_cli.atomic import atomic_open, check_output
     from smnet_cli.io.commands.writer import CommandWriter
     from smnet_cli.runtime import load_model
-    from smnet_cli.runtime.invert import check_outputs, invert_scans
+    from smnet_cli.runtime.invert import (
+        check_outputs,
+        invert_scans,
+        staged_outputs,
+        writer_columns,
+    )
 
     output = args.output
     if json_ and output is None:
@@ -147,6 +152,10 @@ def invert(
         sources = [s for s in sources if s == "-" or Path(s).resolve() != output.resolve()]
     if not sources:
         raise UsageError("no scans given", hint="smnet invert SCAN... --mech NAME (or --list FILE)")
+    if "-" in sources or opts.fmt:  # a missing or unknown --format fails before the model loads
+        from smnet_cli.io.scans import detect_format
+
+        detect_format("-" if "-" in sources else sources[0], opts.fmt)
     if output is not None:
         check_output(output, opts.force)
     check_outputs(opts, sources)
@@ -159,12 +168,14 @@ def invert(
     )
 
     def run(f):
-        writer = CommandWriter(f, meta.device_spec, wide=args.wide)
-        results = invert_scans(pred, sources, writer, opts)
-        if all("skipped" in r for r in results):  # raised inside atomic_open: no file is left
-            raise InputError(
-                f"none of the {len(results)} scans could be inverted", hint="see the warnings above"
-            )
+        writer = CommandWriter(f, meta.device_spec, wide=args.wide, extra=writer_columns(opts))
+        with staged_outputs(opts, sources) as staged:  # --reproduce, --plot: all files or none
+            results = invert_scans(pred, sources, writer, staged)
+            if all("skipped" in r for r in results):  # raised inside atomic_open: no file is left
+                raise InputError(
+                    f"none of the {len(results)} scans could be inverted",
+                    hint="see the warnings above",
+                )
         return results
 
     if output is None:
@@ -182,6 +193,8 @@ def invert(
         f"inverted {len(done)} scan(s) in {total:.2f} s ({total / len(done):.3f} s per scan)"
         + (f"; wrote {output}" if output else "")
     )
+    for path in _written(results, opts):
+        info(f"wrote {path}")
     skipped = [r["scan"] for r in results if "skipped" in r]
     if skipped:
         warn(f"skipped {len(skipped)} of {len(results)} scans: {', '.join(skipped)}")
@@ -202,3 +215,16 @@ def invert(
                 "scans": results,
             }
         )
+
+
+def _written(results: list[dict], opts: Options) -> list[str]:
+    """The --reproduce and --plot files of a run, in the scans' order (said once they exist)."""
+    out = []
+    for r in results:
+        rep = r.get("reproduce") or {}
+        out += [rep[k] for k in ("scan_ply", "reproduced_ply") if k in rep]
+        if "plot" in r:
+            out.append(r["plot"])
+    if opts.reproduce is not None and any("reproduce" in r for r in results):
+        out.append(str(opts.reproduce / "reproduce.csv"))
+    return out

@@ -111,7 +111,7 @@ def reproduce(
     """
     import numpy as np
 
-    from smnet_cli.atomic import atomic_path, check_output
+    from smnet_cli.atomic import atomic_folder, atomic_path, check_folder, check_output
     from smnet_cli.io.commands.reader import read_commands
     from smnet_cli.io.scans import write_ply
     from smnet_cli.sim.simulator import device_for_forward, make_simulator
@@ -120,6 +120,8 @@ def reproduce(
     output, to_dir, suffix = args.path, args.to_dir, args.suffix
     if not to_dir:
         check_output(output, force)
+    else:  # the files' names come with the commands, checked below
+        check_folder(output, (), force, "-o DIR/")
     dev = device if device is not None else device_for_forward(forward)
     sim = make_simulator(dev, forward, jobs=args.jobs, fea_mesh=args.fea_mesh)
     dev = sim.device
@@ -129,7 +131,7 @@ def reproduce(
         [a.name for a in dev.actuators],
         dev.command_range,
         args.clip,
-        device_check=_device_check(dev, str(commands)) if named else None,
+        device_check=device_check(dev, str(commands)) if named else None,
     )
     if clipped:
         warn(
@@ -142,14 +144,11 @@ def reproduce(
             hint="use -o shapes.npy, -o shapes.h5, or -o folder/ for one PLY per row",
         )
     if to_dir:
-        output.mkdir(parents=True, exist_ok=True)
         # ids that are scan paths (invert's `scan` column) name the files by the scan's stem
         names = [f"{Path(i).stem if _is_path(i) else i}.ply" for i in ids]
         if len(set(names)) != len(names) or any("/" in n or "\\" in n for n in names):
             names = [f"row_{k + 1:04d}.ply" for k in range(len(ids))]
-        if not force:
-            for nm in names:
-                check_output(output / nm, force)
+        check_folder(output, names, force, "-o DIR/")
     src = f"device {dev.name}" + (f", forward {forward}" if forward else "")
     if suffix in (".h5", ".hdf5") and not to_dir:
         from smnet_cli.sim.dataset import write_simulated
@@ -174,11 +173,12 @@ def reproduce(
     else:
         shapes = sim.shapes(cmds)  # (rows, n_nodes, 3) metres
         peak = np.linalg.norm(shapes - sim.rest, axis=2).max(axis=1).tolist()
-        if to_dir:
-            written = []
-            for nm, shp, rid in zip(names, shapes, ids, strict=True):
-                write_ply(output / nm, shp, force=force, comment=f"{src}, row {rid}", double=False)
-                written.append(str(output / nm))
+        if to_dir:  # the shapes arrive as a set, or not at all
+            with atomic_folder(output, force, names, "-o DIR/") as staged:
+                for nm, shp, rid in zip(names, shapes, ids, strict=True):
+                    comment = f"{src}, row {rid}"
+                    write_ply(staged / nm, shp, force=force, comment=comment, double=False)
+            written = [str(output / nm) for nm in names]
         elif suffix == ".ply":
             write_ply(output, shapes[0], force=force, comment=f"{src}, row {ids[0]}", double=False)
             written = [str(output)]
@@ -217,7 +217,7 @@ def _family(name: str) -> str:
         return name
 
 
-def _device_check(dev, label: str):
+def device_check(dev, label: str):
     """Refuse a table whose `device` column (invert's) names another device than `dev`."""
     from smnet_cli.errors import InputError
 
@@ -236,7 +236,7 @@ def _device_check(dev, label: str):
 
 
 def _forward_names_device(forward: Path | None) -> bool:
-    """Whether a --forward model (given without --device) records its device's name."""
+    """Whether a --forward model (given without --mech) records its device's name."""
     if forward is None:
         return False
     from smnet_cli.solver.forward import ForwardModel

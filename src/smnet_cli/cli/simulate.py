@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -189,35 +190,34 @@ def simulate(
 
     Examples:
 
-        smnet simulate thermal -n 20000 --seed 1 -o thermal.h5
+        smnet simulate thermal -n 20000 --seed 1 -o raw.h5
 
-        smnet simulate thermal -n 100 --write-abaqus-inp decks -o thermal.h5
+        smnet simulate thermal -n 100 --write-abaqus-inp decks -o plan.h5
     """
     import numpy as np
 
     from smnet_cli.atomic import check_output
-    from smnet_cli.io.fea.export import TrialExporter
     from smnet_cli.sim.dataset import write_simulated
     from smnet_cli.sim.fields import sample
-    from smnet_cli.sim.simulator import make_simulator
+    from smnet_cli.sim.simulator import check_sizes, make_simulator
 
     n, seed, force, output = args.n, args.seed, args.force, args.output
     check_output(output, force)
     sim = make_simulator(args.device, args.forward, jobs=args.jobs, fea_mesh=args.fea_mesh)
     dev = sim.device
+    if args.write_abaqus_inp is not None:  # before any folder is made (the exporters make theirs)
+        from smnet_cli.sim.decks import require_mesher
+
+        require_mesher(dev)
     part = args.part
     k, parts = part if part else (0, 1)
     start, stop = n * k // parts, n * (k + 1) // parts
+    folders = {"abaqus": args.write_abaqus, "comsol": args.write_comsol}
+    check_sizes(n, stop - start, dev.n_actuators, sim.n_nodes, output, folders)
     width = max(5, len(str(n)))
     ids = [f"trial_{i + 1:0{width}d}" for i in range(start, stop)]
     suffix = f"_shard{k + 1}of{parts}" if part else ""
-    # the exporters check their folders now, before any work
-    exports = TrialExporter(args.write_abaqus, args.write_comsol, ids, force, suffix)
-    decks = None
-    if args.write_abaqus_inp is not None:
-        from smnet_cli.sim.decks import DeckWriter
-
-        decks = DeckWriter(args.write_abaqus_inp, dev, ids, n, seed, force)
+    sets = _folder_sets(args, dev, ids, suffix)  # checked now, before any work
     if args.write_comsol_params is not None:
         check_output(args.write_comsol_params, force)
         check_output(_param_list_path(args.write_comsol_params), force)
@@ -264,17 +264,18 @@ def simulate(
             lst = comsol_parameter_list_text(names, commands)
             write_text(_param_list_path(args.write_comsol_params), lst, force)
 
-    write_simulated(
-        output,
-        sim,
-        commands,
-        ids,
-        extra,
-        force=force,
-        compression=None if args.compression == "none" else args.compression.value,
-        on_block=lambda s, d: _on_block(s, d),
-        before_commit=lambda: _finish(),
-    )
+    with _writers(args, dev, ids, suffix, sets) as (exports, decks):
+        write_simulated(
+            output,
+            sim,
+            commands,
+            ids,
+            extra,
+            force=force,
+            compression=None if args.compression == "none" else args.compression.value,
+            on_block=lambda s, d: _on_block(s, d),
+            before_commit=lambda: _finish(),
+        )
     secs = sim.stats.get("seconds", 0.0)
     summary = {
         "output": str(output),
@@ -288,8 +289,7 @@ def simulate(
         "seconds": secs,
         "samples_per_second": round(len(ids) / secs, 1) if secs else None,
         **{k_: v for k_, v in sim.stats.items() if k_ not in ("seconds",)},
-        **exports.summary(),
-        **({"abaqus_inp_folder": str(args.write_abaqus_inp)} if args.write_abaqus_inp else {}),
+        **{f"{o[8:].replace('-', '_')}_folder": str(f) for o, (f, _) in sets.items()},
         **({"comsol_params": str(args.write_comsol_params)} if args.write_comsol_params else {}),
     }
     if "rescaled_trials" in sim.stats:
@@ -310,3 +310,48 @@ def simulate(
 def _param_list_path(table: Path) -> Path:
     """Where the one-line-per-parameter list goes, beside the table."""
     return table.with_name(f"{table.stem}_list{table.suffix or '.txt'}")
+
+
+def _folder_sets(args, dev, ids: list[str], suffix: str) -> dict[str, tuple[Path, list[str]]]:
+    """flag -> (folder, the files the run writes there) of the export folders asked for, each
+    checked (writable, no file of the set there without --force)."""
+    from smnet_cli.atomic import check_folder
+
+    sets = {}
+    if args.write_abaqus is not None:
+        sets["--write-abaqus"] = (args.write_abaqus, [f"{t}.rpt" for t in ids])
+    if args.write_comsol is not None:
+        sets["--write-comsol"] = (args.write_comsol, [f"{t}.txt" for t in ids])
+    for names in sets.values():
+        names[1].append(f"inputs{suffix}.csv")
+    if args.write_abaqus_inp is not None:
+        from smnet_cli.sim.decks import MODULES
+
+        own = "mesh.inp" if dev.name in MODULES else "sets.txt"
+        sets["--write-abaqus-inp"] = (args.write_abaqus_inp, [*(f"{t}.inp" for t in ids), own])
+    for option, (folder, names) in sets.items():
+        check_folder(folder, names, args.force, option)
+    return sets
+
+
+@contextlib.contextmanager
+def _writers(args, dev, ids: list[str], suffix: str, sets: dict):
+    """The FEA exporter and the deck writer, writing into temporary folders that become the
+    export folders when the block succeeds (a failed or stopped run leaves none of their files)."""
+    from smnet_cli.atomic import atomic_folder
+    from smnet_cli.io.fea.export import TrialExporter
+
+    with contextlib.ExitStack() as stack:
+        staged = {
+            option: stack.enter_context(atomic_folder(folder, args.force, names, option))
+            for option, (folder, names) in sets.items()
+        }
+        abaqus, comsol = staged.get("--write-abaqus"), staged.get("--write-comsol")
+        exports = TrialExporter(abaqus, comsol, ids, args.force, suffix)
+        decks = None
+        if "--write-abaqus-inp" in staged:
+            from smnet_cli.sim.decks import DeckWriter
+
+            inp = staged["--write-abaqus-inp"]
+            decks = DeckWriter(inp, dev, ids, args.n, args.seed, args.force)
+        yield exports, decks

@@ -34,9 +34,10 @@ def parse_config(items: list[str] | None) -> dict[str, Any]:
 
 def check_model(name: str, config: dict[str, Any]) -> None:
     """Unknown model or option -> a usage error with "did you mean" (before any torch import)."""
-    from smnet_cli.specs import resolve_config
+    from smnet_cli.options.train import check_config
+    from smnet_cli.specs import get_spec, resolve_config
 
-    resolve_config(name, config)
+    check_config(name, resolve_config(name, config), get_spec(name).defaults)
 
 
 @command
@@ -77,7 +78,7 @@ def train(
 
     Example:
 
-        smnet train thermal.h5 --model anchored --epochs 4 --threads 1
+        smnet train train.h5 --model anchored --epochs 4 --threads 1
     """
     from smnet_cli.errors import require
 
@@ -93,6 +94,7 @@ def train(
             device=opts.device if opts.device != "auto" else None,
             threads=opts.threads or None,
             workers=opts.workers or None,
+            data=opts.data,  # where its training set is now, if it moved
         )
     else:
         if opts.data is None:

@@ -32,6 +32,9 @@ from smnet_cli.errors import InputError
 
 SUFFIXES = (".toml", ".json")
 _HINT = "see docs/devices.md (user devices) for the fields"
+# bounds past which a value is a typo, not a device: metres of a soft robot, a command's unit
+MAX_METRES = 1e3
+MAX_COMMAND = 1e6
 
 
 def load_device_file(path: str | os.PathLike) -> Device:
@@ -50,6 +53,13 @@ def load_device_file(path: str | os.PathLike) -> Device:
 
 
 def _parse(p: Path, text: str) -> Any:
+    try:
+        return _decode(p, text)
+    except RecursionError:  # lists or tables nested thousands deep: no device is
+        raise InputError("nested too deeply to be a device file", p, hint=_HINT) from None
+
+
+def _decode(p: Path, text: str) -> Any:
     if p.suffix.lower() == ".json":
         try:
             return json.loads(text)
@@ -71,8 +81,12 @@ def _parse(p: Path, text: str) -> Any:
 def _vec3(p: Path, field: str, v: Any) -> tuple[float, float, float]:
     ok = isinstance(v, list | tuple) and len(v) == 3
     ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-    if not ok or not all(math.isfinite(float(x)) for x in v):
-        raise InputError(f"{field}: expected 3 finite numbers, found {v!r}", p, hint=_HINT)
+    if not ok or not all(math.isfinite(float(x)) and abs(x) <= MAX_METRES for x in v):
+        raise InputError(
+            f"{field}: expected 3 finite numbers (metres, at most {MAX_METRES:g}), found {v!r}",
+            p,
+            hint=_HINT,
+        )
     return tuple(float(x) for x in v)
 
 
@@ -109,8 +123,12 @@ def _validate(p: Path, d: dict[str, Any]) -> Device:
     if kind not in ("cube", "plate"):
         raise InputError(f"kind: expected 'cube' or 'plate', found {kind!r}", p, hint=_HINT)
     size = d.get("size", 1.0)
-    if not isinstance(size, int | float) or isinstance(size, bool) or not size > 0:
-        raise InputError(f"size: expected a positive number (metres), found {size!r}", p)
+    if not isinstance(size, int | float) or isinstance(size, bool) or not 0 < size <= MAX_METRES:
+        raise InputError(
+            f"size: expected a positive number of metres, at most {MAX_METRES:g}, found {size!r}",
+            p,
+            hint="e.g. size = 0.05 (a 5 cm device)",
+        )
     if d.get("length_unit", "m") != "m":
         raise InputError(
             "length_unit: device files are in metres ('m')",
@@ -121,10 +139,18 @@ def _validate(p: Path, d: dict[str, Any]) -> Device:
     if (
         not isinstance(rng, list)
         or len(rng) != 2
-        or not all(isinstance(x, int | float) and math.isfinite(x) for x in rng)
+        or not all(
+            isinstance(x, int | float) and not isinstance(x, bool) and abs(x) <= MAX_COMMAND
+            for x in rng
+        )
         or not rng[0] < rng[1]
     ):
-        raise InputError(f"command_range: expected [low, high] with low < high, found {rng!r}", p)
+        raise InputError(
+            f"command_range: expected [low, high] with low < high, finite and at most "
+            f"{MAX_COMMAND:g} in size, found {rng!r}",
+            p,
+            hint="e.g. command_range = [-1.0, 1.0]",
+        )
     fixed = d.get("fixed_points", [])
     if not isinstance(fixed, list):
         raise InputError("fixed_points: expected a list of [x, y, z]", p, hint=_HINT)

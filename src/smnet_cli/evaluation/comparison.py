@@ -60,9 +60,73 @@ def find_runs(paths: list[str | os.PathLike]) -> list[Path]:
     return uniq
 
 
+DAMAGED = "the run folder is damaged: train it again, or leave it out"
+_NEEDED = ("epoch", "test_loss", "test_mae", "test_r2", "train_s")  # what a row must give
+
+
+def read_run_json(path: Path, keys: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A run folder's config.json or summary.json: an object holding `keys`; empty, broken or
+    lacking one, a one-line InputError naming the file."""
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno, hint=DAMAGED) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file", path, hint=DAMAGED) from None
+    if not isinstance(obj, dict):
+        raise InputError("expected a JSON object", path, hint=DAMAGED)
+    for k in keys:
+        if k not in obj:
+            raise InputError(f"has no {k!r} entry", path, hint=DAMAGED)
+    return obj
+
+
 def _metrics_rows(folder: Path) -> list[dict[str, float]]:
-    with open(folder / "metrics.csv", newline="") as f:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    path = folder / "metrics.csv"
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            rows = list(reader)
+            header = reader.fieldnames or []
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"not a metrics table ({exc})", path, hint=DAMAGED) from None
+    if not rows:
+        return []
+    missing = [k for k in _NEEDED if k not in header]
+    if missing:
+        raise InputError(f"no column {missing[0]!r}", path, 1, hint=DAMAGED)
+    out = []
+    for line, r in enumerate(rows, start=2):
+        row = {}
+        for k, v in r.items():
+            try:  # a shape column is empty in rows scored without it
+                row[k] = float(v) if v not in ("", None) or k in _NEEDED else float("nan")
+            except (TypeError, ValueError):
+                raise InputError(
+                    f"column {k!r} is {v!r}, expected a number", path, line, hint=DAMAGED
+                ) from None
+        out.append(row)
+    return out
+
+
+def _check_repeats(reps: Any, which: str, path: Path) -> list[dict[str, Any]]:
+    """summary.json's repeats: a list of {epochs, train_s, final/best: {mse, mae, r2}}."""
+
+    def sound(r: Any) -> bool:
+        scores = r.get(which) if isinstance(r, dict) else None
+        return (
+            isinstance(scores, dict)
+            and all(isinstance(scores.get(k), int | float) for k in ("mse", "mae", "r2"))
+            and all(isinstance(r.get(k), int | float) for k in ("epochs", "train_s"))
+        )
+
+    if not isinstance(reps, list) or not all(sound(r) for r in reps):
+        raise InputError(
+            f"'repeats' is not a list of runs with epochs, train_s and {which} scores",
+            path,
+            hint=DAMAGED,
+        )
+    return reps
 
 
 def _from_metrics(run: Path, which: str) -> list[dict[str, Any]]:
@@ -86,11 +150,12 @@ def _from_metrics(run: Path, which: str) -> list[dict[str, Any]]:
 
 
 def load_run(run: Path, which: str = "final") -> dict[str, Any]:
-    cfg = json.loads((run / "config.json").read_text())
+    cfg = read_run_json(run / "config.json", ("model",))
     summary_path = run / "summary.json"
     if summary_path.is_file():
-        s = json.loads(summary_path.read_text())
-        reps, status, n_train = s["repeats"], "done", s.get("n_train")
+        s = read_run_json(summary_path, ("repeats",))
+        reps = _check_repeats(s["repeats"], which, summary_path)
+        status, n_train = "done", s.get("n_train")
     else:
         reps, status = _from_metrics(run, which), "running"
         n_train = (cfg.get("data") or {}).get("n_train")

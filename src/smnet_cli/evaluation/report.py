@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from smnet_cli.atomic import atomic_open, check_output
+from smnet_cli.atomic import atomic_folder, atomic_open, check_output, final_path
 from smnet_cli.evaluation import plots
 from smnet_cli.evaluation.evaluate import Predictor, evaluate
 from smnet_cli.log import info, progress, warn
@@ -50,6 +50,35 @@ def check_outputs(out_dir: str | os.PathLike, force: bool) -> Path:
     else:  # made later: its parent must take it (read-only, immutable) before the work
         check_output(out, force)
     return out
+
+
+def check_fits(
+    trainset: str | os.PathLike,
+    device: str | None,
+    n_actuators: int | None,
+    n_points: int | None = None,
+) -> None:
+    """Refuse a training set of another device, actuator count or (for a model of fixed input
+    size) point count than the model's, naming both, before any model runs on it."""
+    from smnet_cli.errors import InputError
+    from smnet_cli.io.datasets.trainset import TrainSet
+
+    with TrainSet(trainset) as ts:
+        theirs = (ts.meta.device_spec or {}).get("name") or ts.meta.device
+        a, n = ts.meta.n_actuators, ts.n_points
+    if (n_actuators is not None and n_actuators != a) or (device and theirs and device != theirs):
+        raise InputError(
+            f"the model is for {device or 'a device'} ({n_actuators} actuators), the training "
+            f"set for {theirs} ({a})",
+            trainset,
+            hint="evaluate the model on a training set of its own device",
+        )
+    if n_points is not None and int(n_points) != n:
+        raise InputError(
+            f"the model takes {int(n_points)} points per cloud, the training set has {n}",
+            trainset,
+            hint="evaluate on a set preprocessed with the model's --points",
+        )
 
 
 def forward_for(device_spec: dict[str, Any] | None, override: str | None = None):
@@ -94,7 +123,14 @@ def eval_report(
     data = trainset if isinstance(trainset, TrainData) else TrainData.open(trainset)
     fwd = forward_for(data.device_spec, opts.forward) if reproduce else None
     ev = evaluate(predictor, data, split, batch_size=opts.batch_size, cache_dir=opts.cache_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with atomic_folder(out, force, list(FILES.values()), "-o") as staged:  # all files or none
+        return _write(predictor, data, ev, fwd, staged, opts, source)
+
+
+def _write(predictor, data: TrainData, ev, fwd, out: Path, opts: EvalOptions, source) -> dict:
+    """Write the report's files into `out` (the temporary folder); the summary names each file
+    where it will be."""
+    split, force, reproduce = opts.split, opts.force, opts.reproduce
     spec = data.device_spec or {}
     names = [a["name"] for a in spec.get("actuators", [])]
     if len(names) != data.n_actuators:
@@ -111,13 +147,15 @@ def eval_report(
             w.writerow(
                 [int(i), data.trial_id[i]] + [f"{v:.6g}" for v in yt] + [f"{v:.6g}" for v in yp]
             )
-    files["predictions"] = str(path)
+    files["predictions"] = str(final_path(path))
     title = (
         f"{predictor.model_name}: mean |error| per actuator ({split}, {len(ev.indices)} samples)"
     )
     files["actuator_map"] = str(
-        plots.actuator_error_map(
-            ev.per_actuator, spec, out / FILES["actuator_map"], title=title, force=force
+        final_path(
+            plots.actuator_error_map(
+                ev.per_actuator, spec, out / FILES["actuator_map"], title=title, force=force
+            )
         )
     )
 
@@ -137,9 +175,9 @@ def eval_report(
     summary["files"] = files
     path = out / FILES["scores"]
     with atomic_open(path, "w", force=force) as f:
-        json.dump({**summary, "files": {**files, "scores": str(path)}}, f, indent=2)
+        json.dump({**summary, "files": {**files, "scores": str(final_path(path))}}, f, indent=2)
         f.write("\n")
-    summary["files"]["scores"] = str(path)
+    summary["files"]["scores"] = str(final_path(path))
     return summary
 
 
@@ -181,16 +219,18 @@ def _reproduction(ev, data: TrainData, forward, out: Path, force: bool, files: d
                     f"{p['point_error']:.6g}",
                 ]
             )
-    files["reproduction"] = str(path)
+    files["reproduction"] = str(final_path(path))
     files["point_map"] = str(
-        plots.point_error_map(
-            rep.rest,
-            rep.point_error,
-            spec,
-            out / FILES["point_map"],
-            unit=unit,
-            force=force,
-            title=f"reproduction error, {len(ev.indices)} samples (30x30 cells per face)",
+        final_path(
+            plots.point_error_map(
+                rep.rest,
+                rep.point_error,
+                spec,
+                out / FILES["point_map"],
+                unit=unit,
+                force=force,
+                title=f"reproduction error, {len(ev.indices)} samples (30x30 cells per face)",
+            )
         )
     )
     size = float(spec.get("size") or np.ptp(rep.rest, axis=0).max())

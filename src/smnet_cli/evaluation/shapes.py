@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import os
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,8 +21,9 @@ from smnet_cli.geometry.complexity import KERNEL, shape_complexity
 from smnet_cli.geometry.metrics import compare_clouds, nn_distances
 from smnet_cli.interrupts import worker_pool
 from smnet_cli.io.scans import read_scan
-from smnet_cli.log import progress
+from smnet_cli.log import info, progress, warn
 from smnet_cli.options.compare import CompareOptions
+from smnet_cli.resources import available_memory as _available_memory
 
 METRIC_COLUMNS = (
     "chamfer",
@@ -104,7 +106,30 @@ def compare_pair(a: str, b: str, opts: CompareOptions | None = None, **kw) -> di
     CompareOptions(**kw): normalize=..., fmt=..., seed=..., mesh_points=...)."""
     opts = opts or CompareOptions(**kw)
     pa, pb = read_cloud(a, opts), read_cloud(b, opts)
+    if opts.normalize == "none":
+        note = size_mismatch(pa, pb, str(a), str(b))
+        if note:
+            warn(note)
     return {"a": str(a), "b": str(b), **compare_clouds(pa, pb)}
+
+
+SIZE_RATIO = 2.0  # clouds of one object in one frame differ far less in size than this
+
+
+def size_mismatch(pa: np.ndarray, pb: np.ndarray, a: str, b: str) -> str | None:
+    """One line when two clouds (N, 3), (M, 3) differ in size (RMS radius about their centroids)
+    by more than SIZE_RATIO: their distances then measure the frames, not the shapes."""
+    ra, rb = (float(np.sqrt(((p - p.mean(axis=0)) ** 2).sum(axis=1).mean())) for p in (pa, pb))
+    lo, hi = min(ra, rb), max(ra, rb)
+    if lo > 0 and hi / lo <= SIZE_RATIO:
+        return None
+    big, small = (b, a) if rb > ra else (a, b)
+    times = f"{hi / lo:.3g}x" if lo > 0 else "infinitely"
+    return (
+        f"{big} is {times} the size of {small} (RMS radius {hi:.3g} vs {lo:.3g}): they are "
+        "likely in different frames or units (a model's normalised frame against metres, or mm "
+        "against m); pass --normalize sphere to compare the shapes alone"
+    )
 
 
 def complexity_of(path: str, opts: CompareOptions | None = None, **kw) -> dict[str, Any]:
@@ -115,7 +140,9 @@ def complexity_of(path: str, opts: CompareOptions | None = None, **kw) -> dict[s
     which scans and simulated shapes compare, see `geometry.complexity`)."""
     opts = opts or CompareOptions(**kw)
     surface, grid, smoothing = bool(opts.surface), opts.grid, opts.smoothing
+    check_grid(grid)
     pts = read_scan(path, opts.fmt, seed=opts.seed)
+    check_grid(grid, len(pts))
     try:
         res = shape_complexity(pts, "surface" if surface else "cube", grid, smoothing)
     except ValueError as exc:
@@ -128,6 +155,50 @@ def complexity_of(path: str, opts: CompareOptions | None = None, **kw) -> dict[s
     kind = "surface" if surface else "cube"
     smooth = KERNEL if smoothing is None else smoothing
     return {"path": str(path), "kind": kind, "grid": grid, "smoothing": smooth, **res}
+
+
+# -- sizes checked before the work --------------------------------------------------------------
+
+# bytes per grid node and per (node row, point) of `geometry.complexity`'s re-gridding: its
+# normal equations (36 doubles per node, padded grid up to 3n a side), the moments (40), and the
+# (m, N) Gaussian powers (13 doubles per row and point); measured within 2x
+_NODE_BYTES = 700
+_ROW_POINT_BYTES = 110
+_MEMORY_SHARE = 0.5  # of the memory available now
+
+
+def grid_bytes(grid: int, points: int = 0) -> int:
+    """The re-gridding's peak memory for an n x n grid and `points` points, in bytes."""
+    return _NODE_BYTES * grid * grid + _ROW_POINT_BYTES * grid * points
+
+
+def check_grid(grid: int, points: int = 0, jobs: int = 1, available: int | None = None) -> None:
+    """Refuse a --grid whose re-gridding would not fit in memory (a MemoryError after minutes),
+    before any work; `jobs` workers each hold one grid."""
+    avail = _available_memory() if available is None else available
+    if avail is None:
+        return
+    budget = _MEMORY_SHARE * avail / max(1, jobs)
+    need = grid_bytes(grid, points)
+    if need <= budget:
+        return
+    # the largest grid that fits: A n^2 + B N n = budget
+    a, b = _NODE_BYTES, _ROW_POINT_BYTES * points
+    fits = int((-b + (b * b + 4 * a * budget) ** 0.5) / (2 * a))
+    raise UsageError(
+        f"--grid {grid} needs about {_bytes(need)} of memory"
+        + (f" per job ({jobs} jobs)" if jobs > 1 else "")
+        + f", more than the {_bytes(avail)} available",
+        hint=f"use a smaller --grid (30 is the paper's; at most ~{max(fits, 3)} fits here)",
+    )
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if n < 1000 or unit == "PB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} PB"
 
 
 # -- a dataset's largest complexity ---------------------------------------------------------------
@@ -159,6 +230,7 @@ def dataset_max_complexity(
     """
     opts = opts or CompareOptions(**kw)
     surface, grid, smoothing, sample = opts.surface, opts.grid, opts.smoothing, opts.sample
+    check_grid(grid, jobs=opts.jobs)
     from smnet_cli.io.datasets.raw import RawDataset
     from smnet_cli.io.datasets.trainset import TrainSet, is_trainset
 
@@ -187,6 +259,10 @@ def dataset_max_complexity(
         (str(p), kind, idx[s : s + opts.chunk], shape, grid, surf, smoothing)
         for s in range(0, len(idx), opts.chunk)
     ]
+    # seconds to minutes of work: say what runs (the bar shows on a terminal only)
+    of = f"{len(idx)} of {n}" if len(idx) < n else f"all {n}"
+    info(f"{p}: the complexity of {of} shapes ({shape}, grid {grid}, {opts.jobs} job(s))")
+    t0 = time.perf_counter()
     values: list[float] = []
     with progress("Complexity", len(idx)) as advance:
         if opts.jobs <= 1:
@@ -201,6 +277,7 @@ def dataset_max_complexity(
     v = np.asarray(values)
     if not len(v):
         raise InputError("the dataset has no shapes", p)
+    info(f"measured {len(v)} shapes in {time.perf_counter() - t0:.1f} s")
     best = int(np.argmax(v))
     return {
         "path": str(p),

@@ -35,7 +35,8 @@ face is ambiguous, are left out). Each face's grid is the same centred square of
 `face_window`): the face less the edge strip and one kernel width, so that every node has points
 on all sides and a clay cube's rounded edges (a flat-faced cube with edges rounded to a tenth of
 the edge scores 0.01) stay out of the faces' figures. The face's outward coordinate is the height;
-the complexity is the mean of the six.
+the complexity is the mean of the six, or of five when one has almost no points (a scan often
+misses the face the model stood on).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ EDGE_STRIP = 0.1  # cube frame: points whose dominant |coordinate| leads by less
 MIN_WEIGHT = 6.0  # points' worth of weight under the kernel: a quadratic has six coefficients
 BIN_ABOVE = 4000  # points on one face above which they are averaged in cells first (speed)
 BIN_CELL = 0.5  # that cell, in grid spacings: its error is second order in cell / kernel
+MISSING_FACE = 0.1  # a face with under this share of the fullest face's points was not scanned
 STRAY_SIGMAS = 5.0  # residuals beyond this many robust sigmas (and one grid spacing) are strays
 _MONOMIALS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))  # u^a v^b of a quadratic
 
@@ -258,16 +260,26 @@ def cube_complexity(
     if spread[0] > 0 and spread[2] < FLAT * spread[0]:  # else faces would "lie on a line"
         raise ValueError("the points are (nearly) coplanar: a flat surface, not a cube")
     half = face_window(n, smoothing)
-    faces = {}
-    for face, (uv, h) in cube_faces(points).items():
-        if len(uv) < len(_MONOMIALS):
-            raise ValueError(f"face {face} has {len(uv)} points; is this a cube-shaped cloud?")
+    split = cube_faces(points)
+    largest = max(len(uv) for uv, _ in split.values())
+    faces, missing = {}, []
+    for face, (uv, h) in split.items():
+        if len(uv) < max(MISSING_FACE * largest, len(_MONOMIALS)):
+            missing.append(face)  # the face it stood on in the scanner: left out of the mean
+            continue
         try:
             z = grid_height_field(uv, h, n, smoothing, half)
         except ValueError as exc:
             raise ValueError(f"face {face}: {exc}") from None
         faces[face] = height_field_complexity(z, 2.0 * half / (n - 1))
-    return {"complexity": float(np.mean(list(faces.values()))), "faces": faces}
+    if len(missing) > 1:
+        raise ValueError(
+            f"faces {', '.join(missing)} have almost no points; is this a cube-shaped cloud?"
+        )
+    out: dict[str, object] = {"complexity": float(np.mean(list(faces.values()))), "faces": faces}
+    if missing:
+        out["missing"] = missing
+    return out
 
 
 def shape_complexity(

@@ -5,6 +5,11 @@
 - Standard deviation of the nearest-neighbour distances from A to B (population std, 1/n), and
   the same from B to A.
 - Hausdorff distance: the larger of the two directed maxima of nearest-neighbour distances.
+
+And the rest ratio every answer is judged by (`rest_ratio`): both clouds centred on their
+centroid and scaled to a largest norm of 1 (a scan's pose and size say nothing about the
+commands), the Chamfer distance of the device's shape to the target over the same distance for
+the device at rest: 1.0 means no better than leaving it alone.
 """
 
 from __future__ import annotations
@@ -58,3 +63,16 @@ def compare_clouds(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
         "n_a": len(dab),
         "n_b": len(dba),
     }
+
+
+def unit_frame(points: np.ndarray) -> np.ndarray:
+    """(n, 3) centred on the centroid, largest norm 1."""
+    p = np.asarray(points, dtype=np.float64)
+    p = p - p.mean(axis=0)
+    return p / max(float(np.linalg.norm(p, axis=1).max()), 1e-30)
+
+
+def rest_ratio(target: np.ndarray, reached: np.ndarray, rest: np.ndarray) -> float:
+    """Chamfer(target, reached) / Chamfer(target, rest), each in its unit frame."""
+    t = unit_frame(target)
+    return chamfer(t, unit_frame(reached)) / max(chamfer(t, unit_frame(rest)), 1e-30)

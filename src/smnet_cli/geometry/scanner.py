@@ -57,10 +57,15 @@ def scan_like(
     rng: np.random.Generator,
     r: Realism = Realism(),
     return_strays: bool = False,
+    field=None,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """(m, 3) a scanner-like resampling of a surface cloud (n, 3) with outward normals (n, 3);
     with `return_strays` also which of the m points are strays (m,) bool (the draws are the same
-    either way, so a held-out scan can be judged without them: `bench/real_scans.py`)."""
+    either way, so a held-out scan can be judged without them: `bench/real_scans.py`).
+
+    With `field` (a callable (points, normals) -> displacement, `sim.allover.Field`), `points`
+    is the rest surface and each scanned point is displaced where it lands, spread evenly over
+    its node's cell: detail finer than the nodes stays in the scan."""
     p = np.asarray(points, dtype=np.float64)
     centre = p.mean(axis=0)
     size = float(np.linalg.norm(np.ptp(p, axis=0)))
@@ -80,10 +85,16 @@ def scan_like(
     m = int(rng.integers(r.points[0], r.points[1] + 1))
     pick = rng.choice(idx, size=m, p=w / w.sum())  # with replacement: points are jittered below
     spacing = size / np.sqrt(len(p))  # about the node spacing
-    tangent = rng.normal(scale=0.35 * spacing, size=(m, 3))
+    if field is None:
+        tangent = rng.normal(scale=0.35 * spacing, size=(m, 3))
+    else:
+        tangent = rng.uniform(-0.5, 0.5, size=(m, 3)) * spacing
     nrm = normals[pick]
     tangent -= (tangent * nrm).sum(axis=1, keepdims=True) * nrm  # in the surface's plane
-    out = p[pick] + tangent + rng.normal(scale=r.noise * size, size=(m, 3))
+    base = p[pick] + tangent
+    if field is not None:
+        base = base + field(base, nrm)
+    out = base + rng.normal(scale=r.noise * size, size=(m, 3))
     n_stray = int(round(r.strays * m))
     strays = np.zeros(m, dtype=bool)
     if n_stray:

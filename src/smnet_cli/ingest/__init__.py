@@ -1,7 +1,8 @@
 """`smnet ingest` as a library: FEA exports + a commands table -> one raw dataset (HDF5).
 
 Modules: `common` (options, reference, staging, checks, the output), `trials` (Abaqus/COMSOL
-trial files), `paper` (the paper's CSV layout).
+trial files), `paper` (the paper's CSV layout), `sources` (the commands and the device when no
+flag gives them), `places` (a lab's actuator table, derived from its trials).
 
 Checks run cheapest first, so a bad command line costs nothing: the output path, the device, the
 commands table (width, count, finiteness, range, matching to files), the shard, the rest file,
@@ -83,6 +84,8 @@ def ingest(opts: IngestOptions) -> dict[str, Any]:
         )
     if opts.jobs < 1:
         raise UsageError("--jobs must be at least 1")
+    if opts.files and opts.device is None:
+        _find_device(opts)
     if opts.files and opts.controls is None:
         _find_commands(opts)
     device = resolve_device(opts)
@@ -94,22 +97,40 @@ def ingest(opts: IngestOptions) -> dict[str, Any]:
     return summary
 
 
-def _find_commands(opts: IngestOptions) -> None:
-    """No --controls: a table beside the reports, else the reports' input decks (logged)."""
-    from smnet_cli.ingest.sources import deck_paths, find_table, no_source, read_deck_commands
+def _find_device(opts: IngestOptions) -> None:
+    """No --mech: the device the input decks beside the reports (or the reports) name, logged
+    with the file that names it; a table has no device, so it never decides this."""
+    from smnet_cli.ingest.sources import deck_paths, named_device, unnamed_device
 
     files = [Path(f) for f in opts.files]
-    table = find_table(files)
-    if table is not None:
-        opts.controls = table
-        info(f"commands from {table} (found beside the reports; --controls picks another)")
+    decks = deck_paths(files)
+    named = named_device(decks, files)
+    if named is not None:
+        opts.device = named[0]
+        info(f"device {named[0]}, as {named[1]} says (--mech picks another)")
+    elif (other := unnamed_device(decks)) is not None:
+        info(
+            f"the input decks name device {other!r}, which is not built in: stored as 'custom' "
+            "(--mech FILE gives its device file)"
+        )
+
+
+def _find_commands(opts: IngestOptions) -> None:
+    """No --controls: a table beside the reports (or in the working folder), else the reports'
+    input decks; the choice is logged with the file or folder it came from."""
+    from smnet_cli.ingest.sources import deck_paths, find_table, no_source
+
+    files = [Path(f) for f in opts.files]
+    found = find_table(files)
+    if found is not None:
+        opts.controls, where = found
+        info(f"commands from {opts.controls} (found {where}; --controls picks another)")
         return
     decks = deck_paths(files)
     if decks is None:
         raise no_source(files)
     opts.decks = decks
-    named = read_deck_commands(decks[0]).meta.get("device")
-    if opts.device is None and named:
-        opts.device = named
-        info(f"device {named}, as the input decks say (--mech picks another)")
-    info(f"commands from the *Parameter block of each report's input deck ({len(decks)} .inp)")
+    info(
+        f"commands from the *Parameter block of each report's input deck ({len(decks)} .inp "
+        f"in {decks[0].parent})"
+    )

@@ -112,6 +112,48 @@ def resolve_device(opts: IngestOptions) -> dict[str, Any]:
     }
 
 
+def expected_nodes(name: str) -> int | None:
+    """A built-in device's surface node count (the rest of its shipped basis, or for a
+    per-sample variant its base device's), or None where unknown (a lab's device, no basis)."""
+    from smnet_cli.devices import get_device
+    from smnet_cli.errors import SmnetError
+
+    try:
+        dev = get_device(name)
+        if dev.forward is None and dev.extra.get("variant_of"):
+            dev = get_device(dev.extra["variant_of"])
+    except SmnetError:
+        return None
+    if dev.forward is None:
+        return None
+    # the shipped bases' folder (solver.bases, a layer above ingest, loads them): only the rest
+    # array is read, not the basis
+    path = Path(dev.forward)
+    if path.suffix != ".npz":
+        path = Path(__file__).resolve().parents[1] / "assets" / "bases" / f"{dev.forward}.npz"
+    try:
+        with np.load(path) as z:
+            return int(z["rest"].shape[0])
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def check_node_count(ref: Reference, device: dict[str, Any]) -> None:
+    """Refuse a reference with fewer nodes than the device's model has on its surface: a report
+    cut on a line boundary reads as a smaller model, and one report has no other to differ from."""
+    if device["spec"] is None:
+        return
+    want = expected_nodes(device["name"])
+    if want is not None and ref.keys.size < want:
+        raise InputError(
+            f"{ref.keys.size} nodes, but {device['name']}'s model has {want} surface nodes: a "
+            "truncated report?",
+            ref.source,
+            hint="export the report again (every node of the model); for a model of your own "
+            "mesh give its device file with --mech FILE",
+        )
+
+
 def check_commands(values: np.ndarray, device: dict[str, Any], where: str, lines=None) -> list:
     """Width against the device; per row None or why not. With no device, the range is recorded."""
     from smnet_cli.io.commands.controls import command_problems
@@ -155,6 +197,8 @@ def write_dataset(
             batch.sources.insert(0, (str(path), sha256_file(path)))
     for deck in opts.decks or []:
         batch.sources.append((str(deck), sha256_file(deck)))
+    if device["spec"] is None and fixed_order:
+        _derive_places(batch, ref, stage, device)
     if any("(assumed)" in u for u in batch.units):
         batch.warnings[
             "the files state no length unit: metres assumed (pass --length-unit mm "
@@ -172,6 +216,7 @@ def write_dataset(
         "device": device["name"],
         "actuators": device["n"],
         "command_range": list(device["range"]),
+        **({"actuator_places": device["derived"]} if device.get("derived") else {}),
         "readers": dict(batch.readers),
         "skipped": batch.skipped,
         "warnings": [f"{w} ({k} trials)" if k > 1 else w for w, k in batch.warnings.items()],
@@ -204,6 +249,29 @@ def write_dataset(
                 [batch.ids[t] for t in trials],
             )
     return summary
+
+
+def _derive_places(batch: Batch, ref: Reference, stage: Stage, device: dict[str, Any]) -> None:
+    """No device file: the actuator table from the trials (`ingest.places`), so the anchored
+    model can place its tokens; said in the log and the summary."""
+    from smnet_cli.ingest.places import custom_spec, derive_actuators, staged_trials
+    from smnet_cli.log import info
+
+    n = device["n"]
+    names = device.get("names") or [f"a{j}" for j in range(n)]
+    blocks = staged_trials(stage, batch.commands, int(ref.keys.size))
+    acts, used = derive_actuators(ref.rest, n, blocks, names)
+    device["spec"] = custom_spec(acts, device["range"], used)
+    device["derived"] = device["spec"]["extra"]["actuators_derived"]
+    info(
+        f"no device file: the {n} actuators' places derived from the trials (where each one's "
+        f"response is largest, a least-squares fit over {used} trials); --mech FILE gives a table"
+    )
+    if used < n + 1:
+        batch.warnings[
+            f"{used} trials for {n} actuators: too few to fit each actuator's response, its "
+            "derived place is rough (give at least actuators + 1 trials, or --mech FILE)"
+        ] += 1
 
 
 def _counted(c: Counter) -> str:

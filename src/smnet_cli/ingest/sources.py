@@ -4,6 +4,9 @@ In this order: a commands table beside the reports (`inputs.csv`, `controls.csv`
 then the paper's `input*.csv`, in the reports' folder, then the working folder), or each report's
 input deck (same stem, `.inp`), whose `*Parameter` block holds the trial's commands
 (`io.fea.abaqus_deck`). The choice is logged; with none, one error lists the three ways.
+
+A table has no device: without --mech it is the one the decks' `** smnet: device=` header (or
+smnet's own reports' `smnet device:` line) names, whichever source the commands come from.
 """
 
 from __future__ import annotations
@@ -19,13 +22,16 @@ from smnet_cli.io.fea.abaqus_deck import parameter_name, read_deck_commands
 TABLE_NAMES = ("inputs.csv", "controls.csv", "commands.csv")
 
 
-def find_table(files: list[Path]) -> Path | None:
-    """A commands table beside the reports (or in the working folder), or None."""
+def find_table(files: list[Path]) -> tuple[Path, str] | None:
+    """A commands table beside the reports (or in the working folder) and where it was found, in
+    words ("beside the reports", "in the working folder"), or None."""
+    beside = {f.parent.resolve() for f in files}
     folders = list(dict.fromkeys(f.parent for f in files)) + [Path(".")]
     for folder in dict.fromkeys(p.resolve() for p in folders):
+        where = "beside the reports" if folder in beside else "in the working folder"
         for name in TABLE_NAMES:
             if (folder / name).is_file():
-                return _shown(folder / name)
+                return _shown(folder / name), where
         paper = sorted(p for p in folder.glob("input*.csv") if p.is_file())
         if len(paper) > 1:
             raise UsageError(
@@ -34,8 +40,57 @@ def find_table(files: list[Path]) -> Path | None:
                 hint="name the one to use: --controls TABLE",
             )
         if paper:
-            return _shown(paper[0])
+            return _shown(paper[0]), where
     return None
+
+
+def named_device(decks: list[Path] | None, files: list[Path]) -> tuple[str, Path] | None:
+    """The device the trials say they are of, and the file that says it: the first input deck's
+    `** smnet: device=` header, else the first report's `smnet device:` line (smnet writes both).
+    Only a built-in name counts (a lab's device file is named by --mech)."""
+    from smnet_cli.devices import BUILTIN, VARIANTS
+
+    found = None
+    if decks:
+        name = deck_device(decks[0])
+        found = (name, decks[0]) if name else None
+    if found is None and files:
+        name = report_device(files[0])
+        found = (name, files[0]) if name else None
+    if found is None or found[0].strip().lower() not in {*BUILTIN, *VARIANTS}:
+        return None
+    return found[0], _shown(found[1])
+
+
+def _head(path: Path) -> str:
+    """A file's first 4 KB as text ('' when unreadable: the readers name such a file)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(4096).decode("latin-1")
+    except OSError:
+        return ""
+
+
+def report_device(path: Path) -> str | None:
+    """The `smnet device: NAME` line of a report's header (its first 4 KB), or None."""
+    import re
+
+    m = re.search(r"^\s*smnet device\s*:\s*(\S+)\s*$", _head(path), re.M | re.I)
+    return m.group(1) if m else None
+
+
+def deck_device(path: Path) -> str | None:
+    """The `device=` of a deck's `** smnet:` header (its first 4 KB; a lab's own deck, with no
+    such line or no *Parameter block, is not read further here), or None."""
+    import re
+
+    m = re.search(r"^\s*\*\* smnet:.*?\bdevice=(\S+)", _head(path), re.M | re.I)
+    return m.group(1) if m else None
+
+
+def unnamed_device(decks: list[Path] | None) -> str | None:
+    """A device the decks name that is not built in (a lab's device file), for the log."""
+    return deck_device(decks[0]) if decks else None
 
 
 def _shown(p: Path) -> Path:

@@ -26,6 +26,7 @@ from smnet_cli.ingest.common import (
     Reference,
     Stage,
     check_commands,
+    check_node_count,
     shard_range,
     write_dataset,
 )
@@ -244,6 +245,8 @@ def run_files(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str,
             raise InputError(msg, opts.controls, hint="remove the extra rows, or pass --skip-bad")
         batch.warnings[msg] += 1
     problems = check_commands(ctl.values, device, str(opts.controls), ctl.lines)
+    if ctl.names and len(ctl.names) == ctl.width:
+        device["names"] = list(ctl.names)  # a derived actuator table names them as the table
     todo = []
     for i in shard_range(len(files), opts.part):
         r = int(rows[i])
@@ -274,6 +277,7 @@ def run_files(opts: IngestOptions, device: dict[str, Any], advance) -> dict[str,
     stage = Stage(opts.output.parent)
     try:
         _reference(files, todo, ctx, rest_nd, batch)
+        check_node_count(ctx.ref, device)
         _parallel(files, todo, ctx, batch, stage, advance, opts.jobs)
         extra = {"matched": how, "trial_files": len(files)}
         if ctl.note:

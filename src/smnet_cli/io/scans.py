@@ -79,7 +79,10 @@ def detect_format(path: str | os.PathLike, fmt: str | None = None) -> str:
             raise UsageError(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
         return f
     if str(path) == "-":
-        raise UsageError("reading a scan from stdin (-) needs --format", hint="e.g. --format ply")
+        raise UsageError(
+            "reading a scan from stdin (-) needs --format",
+            hint=f"e.g. --format ply (one of {', '.join(FORMATS)})",
+        )
     ext = Path(path).suffix.lower()
     if ext not in EXTENSIONS:
         raise InputError(
@@ -266,10 +269,15 @@ def write_ply(
     force: bool = False,
     comment: str | None = None,
     double: bool = True,
+    frame: str = "metres",
 ) -> Path:
     """Write points (M, 3) as a binary little-endian PLY, atomically (never clobbering without
     `force`): x, y, z as double (float with `double=False`, what `smnet reproduce` writes), then
-    uchar red, green, blue when `colors` (floats in [0, 1], or uint8) are given; no faces."""
+    uchar red, green, blue when `colors` (floats in [0, 1], or uint8) are given; no faces.
+
+    The header records the frame (`comment smnet frame=metres`): every PLY smnet writes is in
+    metres, the device's or the scan's own coordinates, never the model's normalised frame, so
+    that two of them can be compared (`smnet compare`) without a silent factor of ~20."""
     kind, code = ("double", "<f8") if double else ("float", "<f4")
     p = np.asarray(points, dtype=code).reshape(-1, 3)  # (M, 3)
     fields = [(a, code) for a in "xyz"]
@@ -287,6 +295,7 @@ def write_ply(
             rec[a] = c[:, j]
         props += [f"property uchar {a}" for a in ("red", "green", "blue")]
     lines = ["ply", "format binary_little_endian 1.0", f"comment written by smnet {__version__}"]
+    lines.append(f"comment smnet frame={frame}")
     lines += [f"comment {line}" for line in (comment or "").splitlines()]
     header = "\n".join([*lines, f"element vertex {len(p)}", *props, "end_header"]) + "\n"
     with atomic_open(path, "wb", force=force) as fh:
@@ -317,11 +326,29 @@ def _read_mesh(f: BinaryIO, kind: str, name: str, mesh_points: int, seed: int) -
             raise ReadError("the scene holds no geometry", name)
         loaded = trimesh.util.concatenate(geoms)
     faces = getattr(loaded, "faces", None)
+    if faces is not None and len(faces):
+        _check_faces(np.asarray(faces), len(loaded.vertices), name)
     if faces is not None and len(faces) and float(loaded.area) > 0:
         pts, _ = trimesh.sample.sample_surface(loaded, int(mesh_points), seed=int(seed))
         return np.asarray(pts, dtype=np.float64)
     verts = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64)
     return verts.reshape(-1, 3) if verts.size else verts.reshape(0, 3)
+
+
+def _check_faces(faces: np.ndarray, n_vertices: int, name: str) -> None:
+    """A face (F, k) naming a vertex the file lacks (a truncated or corrupt mesh) would fail deep
+    in the sampler: name the face instead."""
+    bad = (faces < 0) | (faces >= n_vertices)  # (F, k)
+    if not bad.any():
+        return
+    k = int(np.flatnonzero(bad.any(axis=1))[0])
+    v = int(faces[k][bad[k]][0])
+    raise ReadError(
+        f"face {k} (counting from 0) uses vertex {v}, but the file has {n_vertices} vertices "
+        f"(0..{n_vertices - 1})",
+        name,
+        hint="the mesh is corrupt or truncated: export it again",
+    )
 
 
 def _read_xyz(f: BinaryIO, name: str) -> np.ndarray:

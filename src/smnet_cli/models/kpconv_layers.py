@@ -6,6 +6,10 @@ the 1-NN decoder. There is no search inside: every block takes index tensors com
 `smnet_cli.structure.kpconv` in the "stacked batch" layout (all clouds of a batch concatenated per
 level, so BatchNorm only ever sees real points). An index equal to the level's total count is the
 shadow neighbour: a far-away point with a zero feature row, appended here before each gather.
+
+Each norm gets the layout of its rows (models/norms.py): with norm=group, every level's cloud
+index (`clouds`, l = 0 .. levels-1, each (P_l,)) and the batch's cloud count; BatchNorm and
+LayerNorm take neither.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ from importlib import resources
 import numpy as np
 import torch
 from torch import nn
+
+from smnet_cli.models.norms import normalise
 
 KERNEL_FILE = "kpconv_kernel_k015_center.ply"
 SHADOW_FAR = 1e6  # shadow point offset: farther than any kernel radius, so its influence is 0
@@ -103,7 +109,16 @@ class KPConv(nn.Module):
         return wf.reshape(-1, k * cin) @ self.weight.reshape(k * cin, cout)  # (M, Cout)
 
 
-def unary(cin: int, cout: int, momentum: float, slope: float | None) -> nn.Sequential:
+class Unary(nn.Sequential):
+    """Linear (no bias) + norm [+ LeakyReLU]; a Sequential so the weights keep their names."""
+
+    def forward(self, x, n_clouds=None, seg=None):
+        # x (P, Cin), seg (P,) the rows' clouds (norm=group) -> (P, Cout)
+        y = normalise(self[1], self[0](x), n_clouds, seg)
+        return self[2](y) if len(self) > 2 else y
+
+
+def unary(cin: int, cout: int, momentum: float, slope: float | None) -> Unary:
     """Linear (no bias) + BatchNorm, then LeakyReLU unless `slope` is None."""
     layers: list[nn.Module] = [
         nn.Linear(cin, cout, bias=False),
@@ -111,7 +126,7 @@ def unary(cin: int, cout: int, momentum: float, slope: float | None) -> nn.Seque
     ]
     if slope is not None:
         layers.append(nn.LeakyReLU(slope))
-    return nn.Sequential(*layers)
+    return Unary(*layers)
 
 
 class SimpleBlock(nn.Module):
@@ -123,8 +138,9 @@ class SimpleBlock(nn.Module):
         self.bn = nn.BatchNorm1d(cout, momentum=0.02)
         self.act = nn.LeakyReLU(0.1)
 
-    def forward(self, q, s, x, idx):
-        return self.act(self.bn(self.conv(q, s, x, idx)))  # (M, Cout)
+    def forward(self, q, s, x, idx, n_clouds=None, seg=None):
+        # seg (M,): the queries' clouds (norm=group)
+        return self.act(normalise(self.bn, self.conv(q, s, x, idx), n_clouds, seg))  # (M, Cout)
 
 
 class ResnetBBlock(nn.Module):
@@ -144,11 +160,15 @@ class ResnetBBlock(nn.Module):
         self.unary2 = unary(d, cout, 0.02, 0.1)
         self.shortcut = unary(cin, cout, 0.02, None) if cin != cout else nn.Identity()
 
-    def forward(self, q, s, x, idx):
-        # x (P, Cin) on support s; output (M, Cout) on queries q (M = P when not strided)
-        main = self.unary2(self.conv(q, s, self.unary1(x), idx))  # (M, Cout)
+    def forward(self, q, s, x, idx, n_clouds=None, seg_q=None, seg_s=None):
+        # x (P, Cin) on support s; output (M, Cout) on queries q (M = P when not strided);
+        # seg_q (M,), seg_s (P,): the rows' clouds (norm=group)
+        h = self.conv(q, s, self.unary1(x, n_clouds, seg_s), idx, n_clouds, seg_q)  # (M, d)
+        main = self.unary2(h, n_clouds, seg_q)  # (M, Cout)
         short = pad_rows(x)[idx].max(dim=1).values if self.strided else x  # (M, Cin)
-        return main + self.shortcut(short)
+        if isinstance(self.shortcut, Unary):
+            short = self.shortcut(short, n_clouds, seg_q)
+        return main + short
 
 
 class KPConvUNet(nn.Module):
@@ -210,24 +230,36 @@ class KPConvUNet(nn.Module):
             names += [f"kp_up{lvl}" for lvl in range(1, self.levels)]
         return names
 
-    def forward(self, points: torch.Tensor, t: dict[str, torch.Tensor]) -> torch.Tensor:
-        # points (P0, 3) stacked clouds; t holds the per-level arrays named by input_names()
+    def forward(
+        self,
+        points: torch.Tensor,
+        t: dict[str, torch.Tensor],
+        n_clouds: int | None = None,
+        clouds: list[torch.Tensor] | None = None,
+    ) -> torch.Tensor:
+        # points (P0, 3) stacked clouds; t holds the per-level arrays named by input_names();
+        # clouds[l] (P_l,) each level's cloud index, n_clouds the batch size (norm=group)
         pts = [points] + [t[f"kp_pts{lvl}"] for lvl in range(1, self.levels)]  # (P_l, 3)
+        seg = clouds if clouds is not None else [None] * self.levels
         x = points.new_ones((points.shape[0], 1))  # (P0, 1) the paper's constant input feature
         if self.xyz:  # input=xyz: the coordinates, so that features know where they are
             x = torch.cat([x, points], dim=1)  # (P0, 4)
         nbr0 = t["kp_nbr0"]
-        x = self.encoder[0](pts[0], pts[0], x, nbr0)
-        x = self.encoder[1](pts[0], pts[0], x, nbr0)  # (P0, 2w)
+        x = self.encoder[0](pts[0], pts[0], x, nbr0, n_clouds, seg[0])
+        x = self.encoder[1](pts[0], pts[0], x, nbr0, n_clouds, seg[0], seg[0])  # (P0, 2w)
         skips = [x]
         for lvl in range(1, self.levels):
             strided, block = self.encoder[2 * lvl], self.encoder[2 * lvl + 1]
-            x = strided(pts[lvl], pts[lvl - 1], x, t[f"kp_pool{lvl}"])  # (P_l, c)
-            x = block(pts[lvl], pts[lvl], x, t[f"kp_nbr{lvl}"])  # (P_l, 2c)
+            x = strided(
+                pts[lvl], pts[lvl - 1], x, t[f"kp_pool{lvl}"], n_clouds, seg[lvl], seg[lvl - 1]
+            )  # (P_l, c)
+            x = block(
+                pts[lvl], pts[lvl], x, t[f"kp_nbr{lvl}"], n_clouds, seg[lvl], seg[lvl]
+            )  # (P_l, 2c)
             skips.append(x)
         if self.decoder is None:
             return x  # (P_last, 2c) deepest level
         for step, lvl in enumerate(range(self.levels - 1, 0, -1)):
             up = x[t[f"kp_up{lvl}"]]  # (P_{l-1}, C) nearest coarse point's feature
-            x = self.decoder[step](torch.cat([up, skips[lvl - 1]], dim=1))
-        return self.head(x)  # (P0, out_features), in input order
+            x = self.decoder[step](torch.cat([up, skips[lvl - 1]], dim=1), n_clouds, seg[lvl - 1])
+        return self.head(x, n_clouds, seg[0])  # (P0, out_features), in input order

@@ -32,10 +32,13 @@ class KPConvNet(nn.Module):
     # fmt: off
     def forward(self, points, kp_pts1, kp_pts2, kp_pts3, kp_pts4,
                 kp_nbr0, kp_nbr1, kp_nbr2, kp_nbr3, kp_nbr4,
-                kp_pool1, kp_pool2, kp_pool3, kp_pool4, kp_seg, kp_count):
+                kp_pool1, kp_pool2, kp_pool3, kp_pool4, kp_seg, kp_count,
+                kp_cloud0=None, kp_cloud1=None, kp_cloud2=None, kp_cloud3=None):
         # fmt: on
+        # kp_cloud{l} (P_l,): each level's cloud index (norm=group; level 4's is kp_seg)
         t = {k: v for k, v in locals().items() if k != "self"}  # the arrays by name
-        x = self.kpconv(points, t)  # (P4, 2048) deepest level, stacked
+        clouds = None if kp_cloud0 is None else [kp_cloud0, kp_cloud1, kp_cloud2, kp_cloud3, kp_seg]
+        x = self.kpconv(points, t, kp_count.shape[0], clouds)  # (P4, 2048) deepest, stacked
         sums = x.new_zeros((kp_count.shape[0], x.shape[1])).index_add(0, kp_seg, x)  # (B, C)
         return self.head(sums / kp_count.clamp(min=1.0).unsqueeze(1))  # (B, A)
 

@@ -9,7 +9,8 @@ shrink the widths and the PointNet++ centroid counts (specs.py, docs/models-arch
 
 Inputs are the stacked-batch arrays of `structure.pointnet2.SMNET`, one keyword per array: the
 ONNX exporter needs a plain signature, so the 31 names are spelled out below (with
-`readout=anchors`, each actuator's nearest points, `an_idx`).
+`readout=anchors`, each actuator's nearest points, `an_idx`; with norm=group, the KPConv
+levels' cloud indices `kp_cloud1` .. `kp_cloud4`: models/norms.py).
 """
 
 from __future__ import annotations
@@ -80,14 +81,15 @@ class SMNet(nn.Module):
                 kp_pool1, kp_pool2, kp_pool3, kp_pool4, kp_up1, kp_up2, kp_up3, kp_up4,
                 pn_center1, pn_center2, pn_center3, pn_group1, pn_group2, pn_group3,
                 pn_up0_idx, pn_up0_w, pn_up1_idx, pn_up1_w, pn_up2_idx, pn_up2_w, seg0,
-                an_idx=None):
+                an_idx=None, kp_cloud1=None, kp_cloud2=None, kp_cloud3=None, kp_cloud4=None):
         # fmt: on
         t = {k: v for k, v in locals().items() if k != "self"}  # the arrays by name
-        feats = self.kpconv(points, t)  # (P0, 6) per input point
+        n_clouds = pn_center1.shape[0] // self.centroids[0]  # S_1 centroids per cloud
+        clouds = None if kp_cloud1 is None else [seg0, kp_cloud1, kp_cloud2, kp_cloud3, kp_cloud4]
+        feats = self.kpconv(points, t, n_clouds, clouds)  # (P0, 6) per input point
         y = self.pointnet2(points, feats, t)  # (P0, 1024)
         if self.readout == "anchors":
             return self.head(y, an_idx)  # (B, A)
-        n_clouds = pn_center1.shape[0] // self.centroids[0]  # S_1 centroids per cloud
         return self.head(segment_mean(y, seg0, n_clouds))  # (B, A)
 
 

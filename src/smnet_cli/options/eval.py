@@ -2,7 +2,7 @@
 
 The library behind the command is `evaluation.report` (`eval_report(predictor, data, out, opts)`);
 each field with metadata is a flag of the command (`smnet_cli.options`). What only the command
-reads (the paths, -o, --compare, --device) is `cli.eval.EvalArgs`.
+reads (the paths, -o, --compare, --accelerator) is `cli.eval.EvalArgs`.
 """
 
 from __future__ import annotations

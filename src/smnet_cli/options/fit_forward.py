@@ -7,8 +7,10 @@ command's (`cli.fit_forward`): the library returns the model, the command writes
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+from smnet_cli.errors import UsageError
 from smnet_cli.options import flag, seed_flag
 
 
@@ -31,3 +33,14 @@ class FitForwardOptions:
     ridge: float = field(default=1e-6, metadata=flag("--ridge", help="Relative ridge penalty."))
     seed: int = field(default=0, metadata=seed_flag())
     chunk: int = 512  # trials per block of the normal equations (memory, not the result)
+
+    def __post_init__(self) -> None:
+        # NaN passes every comparison, so each check says what is allowed
+        if not (math.isfinite(self.ridge) and self.ridge >= 0):
+            raise UsageError(
+                f"--ridge {self.ridge}: needs a finite number >= 0", hint="e.g. --ridge 1e-6"
+            )
+        if not math.isfinite(self.test):
+            raise UsageError(f"--test {self.test}: a fraction in [0, 1) or a count of trials")
+        if self.neighbours < 0:
+            raise UsageError(f"--neighbours {self.neighbours}: needs 0 or more")

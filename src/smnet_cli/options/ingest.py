@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import argument, flag, force_flag, jobs_flag, parse_shard
+from smnet_cli.options import argument, flag, force_flag, jobs_flag, output_flag, parse_shard
 
 EXPORTS, TABLE, REST, PICK, RUN = (
     "Export files",
@@ -35,8 +35,8 @@ class IngestOptions:
     )
     output: Path = field(
         default=Path("raw.h5"),
-        metadata=flag(
-            "--output", "-o", help="Raw dataset (.h5) to write (never overwritten without --force)."
+        metadata=output_flag(
+            "Raw dataset (.h5) to write (never overwritten without --force).", "raw.h5"
         ),
     )
     abaqus: bool = field(

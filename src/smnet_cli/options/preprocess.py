@@ -7,6 +7,7 @@ are `cli.preprocess.PreprocessArgs`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from smnet_cli.errors import UsageError
@@ -29,8 +30,8 @@ def parse_voxel(text: str | float | None) -> float | str | None:
         v = float(text)
     except (TypeError, ValueError):
         raise UsageError(f"--voxel {text!r}: expected a size, 0 (off) or auto") from None
-    if v < 0:
-        raise UsageError(f"--voxel {text}: must be >= 0")
+    if not (v >= 0 and math.isfinite(v)):  # NaN fails every comparison
+        raise UsageError(f"--voxel {text}: a finite size >= 0, 0 (off) or auto")
     return v or None
 
 

@@ -10,7 +10,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from smnet_cli.errors import UsageError
-from smnet_cli.options import argument, flag, force_flag, seed_flag
+from smnet_cli.options import Choice, argument, flag, force_flag, output_flag, seed_flag
+
+
+class Regime(Choice):
+    FEATURES = "features"
+    ALL_OVER = "all-over"
+
+
+MAX_AMPLITUDE = 100.0  # features 200 reaches tall: far past any scan a device could match
 
 
 @dataclass
@@ -25,7 +33,7 @@ class TargetOptions:
     )
     output: Path = field(
         default=Path("targets.h5"),
-        metadata=flag("--output", "-o", help="Targets dataset to write (.h5, raw schema)."),
+        metadata=output_flag("Targets dataset to write (.h5, raw schema).", "targets.h5"),
     )
     n: int = field(default=100, metadata=flag("-n", "--trials", min=1, help="Number of targets."))
     amplitude: float = field(
@@ -35,6 +43,14 @@ class TargetOptions:
             min=0.0,
             help="Feature size as a multiple of the device's reach (each feature is drawn at "
             "0.3-2 times reach x this).",
+        ),
+    )
+    regime: Regime = field(
+        default=Regime.FEATURES,
+        metadata=flag(
+            "--regime",
+            help="features: 1-4 features on the rest shape; all-over: every face worded or "
+            "dented, often on a pressed, tilted or bulged body, as real clay and CAD models are.",
         ),
     )
     write_ply: Path | None = field(
@@ -67,5 +83,12 @@ class TargetOptions:
     )
 
     def __post_init__(self) -> None:
+        # NaN passes `min=0`; inf or 1e300 x the reach gives inf and NaN shapes
+        if not 0 < self.amplitude <= MAX_AMPLITUDE:
+            raise UsageError(
+                f"--amplitude {self.amplitude}: needs a number above 0 and at most "
+                f"{MAX_AMPLITUDE:g} (times the device's reach)",
+                hint="e.g. --amplitude 1 (features up to twice the reach)",
+            )
         if self.clean and self.write_ply is None:
             raise UsageError("--clean applies to --write-ply scans", hint="add --write-ply DIR")

@@ -4,10 +4,13 @@ defaults (`resolved`); each field with metadata is a flag of the command (`smnet
 
 from __future__ import annotations
 
+import json
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from smnet_cli.options import Choice, argument, flag, jobs_flag, seed_flag
+from smnet_cli.errors import UsageError
+from smnet_cli.options import Choice, accelerator_flag, argument, flag, jobs_flag, seed_flag
 
 MODEL, OPTIM, SHAPE, DATA, RUNTIME, OUTPUT = (
     "Model",
@@ -40,7 +43,8 @@ class TrainOptions:
     data: str | None = field(
         default=None,
         metadata=argument(
-            help="Training set (.h5) from smnet preprocess (not needed with --resume).",
+            help="Training set (.h5) from smnet preprocess (with --resume: only where the "
+            "run's set has moved; it must be the same set).",
             metavar="TRAINSET",
         ),
     )
@@ -108,16 +112,15 @@ class TrainOptions:
             panel=DATA,
         ),
     )
-    device: str = field(
+    device: str = field(  # the compute device (the mech is the training set's)
         default="auto",
-        metadata=flag(
-            "--device", help="auto, cpu or cuda (under torchrun: cuda:LOCAL_RANK).", panel=RUNTIME
-        ),
+        metadata=accelerator_flag(" (under torchrun: cuda:LOCAL_RANK)", RUNTIME),
     )
     threads: int = field(
         default=0,  # 0: torch's default (divided among local DDP processes)
         metadata=flag(
             "--threads",
+            "-t",
             min=0,
             help="CPU threads per process (0: torch's default; 1 is often fastest on 2 cores).",
             panel=RUNTIME,
@@ -227,3 +230,58 @@ class TrainOptions:
         default="exp",
         metadata=flag("--name", help="Run name; exp2, exp3, ... when it exists.", panel=OUTPUT),
     )
+
+
+# -- the values a run can take ------------------------------------------------------------------
+MAX_SIZE = 1 << 20  # a width, count or grid beyond it is a typo (a million channels, points)
+MAX_FLOAT = 1e6
+ZERO_OK = ("depth", "normal_gain")  # 0 turns the part off, though the default is on
+
+
+def check_config(model: str, config: dict[str, Any], defaults: dict[str, Any]) -> None:
+    """Model option values that would build nothing sane: not finite, negative, zero for a
+    size, a dropout of 1 or more, or absurdly large. `config` is resolved (the defaults' types);
+    a value computed from the training set (a None default) is not checked here."""
+    for key, value in config.items():
+        default = defaults.get(key)
+        if default is None or isinstance(value, bool) or isinstance(value, str | dict):
+            continue
+        values, like = [value], default
+        if isinstance(value, list):
+            values, like = value, default[0] if default else None
+        for v in values:
+            why = _refused(key, v, like)
+            if why:
+                shown = json.dumps(value, separators=(",", ":"))
+                raise UsageError(
+                    f"--config {key}={shown}: model {model!r} needs {why} for {key!r}",
+                    hint=f"e.g. --config {key}={json.dumps(default, separators=(',', ':'))}",
+                )
+
+
+def _refused(key: str, v: Any, default: Any) -> str | None:
+    """What `v` should have been (None: fine), judged by the key and its default."""
+    if not isinstance(v, int | float) or isinstance(v, bool):
+        return None
+    if not math.isfinite(v):
+        return "a finite number"
+    if key.endswith("seed"):
+        return "a seed >= 0" if v < 0 else None
+    if key == "dropout":
+        return "a rate in [0, 1)" if not 0 <= v < 1 else None
+    positive = isinstance(default, int | float) and default > 0 and key not in ZERO_OK
+    if v < 0 or (positive and v == 0):
+        return "a value above 0" if positive else "a value >= 0"
+    if isinstance(v, int) and v > MAX_SIZE:
+        return f"at most {MAX_SIZE}"
+    if v > MAX_FLOAT:
+        return f"at most {MAX_FLOAT:g}"
+    return None
+
+
+def check_numbers(o: TrainOptions) -> None:
+    """The float options: NaN passes every comparison, and a lr of inf trains nothing."""
+    for name in ("lr", "weight_decay", "momentum", "time_budget", "eval_every", "shape_weight"):
+        v = getattr(o, name)
+        if v is not None and not math.isfinite(v):
+            raise UsageError(f"--{name.replace('_', '-')} {v}: needs a finite number")

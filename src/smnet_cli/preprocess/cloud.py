@@ -212,6 +212,7 @@ def prepare_scan(
             "angle_deg": res.angle_deg,
             "clamped": res.clamped,
             "translation": res.t.tolist(),
+            "rotation": res.R.tolist(),
         }
     if record["fixed_order"]:
         nodes = rest_points if rest_points is not None else align
@@ -239,6 +240,13 @@ def prepare_scan(
     out = q[random_subsample(len(q), n, rng, allow_repeat=True)].astype(np.float32)
     info["centre"] = (c + s * c2).tolist()
     info["scale"] = s * s2
+    # prepared -> input coordinates, `out @ matrix + offset` (through the ICP turn when aligned):
+    # what puts a shape answered in the prepared frame back over the scan
+    r, t = (res.R, res.t) if align is not None else (np.eye(3), np.zeros(3))
+    info["to_input"] = {
+        "matrix": (s * s2 * r).tolist(),  # (3, 3)
+        "offset": (s * ((c2 - t) @ r) + c).tolist(),  # (3,)
+    }
     return (out, info) if return_info else out
 
 

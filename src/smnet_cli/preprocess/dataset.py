@@ -8,6 +8,7 @@ chunk size or the number of jobs.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from dataclasses import replace
@@ -46,6 +47,8 @@ def parse_test(text: str | float | int, n_samples: int) -> int:
         raise UsageError(
             f"--test {text!r}: expected a count or a fraction, e.g. 100 or 0.1"
         ) from None
+    if not math.isfinite(v):
+        raise UsageError(f"--test {text}: expected a count or a fraction, e.g. 100 or 0.1")
     n = int(round(v * n_samples)) if 0 <= v < 1 else int(v)
     if v < 0 or (v >= 1 and v != int(v)) or n >= n_samples:
         raise UsageError(
@@ -146,6 +149,26 @@ def _canonical_chunk(path, start, stop, rec, surf) -> np.ndarray:
     return pos @ R.T + t
 
 
+def _check_commands(ds: RawDataset, commands: np.ndarray) -> None:
+    """Commands are labels: a NaN or inf in a labelled set would train on garbage or drop the
+    sample. A set that says it has none (`smnet targets`: extra.labelled false) has NaN rows."""
+    if ds.meta.extra.get("labelled", True) is False:
+        unlabelled = np.isnan(commands).all(axis=1)  # (T,)
+        ds.refuse_non_finite(
+            "commands",
+            commands[~unlabelled],
+            np.flatnonzero(~unlabelled),
+            hint="an unlabelled set has all-NaN rows; write it again with smnet targets",
+        )
+        return
+    ds.refuse_non_finite(
+        "commands",
+        commands,
+        hint="re-ingest or re-simulate those trials, or drop them; a set without labels says "
+        "so (smnet targets)",
+    )
+
+
 def _scan_plan(ds, rec, surf, split, fraction: float):
     """(which samples are prepared as scans (n,) bool, the rest surface's outward normals (K, 3)
     or None); records the choice in `rec["scan_like"]`. A seeded draw among the training split."""
@@ -232,6 +255,7 @@ def _run(raw_path, out_path, o: PreprocessOptions) -> dict[str, Any]:
         if n_trials < 2:
             raise InputError(f"{n_trials} trials: need at least 2 (train and test)", ds.path)
         n_test = parse_test(test, n_trials)
+        _check_commands(ds, ds.commands)  # before the long passes over the trials
         rec, surf, rest_pts = build_record(
             ds,
             points=o.points,

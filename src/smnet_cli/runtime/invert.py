@@ -11,14 +11,16 @@ model (the closed loop, `solver.closed_loop`), wherever the device has one: on t
 saw it comes 1.1-3 times closer than the network alone (docs/results.md); `refine=False` keeps the
 network's answer. A scan's `time_s` is its own read + prepare + structure time plus its
 share of the batch's model call. With `reproduce`, the forward model's shape at the commands is
-written as PLY next to the prepared scan, with the metrics of `runtime.reproduce`.
+written as PLY next to the prepared scan, both mapped back into the scan's own coordinates
+(`PreparedScan.to_scan`: they overlay the scan, in metres), with the metrics of
+`runtime.reproduce` (in the normalised frame, the paper's protocol).
 """
 
 from __future__ import annotations
 
-import os
+import contextlib
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,14 @@ from smnet_cli.options.invert import (  # noqa: F401  re-exported: the library's
 )
 from smnet_cli.runtime.predict import Predictor
 from smnet_cli.runtime.scan import PreparedScan, prepare
+
+# the CSV column of the turn `--orient auto` chose (its axes, `x->+y y->-z z->-x`)
+ORIENTATION_COLUMN = "orientation"
+
+
+def writer_columns(opts: Options) -> tuple[str, ...]:
+    """The extra columns of the commands table for these options (`CommandWriter(extra=...)`)."""
+    return (ORIENTATION_COLUMN,) if opts.orient == "auto" else ()
 
 
 def reproduce_names(sources: Sequence[str]) -> list[str]:
@@ -154,14 +164,21 @@ class _Run:
             turns = self._orient(b, commands) if self.o.orient == "auto" else []
             loops = self._close(b, commands) if self.o.closed_loop else []
             writer.write(
-                [p.name for p in b.preps], commands, notes=[_note(t) for t in turns] or None
+                [p.name for p in b.preps],
+                commands,
+                extra=[{ORIENTATION_COLUMN: t["axes"]} for t in turns] or None,
             )
             for k, prep in enumerate(b.preps):
                 r = _summary(prep, b.times[k] + share, int(clipped[k]))
                 if loops:
                     r["refine" if self.o.method == "network" else "optimize"] = loops[k]
+                    r["rest_ratio"] = loops[k]["rest_ratio"]
                 if turns:
                     r["orientation"] = turns[k]
+                fit = _fit_warning(r, loops[k] if loops else None, self.pred)
+                if fit:
+                    r["warnings"] = [*r["warnings"], fit]
+                    warn(f"{prep.name}: {fit}")
                 self._outputs(r, prep, commands[k], b.index[k])
                 self.results.append((b.index[k], r))
         advance(len(b.preps))  # a skipped scan advanced as it was read
@@ -183,7 +200,8 @@ class _Run:
             except InputError as exc:
                 if not o.skip_bad:
                     raise
-                warn(f"skipped {src}: {exc}")
+                # the error names its file already (most do): the path once, not twice
+                warn(f"skipped {exc}" if getattr(exc, "path", None) else f"skipped {src}: {exc}")
                 self.results.append((i, {"scan": src, "skipped": str(exc)}))
                 advance(1)
                 continue
@@ -215,7 +233,9 @@ class _Run:
         turns = []
         for k, prep in enumerate(b.preps):
             t1 = time.perf_counter()
-            turn, prep.points, commands[k] = _orient(self.pred, self.loop, prep.points, self.o)
+            turn, points, commands[k] = _orient(self.pred, self.loop, prep.points, self.o)
+            prep.turn(np.asarray(turn["rotation"]))  # before the points move: their centroid
+            prep.points = points
             if prep.dense is not None:  # the same turn for the closed loop's target
                 prep.dense = rotate(prep.dense, np.asarray(turn["rotation"]))
             b.times[k] += time.perf_counter() - t1
@@ -262,6 +282,26 @@ def _summary(prep: PreparedScan, seconds: float, clipped: int) -> dict[str, Any]
     return r
 
 
+# A scan of another device (a thermal cube inverted as ionic3d) shows in the network's answer:
+# it asks for many commands beyond the range. Measured on the example scans: a device's own scan
+# clips at most 3% of its commands, other devices' scans up to 20%. How far the closed loop ends
+# does not tell them apart: real clay (demo 1 through thermal: Chamfer 1.9e-3) and targets shaped
+# all over end as far from their own device as other devices' scans (8.6e-4..3.1e-3).
+POOR_CLIPPED = 0.10  # a fraction of the commands clipped
+
+
+def _fit_warning(r: dict[str, Any], loop: dict | None, pred: Predictor) -> str | None:
+    """One line when the answer says the scan fits the device poorly, else None (`loop` is
+    kept for the caller's shape; the loop's figure is not a sign, see above)."""
+    n_act = pred.meta.n_actuators
+    if r["clipped"] < POOR_CLIPPED * n_act:
+        return None
+    return (
+        f"fits {pred.meta.device_name} poorly ({r['clipped']} of {n_act} commands clipped at "
+        "their range); is it a scan of another device? pass --mech NAME for the device it shows"
+    )
+
+
 def _forward_if_any(pred: Predictor, o: Options):
     """The forward model that the default refinement uses, or None (with a note) for a device
     that has none: a lab's device, unless --forward gives its surrogate."""
@@ -295,6 +335,11 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
         name, res, finals = loop.best_of(target, starts, scan_frame=scan)
         out = {**res.to_dict(), "start": name, "starts": finals}
     commands[b] = res.commands
+    # the answer against leaving the device at rest, in the frame the loop matched in: the
+    # figure a user compares with `smnet reach` (1.0: no closer than the rest shape)
+    rest = loop.rest_distance(target, scan_frame=scan)
+    out["chamfer_rest"] = rest
+    out["rest_ratio"] = round(res.chamfer_after / rest, 6) if rest > 0 else None
     return {**out, "against": "scan" if scan else "prepared", "pose": str(o.pose)}
 
 
@@ -329,31 +374,38 @@ def _orient(pred: Predictor, loop, points: np.ndarray, o: Options):
     return turn, cands[k], answers[k]
 
 
-def _note(turn: dict) -> str:
-    """The CSV's comment line for a chosen orientation."""
-    return f"orientation {turn['axes']} ({turn['chosen'] + 1} of {turn['tried']}, --orient auto)"
-
-
 def _reproduce(
     forward, commands: np.ndarray, prep, pred: Predictor, paths: tuple[Path, Path], o: Options
 ) -> dict[str, Any]:
+    from smnet_cli.atomic import final_path
     from smnet_cli.io.scans import write_ply
     from smnet_cli.runtime.reproduce import compare, reproduced_cloud
 
-    cloud = reproduced_cloud(forward, commands, pred.meta, seed=o.seed)  # (N, 3)
+    cloud = reproduced_cloud(forward, commands, pred.meta, seed=o.seed)  # (N, 3) normalised
+    # the metrics in the normalised frame (the paper's protocol); the files in the scan's own
+    # coordinates, where they overlay the scan (`smnet compare` against the scan means something)
     metrics = compare(prep, cloud, str(pred.meta.device_spec.get("kind", "cube")))
-    write_ply(paths[0], prep.points, force=o.force, comment="smnet invert: prepared scan")
-    write_ply(paths[1], cloud, force=o.force, comment="smnet invert: forward model at the commands")
-    return {**metrics, "scan_ply": str(paths[0]), "reproduced_ply": str(paths[1])}
+    where = f"in the coordinates of {prep.name}"
+    write_ply(
+        paths[0], prep.to_scan(prep.points), force=o.force,
+        comment=f"smnet invert: the prepared scan (voxel means), {where}",
+    )  # fmt: skip
+    write_ply(
+        paths[1], prep.to_scan(cloud), force=o.force,
+        comment=f"smnet invert: the device's shape at the commands, placed {where}",
+    )  # fmt: skip
+    scan_ply, reproduced_ply = (str(final_path(p)) for p in paths)  # not the temporary folder's
+    return {**metrics, "scan_ply": scan_ply, "reproduced_ply": reproduced_ply}
 
 
 def _plot(forward, commands: np.ndarray, prep, pred: Predictor, path: Path, o: Options) -> str:
+    from smnet_cli.atomic import final_path
     from smnet_cli.runtime.figure import target_figure
     from smnet_cli.runtime.reproduce import reproduced_cloud
 
     cloud = reproduced_cloud(forward, commands, pred.meta, seed=o.seed)  # (N, 3)
     title = f"{prep.name}: {pred.meta.model_name} for {pred.meta.device_name}"
-    return str(target_figure(prep.points, cloud, path, title, o.force))
+    return str(final_path(target_figure(prep.points, cloud, path, title, o.force)))
 
 
 def _write_metrics(path: Path, rows: list[dict[str, Any]], force: bool) -> None:
@@ -371,18 +423,35 @@ def _write_metrics(path: Path, rows: list[dict[str, Any]], force: bool) -> None:
             )
 
 
-def check_outputs(opts: Options, sources: Sequence[str]) -> None:
-    """Refuse existing reproduce and plot outputs before any work (unless --force)."""
-    from smnet_cli.atomic import check_output
-
+def _folder_sets(opts: Options, sources: Sequence[str]) -> dict[str, tuple[Path, list[str]]]:
+    """option -> (folder, the files the run writes there), for --reproduce and --plot."""
+    sets = {}
+    if opts.reproduce is not None:
+        names = [p.name for pair in reproduce_paths(Path(), sources) for p in pair]
+        sets["reproduce"] = (opts.reproduce, ["reproduce.csv", *names])
     if opts.plot is not None:
-        os.makedirs(opts.plot, exist_ok=True)
-        for p in plot_paths(opts.plot, sources):
-            check_output(p, opts.force)
-    if opts.reproduce is None:
-        return
-    os.makedirs(opts.reproduce, exist_ok=True)
-    check_output(opts.reproduce / "reproduce.csv", opts.force)
-    for a, b in reproduce_paths(opts.reproduce, sources):
-        check_output(a, opts.force)
-        check_output(b, opts.force)
+        sets["plot"] = (opts.plot, [p.name for p in plot_paths(Path(), sources)])
+    return sets
+
+
+def check_outputs(opts: Options, sources: Sequence[str]) -> None:
+    """Refuse unwritable --reproduce and --plot folders, and files of theirs that exist (unless
+    --force), before any work."""
+    from smnet_cli.atomic import check_folder
+
+    for option, (folder, names) in _folder_sets(opts, sources).items():
+        check_folder(folder, names, opts.force, f"--{option}")
+
+
+@contextlib.contextmanager
+def staged_outputs(opts: Options, sources: Sequence[str]) -> Iterator[Options]:
+    """`opts` with --reproduce and --plot in temporary folders that become those folders when
+    the block succeeds: a failed or stopped run leaves none of their files."""
+    from smnet_cli.atomic import atomic_folder
+
+    with contextlib.ExitStack() as stack:
+        staged = {
+            option: stack.enter_context(atomic_folder(folder, opts.force, names, f"--{option}"))
+            for option, (folder, names) in _folder_sets(opts, sources).items()
+        }
+        yield replace(opts, **staged)

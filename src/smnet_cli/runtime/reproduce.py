@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.errors import InputError
-from smnet_cli.log import info
+from smnet_cli.log import detail
 from smnet_cli.runtime.metadata import ModelMeta
 from smnet_cli.runtime.scan import PreparedScan
 
@@ -28,8 +28,8 @@ def load_forward_for(meta: ModelMeta, forward: str | None = None):
         fm = load_forward(forward)
     else:
         fm, note = checking_forward(meta.device())
-        if note:  # a statement of method (thermal-nl through thermal's basis), not a fault
-            info(note)
+        if note:  # a statement of method (thermal-nl through thermal's basis), not a fault:
+            detail(note)  # every thermal run would repeat it (docs/invert.md says it once)
     if fm.n_actuators != meta.n_actuators:
         raise InputError(
             f"forward model has {fm.n_actuators} actuators, the ONNX model {meta.n_actuators}",

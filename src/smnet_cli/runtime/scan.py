@@ -46,6 +46,26 @@ class PreparedScan:
     # (D, 3) the scan at its own density in the same orientation: the closed loop's target
     dense: np.ndarray | None = None
 
+    def turn(self, rotation: np.ndarray) -> None:
+        """Record a turn of the prepared cloud about its centroid (`solver.orient.rotate`)."""
+        self.info["turn"] = {
+            "rotation": np.asarray(rotation, dtype=np.float64).tolist(),
+            "centre": self.points.mean(axis=0).astype(np.float64).tolist(),
+        }
+
+    def to_scan(self, cloud: np.ndarray) -> np.ndarray:
+        """A cloud (K, 3) in this scan's prepared frame -> the scan's own coordinates (K, 3)
+        float64: the turn `--orient auto` chose undone, then the normalisation (and ICP) of
+        `preprocess.cloud.prepare_scan` inverted, so that it overlays the scan as read."""
+        q = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
+        turn = self.info.get("turn")
+        if turn is not None:  # rotate() is (p - c) @ r + c: undone by (q - c) @ r.T + c
+            c = np.asarray(turn["centre"])
+            q = (q - c) @ np.asarray(turn["rotation"]).T + c
+        # every point-cloud record keeps it (fixed-node-order models, which lack it, invert refuses)
+        back = self.info["to_input"]
+        return q @ np.asarray(back["matrix"]) + np.asarray(back["offset"])  # (K, 3)
+
 
 def rest_points(meta: ModelMeta) -> np.ndarray | None:
     rest = meta.geometry.get("rest_points")

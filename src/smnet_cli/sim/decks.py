@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smnet_cli.errors import UsageError
+from smnet_cli.errors import UsageError, require
 from smnet_cli.io.fea.abaqus_deck import Mesh, mesh_text, parameter_block, parameter_name
 
 # device -> module with `mesh(device) -> (Mesh, set names)` and `trial_deck(device, names,
@@ -43,6 +43,15 @@ MODULES = {
     "ionic2d": "smnet_cli.sim.decks_ionic",
 }
 SUPPORTED = tuple(MODULES)
+
+
+def require_mesher(device) -> None:
+    """A built-in device's decks carry its mesh, rebuilt by scikit-fem: without the `sim` extra,
+    refuse (exit 3, the install line) before any output exists. A lab's decks need no mesh."""
+    if device.name in MODULES:
+        require("skfem", "sim", f"writing {device.name}'s Abaqus input decks (--write-abaqus-inp)")
+
+
 _HEX = np.array(
     [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]
 )
@@ -212,6 +221,7 @@ class DeckWriter:
 
         self.folder, self.device, self.ids = Path(folder), device, list(trial_ids)
         self.total, self.seed, self.force = total, seed, force
+        require_mesher(device)
         if self.folder.exists() and not self.folder.is_dir():
             raise UsageError(
                 f"{self.folder}: not a folder", hint="--write-abaqus-inp takes a folder"

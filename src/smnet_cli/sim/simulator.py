@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from smnet_cli.devices import Device, get_device
-from smnet_cli.errors import InputError, UsageError, require
+from smnet_cli.errors import InputError, OutputError, UsageError, require
+from smnet_cli.resources import available_memory as _available_memory  # tests patch it
 from smnet_cli.sim.fields import BASIC, LENGTH_SCALES, sample
 from smnet_cli.solver.bases import load_forward
 from smnet_cli.solver.forward import ForwardModel
@@ -166,3 +167,71 @@ def make_simulator(
         **{k: model.meta.get(k) for k in ("mesh", "element") if k in model.meta},
     }
     return Simulator(dev, model.rest.astype(np.float64), src, forward=model)
+
+
+def _existing(path: str | os.PathLike) -> Path:
+    """The nearest folder of `path` that exists (where its file system's free space is read)."""
+    folder = Path(path).absolute().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return folder
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if n < 1024 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} PB"
+
+
+def check_sizes(
+    n: int,
+    rows: int,
+    n_actuators: int,
+    n_nodes: int,
+    output: str | os.PathLike,
+    exports: dict[str, str | os.PathLike | None] | None = None,
+) -> None:
+    """Refuse a run whose command table cannot fit in memory, or whose outputs cannot fit on
+    disk, before any work (a run of 1e8 trials otherwise dies with MemoryError after a minute).
+
+    Memory: all n commands are drawn at once (float64, with a temporary as large, so every shard
+    draws the same rows) and each of the `rows` written trials has a Python id string. Disk: the
+    `rows` trials' float32 displacements (uncompressed) and, per export folder, its text."""
+    need = n * n_actuators * 8 * 2 + rows * 100
+    have = _available_memory()
+    if have is not None and need > have:
+        fit = max(1, int(n * have / need) // 2)
+        raise UsageError(
+            f"-n {n}: drawing the commands needs about {_size(need)} of memory, {_size(have)} "
+            "is available",
+            hint=f"draw fewer trials (about -n {fit} fits here; --shard does not help: every "
+            "shard draws all n commands)",
+        )
+    # gzip shrinks float32 displacements by up to ~4x: refuse only what could not fit even so
+    per_trial = {"output": n_nodes * 3 * 4 // 4 + n_actuators * 8 + 64}
+    text = {"abaqus": n_nodes * 8 * 16 + 2, "comsol": n_nodes * 6 * 25 + 1}  # bytes per trial
+    for kind, folder in (exports or {}).items():
+        if folder is not None:
+            per_trial[kind] = text[kind]
+    import shutil
+
+    disks: dict[int, list] = {}  # file system -> [what is written there, a folder, bytes]
+    for kind, bytes_ in per_trial.items():
+        path = Path(output) if kind == "output" else Path(exports[kind])  # type: ignore[index]
+        folder = _existing(path if kind == "output" else path / "x")
+        disks.setdefault(folder.stat().st_dev, [path, folder, 0])[2] += rows * bytes_
+    for path, folder, need in disks.values():
+        try:
+            free = shutil.disk_usage(folder).free
+        except OSError:
+            continue
+        if need > free:  # a full disk, found before the work: exit 1 as when met writing
+            fit = max(1, int(rows * free / need) // 2)
+            raise OutputError(
+                f"no space left on device writing {path}: the outputs need at least "
+                f"{_size(need)}, {_size(free)} is free there",
+                hint=f"free space, simulate fewer trials (e.g. -n {fit}), or split the run with "
+                "--shard K/N onto several disks",
+            )

@@ -151,13 +151,37 @@ def reach(forward, command_range: tuple[float, float], seed: int = 0, n: int = 6
 
 
 def target_scan(
-    surface: np.ndarray, normals: np.ndarray, seed: int, index: int, return_strays: bool = False
+    surface: np.ndarray,
+    normals: np.ndarray,
+    seed: int,
+    index: int,
+    return_strays: bool = False,
+    field=None,
 ):
     """Target `index`'s scanner-like scan (`geometry.scanner.scan_like`, seeded by (seed, index,
     1)), as `smnet targets --write-ply` writes it; `return_strays` also marks its stray points,
-    so a benchmark can replay a written scan without them (`bench/real_scans.py`)."""
+    so a benchmark can replay a written scan without them (`bench/real_scans.py`). With `field`
+    (the all-over regime), `surface` is the rest surface and the field displaces each scanned
+    point."""
     rng = np.random.default_rng([seed, index, 1])
-    return scan_like(surface, normals, rng, return_strays=return_strays)
+    return scan_like(surface, normals, rng, return_strays=return_strays, field=field)
+
+
+def sculptor_for(device, forward, regime: str, scale: float, normals: np.ndarray):
+    """The regime's sculptor on `forward`'s rest surface; both have `sculpt(rng)` whose first
+    two results are the displacement at the rest nodes (n, 3) and the recipe."""
+    rest = np.asarray(forward.rest, dtype=np.float64)
+    if str(regime) == "all-over":
+        from smnet_cli.sim.allover import AllOver, cell_size
+
+        return AllOver(rest, normals, scale, cell_size(rest, device.kind, device.n_actuators))
+    return Sculptor(rest, normals, scale)
+
+
+def draw_target(sculptor, seed: int, index: int):
+    """Target `index` of a seed: (displacement (n, 3), recipe, field or None)."""
+    out = sculptor.sculpt(np.random.default_rng([seed, index]))
+    return out if len(out) == 3 else (*out, None)
 
 
 def write_targets(
@@ -165,14 +189,15 @@ def write_targets(
     device,
     forward,
     opts: TargetOptions | None = None,
-    on_target: Callable[[int, str, np.ndarray], None] | None = None,
+    on_target: Callable[..., None] | None = None,
     **kw,
 ) -> dict:
     """Sculpt `opts.n` targets of `device` (rest surface from its forward model) into a raw
     dataset at `path` (without `opts`, TargetOptions(**kw) for this device: n=..., seed=...).
 
     Target i is drawn from the stream (seed, i), so any subset reproduces; `on_target(i, id,
-    displacement)` sees each one (e.g. to write it as a scan). Returns the run's summary."""
+    displacement, field)` sees each one (e.g. to write it as a scan; `field` is None but in the
+    all-over regime). Returns the run's summary."""
     from smnet_cli.io.datasets.raw import RawDatasetWriter, compress_trial
     from smnet_cli.log import progress
     from smnet_cli.sim.dataset import device_meta
@@ -181,13 +206,20 @@ def write_targets(
     n, seed, amplitude, force = opts.n, opts.seed, opts.amplitude, opts.force
     rest = np.asarray(forward.rest, dtype=np.float64)
     scale = reach(forward, device.command_range, seed) * amplitude
-    sculptor = Sculptor(rest, surface_normals(rest, device.kind), scale)
+    regime = str(getattr(opts, "regime", "features"))
+    sculptor = sculptor_for(device, forward, regime, scale, surface_normals(rest, device.kind))
     width = max(5, len(str(n)))
     ids = [f"target_{i + 1:0{width}d}" for i in range(n)]
-    counts = dict.fromkeys(KINDS, 0)
+    if regime == "all-over":
+        from smnet_cli.sim.allover import BODIES
+
+        counts = dict.fromkeys(("word", "dents", *BODIES), 0)
+    else:
+        counts = dict.fromkeys(KINDS, 0)
     extra = {
         "generator": "smnet targets",
         "kind": "sculpted-targets",
+        "regime": regime,
         "labelled": False,  # commands are NaN: no command made these shapes
         "seed": seed,
         "amplitude": amplitude,
@@ -202,18 +234,19 @@ def write_targets(
         progress(f"Sculpting {device.name} targets", n) as advance,
     ):
         for i in range(n):
-            d, recipe = sculptor.sculpt(np.random.default_rng([seed, i]))
+            d, recipe, fld = draw_target(sculptor, seed, i)
             for f in recipe:
                 counts[f["kind"]] += 1
             w.write_chunk(i, compress_trial(d.astype(np.float32)), nan, ids[i])
             if on_target is not None:
-                on_target(i, ids[i], d)
+                on_target(i, ids[i], d, fld)
             advance(1)
         w.update_extra({"features": counts})
     return {
         "output": str(path),
         "device": device.name,
         "targets": n,
+        "regime": regime,
         "seed": seed,
         "reach_m": scale / amplitude,
         "features": counts,

@@ -180,6 +180,15 @@ class ClosedLoop:
         mu, s = self.frame.value(y)
         return chamfer((y - mu) / s, np.asarray(target, dtype=np.float64))
 
+    def rest_distance(self, target: np.ndarray, scan_frame: bool = False) -> float:
+        """The Chamfer distance of the device at rest (zero commands) to `target`, in the frame
+        `run` matches in: what an answer's distance is a fraction of (`invert --json`'s
+        rest_ratio)."""
+        target, frame = self.framed(target, scan_frame)
+        y = self.fm.shape(np.zeros(self.fm.n_actuators)).astype(np.float64)  # (n, 3)
+        mu, s = frame.value(y)
+        return chamfer((y - mu) / s, target)
+
     def best_of(
         self,
         target: np.ndarray,

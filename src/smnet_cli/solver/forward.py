@@ -116,6 +116,13 @@ class ForwardModel:
                 )
         if rest.ndim != 2 or rest.shape[1] != 3 or basis.shape[1:] != rest.shape:
             raise InputError(f"inconsistent shapes rest {rest.shape}, basis {basis.shape}", path)
+        for name, a in (("rest", rest), ("basis", basis), ("quad", quad)):
+            if a is not None and not np.isfinite(a).all():  # every shape made from it: NaN
+                raise InputError(
+                    f"array {name!r} holds NaN or infinite values",
+                    path,
+                    hint="fit the forward model again with smnet fit-forward on finite trials",
+                )
         return cls(rest=rest, basis=basis, meta=meta, quad=quad, quad_pairs=pairs)
 
 

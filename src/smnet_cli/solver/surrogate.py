@@ -70,13 +70,25 @@ def _solve(
         r = rows[s : s + chunk]
         x = _features(commands[r], pairs)  # (b, F)
         d = ds.displacement(np.sort(r))  # h5py needs increasing indices
+        ds.refuse_non_finite("displacement", d, np.sort(r))  # one NaN would make all NaN
         order = np.argsort(np.argsort(r))
         y = d.reshape(len(r), -1)[order].astype(np.float64)  # (b, n*3), aligned with r
         gram += x.T @ x
         rhs += x.T @ y
     reg = ridge * np.trace(gram) / f * np.eye(f)
     reg[0, 0] = 0.0  # never shrink the intercept
-    return np.linalg.solve(gram + reg, rhs)
+    try:
+        coef = np.linalg.solve(gram + reg, rhs)
+    except np.linalg.LinAlgError:
+        coef = None
+    if coef is None or not np.isfinite(coef).all():
+        raise InputError(
+            "the trials' commands do not determine the surrogate (an actuator that never "
+            "moves, or two that always move together)",
+            ds.path,
+            hint="raise --ridge (e.g. 1e-6), or simulate or ingest trials that vary every actuator",
+        )
+    return coef
 
 
 def _score(
@@ -90,6 +102,7 @@ def _score(
     for s in range(0, len(rows), chunk):
         r = np.sort(rows[s : s + chunk])
         y = ds.displacement(r).reshape(len(r), -1).astype(np.float64)  # (b, n*3)
+        ds.refuse_non_finite("displacement", y, r)
         p = _features(commands[r], pairs) @ coef
         sums += y.sum(0)
         sq += (y**2).sum(0)
@@ -130,6 +143,16 @@ def fit_forward(
                 path,
             )
         a = ds.meta.n_actuators
+        if not np.isfinite(ds.rest).all():
+            raise InputError(
+                "dataset /rest has NaN or infinite positions", path, hint="write it again"
+            )
+        ds.refuse_non_finite(
+            "commands",
+            ds.commands,
+            hint="a surrogate needs the command of every trial (a targets set has none); "
+            "re-ingest or re-simulate those trials, or drop them",
+        )
         n_test = held_out(test, ds.n_trials)
         n_train = ds.n_trials - n_test
         n_feat = 1 + a + (0 if method == "linear" else a * (neighbours + 1))

@@ -4,7 +4,8 @@ The anchors are the actuators' rest-surface locations in the training set's norm
 one per actuator, stored in the model config (`anchors`, `normals`, `offset_scale`) by
 `prepare_config` at train time, so the runtime maps a scan with nothing but the config:
 
-    anchors (A, 3), normals (A, 3)   normalised frame, from the device's actuator table
+    anchors (A, 3), normals (A, 3)   normalised frame, from the device's actuator table (a lab's
+                                     `custom` device: the table ingest derives from its trials)
     compute -> points (N, 3) float32, knn_idx (A, K) int64 (nearest first)
 
 The neighbour sets depend only on the point coordinates (geometry.neighbors sorts its support),
@@ -125,8 +126,8 @@ def prepare_config(config: dict[str, Any], info: dict[str, Any]) -> dict[str, An
             raise SmnetError(
                 "the anchored model and readout=anchors need the device's actuator table "
                 "(device_spec.actuators)",
-                hint="use a training set made from a device with an actuator table "
-                "(smnet simulate, or smnet ingest --mech DEVICE)",
+                hint="ingest the FEA again with this version (without --mech it derives each "
+                "actuator's place from the trials), or give ingest --mech DEVICE; then preprocess",
             )
         centres = np.array([a["centre"] for a in acts], dtype=np.float64)  # (A, 3) rest frame
         normals = np.array([a["normal"] for a in acts], dtype=np.float64)  # (A, 3)

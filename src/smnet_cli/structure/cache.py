@@ -29,7 +29,7 @@ import numpy as np
 from smnet_cli import __version__
 from smnet_cli.atomic import atomic_path
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: SMNet's and kpconv's structures carry each level's cloud index
 BLOCK = 32  # samples per read/compute block
 
 

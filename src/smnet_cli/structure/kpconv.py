@@ -8,11 +8,16 @@ on the input order). Per level and block (docs/models-architecture.md):
     kp_nbr{l}   (N_l, H) int64    level-l neighbours of level-l points, radius 2.5 g_l
     kp_pool{l}  (N_l, H) int64    level-(l-1) neighbours of level-l points, radius 2.5 g_{l-1}
     kp_up{l}    (N_{l-1},) int64  nearest level-l point of each level-(l-1) point (decoder)
+    kp_cloud{l} (N_l,) int64      the cloud of each level-l point, l >= 1 (0 here; its position
+                                  in the batch after `collate`): norm=group's per-cloud statistics
 
 Neighbours are the nearest H within the radius, nearest first; empty slots hold the shadow
 index = the support's row count. `collate` builds the "stacked batch": every level of every cloud
 concatenated, indices offset per cloud, the shadow index remapped to the level's total count. So
 clouds of any N batch together and no padding row ever reaches a BatchNorm.
+
+The `kp_cloud` arrays are computed for every norm, so one structure cache serves models that
+differ only in their norm; they are model inputs only with norm=group (`cloud_names`).
 """
 
 from __future__ import annotations
@@ -65,7 +70,20 @@ def kpconv_levels(points: np.ndarray, config: dict[str, Any], decoder: bool = Tr
             if decoder:
                 out[f"kp_up{lvl}"] = index[lvl].knn(pts[lvl - 1], 1)[0][:, 0]  # (N_{l-1},)
         out[f"kp_nbr{lvl}"] = index[lvl].radius(pts[lvl], factor * g, h)  # (N_l, H)
+        if lvl:
+            out[f"kp_cloud{lvl}"] = np.zeros(len(pts[lvl]), dtype=np.int64)  # (N_l,)
     return out
+
+
+def cloud_names(first: int = 1, levels: int = LEVELS) -> list[str]:
+    """The per-level cloud index arrays, levels first .. LEVELS-1."""
+    return [f"kp_cloud{lvl}" for lvl in range(first, levels)]
+
+
+def grouped(config: dict[str, Any]) -> bool:
+    """Whether the model normalises per cloud (norm=group) and so reads the cloud indices. A
+    config without `norm` was stored before norm=group existed: the paper's BatchNorm."""
+    return str(config.get("norm", "batch")) == "group"
 
 
 def level_names(decoder: bool = True, levels: int = LEVELS) -> list[str]:
@@ -141,7 +159,8 @@ def stack_batch(
 
 
 def input_names(config: dict[str, Any]) -> list[str]:
-    return ["points", *level_names(decoder=False), "kp_seg", "kp_count"]
+    names = ["points", *level_names(decoder=False), "kp_seg", "kp_count"]
+    return names + (cloud_names(first=0, levels=LEVELS - 1) if grouped(config) else [])
 
 
 def compute(config: dict[str, Any], points: np.ndarray, device_spec: dict | None = None):
@@ -150,8 +169,11 @@ def compute(config: dict[str, Any], points: np.ndarray, device_spec: dict | None
     n_last = len(out[f"kp_pts{LEVELS - 1}"])
     out["kp_seg"] = np.zeros(n_last, dtype=np.int64)  # (N_last,) cloud id of each deepest point
     out["kp_count"] = np.array([n_last], dtype=np.float32)  # (1,) deepest points per cloud
-    return {name: out[name] for name in input_names(config)}  # forward() order
+    out["kp_cloud0"] = np.zeros(len(pts), dtype=np.int64)  # (N,)
+    names = input_names(config)  # level 4's cloud index is kp_seg
+    names += [n for n in cloud_names(0, LEVELS - 1) if n not in names]  # every norm: one cache
+    return {name: out[name] for name in names}  # forward() order, then the cloud indices
 
 
 def collate(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    return stack_batch(items, level_targets(), clouds=("kp_seg",))
+    return stack_batch(items, level_targets(), clouds=("kp_seg", *cloud_names(first=0)))

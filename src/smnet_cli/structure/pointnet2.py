@@ -14,7 +14,8 @@ fewer than S_l points repeats its FPS order cyclically (duplicate centroids chan
 no interpolation). `collate` stacks clouds like `structure.kpconv` (indices offset per cloud).
 
 `SMNET` (registered as "smnet_cli.structure.pointnet2:SMNET") is SMNet's structure: the KPConv
-U-Net arrays, these arrays, and `seg0`, the cloud id of each input point for the final mean;
+U-Net arrays, these arrays, and `seg0`, the cloud id of each input point for the final mean
+(and, with norm=group, the KPConv levels' `kp_cloud{l}`, structure/kpconv.py);
 with `readout=anchors`, also `an_idx` (A, K) int64, the K points nearest each actuator's anchor
 (the anchors are placed as for the `anchored` model, structure/anchored.py).
 """
@@ -136,7 +137,8 @@ def _readout_names(config: dict[str, Any]) -> list[str]:
 
 def _smnet_input_names(config: dict[str, Any]) -> list[str]:
     kpconv.input_kind(config)  # checked here so a wrong value stops train before any work
-    return ["points", *kpconv.level_names(), *level_names(), "seg0", *_readout_names(config)]
+    names = ["points", *kpconv.level_names(), *level_names(), "seg0", *_readout_names(config)]
+    return names + (kpconv.cloud_names() if kpconv.grouped(config) else [])
 
 
 def _smnet_compute(config: dict[str, Any], points: np.ndarray, device_spec: dict | None = None):
@@ -146,12 +148,14 @@ def _smnet_compute(config: dict[str, Any], points: np.ndarray, device_spec: dict
     out["seg0"] = np.zeros(len(pts), dtype=np.int64)  # (N,) cloud id of each point
     if _readout_names(config):
         out["an_idx"] = anchored.compute({**config, "k": config["readout_k"]}, pts)["knn_idx"]
-    return {name: out[name] for name in _smnet_input_names(config)}  # forward() order
+    names = _smnet_input_names(config)
+    names += [n for n in kpconv.cloud_names() if n not in names]  # every norm: one cache
+    return {name: out[name] for name in names}  # forward() order, then the cloud indices
 
 
 def _smnet_collate(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     targets = {**kpconv.level_targets(), **level_targets(), "an_idx": "points"}
-    return kpconv.stack_batch(items, targets, clouds=("seg0",))
+    return kpconv.stack_batch(items, targets, clouds=("seg0", *kpconv.cloud_names()))
 
 
 def _smnet_prepare(config: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:

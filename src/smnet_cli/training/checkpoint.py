@@ -58,9 +58,33 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
     if missing:
         raise ValueError(f"checkpoint payload lacks {missing}")
     data = {"format": FORMAT, "format_version": FORMAT_VERSION, "versions": versions(), **payload}
-    with atomic_path(path, force=True) as tmp:
-        torch.save(data, tmp)
+    with atomic_path(path, force=True) as tmp, open(tmp, "wb") as f:
+        sink = _Recorder(f)
+        try:
+            torch.save(data, sink)
+        except RuntimeError:
+            if sink.error is not None:  # a full disk: atomic_path names the checkpoint
+                raise sink.error from None
+            raise
     return Path(path)
+
+
+class _Recorder:
+    """The file `torch.save` writes through, keeping the OSError of a failed write: torch turns
+    it into a RuntimeError ("unexpected pos ...") that says nothing of the disk."""
+
+    def __init__(self, f):
+        self.f, self.error = f, None
+
+    def write(self, data) -> int:
+        try:
+            return self.f.write(data)
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+    def flush(self) -> None:
+        self.f.flush()
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> dict[str, Any]:

@@ -22,11 +22,10 @@ machine's speed, so they are not bitwise repeatable; rank 0's clock decides for 
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -40,10 +39,10 @@ from smnet_cli.errors import InputError, SmnetError, UsageError
 from smnet_cli.evaluation import plots
 from smnet_cli.evaluation.evaluate import predict
 from smnet_cli.evaluation.metrics import Accumulator, scores
-from smnet_cli.log import info, warn
+from smnet_cli.log import info
 from smnet_cli.models.norms import recompute_batchnorm
-from smnet_cli.options.train import TrainOptions
-from smnet_cli.specs import resolve_config, stored_config
+from smnet_cli.options.train import TrainOptions, check_config, check_numbers
+from smnet_cli.specs import get_spec, resolve_config, stored_config
 from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache, iter_batches
 from smnet_cli.training import distributed, optim, runs, shape
 from smnet_cli.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
@@ -70,6 +69,7 @@ def resolved(opts: TrainOptions) -> TrainOptions:
     for k in ("epochs", "batch_size", "repeats"):
         if int(getattr(o, k)) < 1:
             raise UsageError(f"--{k.replace('_', '-')} must be at least 1")
+    check_numbers(o)
     if o.lr <= 0:
         raise UsageError("--lr must be positive")
     for k in ("time_budget", "eval_every"):
@@ -88,19 +88,22 @@ def resolve_device(spec: str, dist: distributed.Dist):
     if spec.startswith("cuda"):
         if not torch.cuda.is_available():
             raise UsageError(
-                "--device cuda: no CUDA device is available", hint="use --device cpu (or auto)"
+                "--accelerator cuda: no CUDA device is available",
+                hint="use --accelerator cpu (or auto)",
             )
         if dist.enabled or spec == "cuda":
             return torch.device("cuda", dist.local_rank if dist.enabled else 0)
         return torch.device(spec)
     if spec != "cpu":
-        raise UsageError(f"--device {spec!r}", hint="use auto, cpu or cuda")
+        raise UsageError(f"--accelerator {spec!r}", hint="use auto, cpu or cuda")
     return torch.device("cpu")
 
 
 # ---------------------------------------------------------------------------------------------
 def train(opts: TrainOptions, run_dir: str | os.PathLike | None = None) -> dict[str, Any]:
     """Train `opts.repeats` models; returns the run summary (also written as summary.json)."""
+    if opts.data is not None:  # recorded absolute: --resume from another folder finds it
+        opts = replace(opts, data=str(Path(opts.data).resolve()))
     return _run(resolved(opts), None if run_dir is None else Path(run_dir), resuming=False)
 
 
@@ -111,8 +114,10 @@ def resume(
     threads: int | None = None,
     workers: int | None = None,
     time_budget: float | None = None,
+    data: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
-    """Continue a run from its last.pt files (a run folder, a repeat folder or a last.pt)."""
+    """Continue a run from its last.pt files (a run folder, a repeat folder or a last.pt);
+    `data`: its training set where it is now (default: where the run recorded it)."""
     p = Path(path)
     folder = p.parent if p.is_file() else p
     for cand in (folder, folder.parent):
@@ -125,8 +130,16 @@ def resume(
             p,
             hint="pass runs/<model>/<name> as written by smnet train",
         )
-    saved = json.loads((folder / "config.json").read_text())
+    saved = runs.read_config(folder / "config.json", {f.name for f in fields(TrainOptions)})
     opts = TrainOptions(**saved["options"])
+    if data is not None:  # the set moved: its identity is checked against the run's below
+        opts.data = str(Path(data).resolve())
+    elif not Path(opts.data or "").is_file():
+        raise InputError(
+            "the training set this run was trained on is not found",
+            opts.data,
+            hint="pass it: smnet train TRAIN.h5 --resume RUN",
+        )
     for k, v in (
         ("epochs", epochs),
         ("device", device),
@@ -138,11 +151,16 @@ def resume(
             setattr(opts, k, v)
     # The saved model config, not a re-derived one: the weights were made for exactly it.
     cfg = stored_config(opts.model, saved["model_config"])
-    return _run(resolved(opts), folder, resuming=True, model_config=cfg)
+    recorded = saved["data"].get("identity") if isinstance(saved.get("data"), dict) else None
+    return _run(resolved(opts), folder, resuming=True, model_config=cfg, recorded=recorded)
 
 
 def _run(
-    o: TrainOptions, run_dir: Path | None, resuming: bool, model_config: dict | None = None
+    o: TrainOptions,
+    run_dir: Path | None,
+    resuming: bool,
+    model_config: dict | None = None,
+    recorded: dict | None = None,
 ) -> dict[str, Any]:
     dist = distributed.from_env()
     device = resolve_device(o.device, dist)
@@ -155,9 +173,16 @@ def _run(
             local = int(os.environ.get("LOCAL_WORLD_SIZE", dist.world))
             torch.set_num_threads(max(1, (os.cpu_count() or 1) // local))
         data = TrainData.open(o.data)
-        cfg = model_config or structure.prepare_config(
-            o.model, resolve_config(o.model, o.config), data.info()
-        )
+        if resuming:
+            _same_set(run_dir, recorded, data)
+        if model_config is None:
+            cfg = resolve_config(o.model, o.config)
+            check_config(o.model, cfg, get_spec(o.model).defaults)
+            cfg = structure.prepare_config(o.model, cfg, data.info())
+            if o.config:  # the defaults are known to fit; a --config value may not
+                _check_size(o, cfg, data, device)
+        else:
+            cfg = model_config
         train_idx, test_idx = data.indices("train"), data.indices("test")
         if len(train_idx) == 0 or len(test_idx) == 0:
             raise InputError(
@@ -211,11 +236,7 @@ def _run(
             ckpt = None
             if resuming and (out / "last.pt").is_file():
                 ckpt = load_checkpoint(out / "last.pt")
-                if ckpt.get("data_identity") != data.identity() and dist.is_main:
-                    warn(
-                        f"{data.path} changed since {out} was trained: the continuation is "
-                        "not identical"
-                    )
+                _same_set(out, ckpt.get("data_identity"), data)
             if dist.is_main:
                 out.mkdir(parents=True, exist_ok=True)
             idx = _limit(train_idx, o.limit_train, seed)
@@ -234,6 +255,17 @@ def _run(
         raise
     finally:
         distributed.cleanup(dist)
+
+
+def _same_set(run: Path, recorded: Any, data: TrainData) -> None:
+    """A resumed run continues on the set it was trained on, or not at all."""
+    if not runs.same_data(recorded, data.identity()):
+        raise InputError(
+            f"not the training set {run} was trained on (its size, samples, seed, "
+            "preprocessing or source differ)",
+            data.path,
+            hint="pass the run's own set where it is now: smnet train TRAIN.h5 --resume RUN",
+        )
 
 
 def _plain_options(o: TrainOptions) -> dict[str, Any]:
@@ -333,6 +365,38 @@ def _build(o, cfg, data, device):
             f"--config: model {o.model!r} cannot be built with {o.config}: {exc}",
             hint="see the model's options in docs/models.md, or drop --config",
         ) from None
+
+
+def _check_size(o, cfg, data, device) -> None:
+    """Refuse a model whose training would not fit in memory, counted on the meta device (no
+    memory allocated) before the structure cache and the real build."""
+    from smnet_cli.models.registry import build_model
+
+    try:
+        with torch.device("meta"):
+            model = build_model(o.model, cfg, data.n_actuators, data.device_spec)
+    except Exception:  # noqa: BLE001 - not buildable on meta: the real build says why
+        return
+    n = sum(p.numel() for p in model.parameters())
+    need = 16 * n  # float32 weights, their gradients and two optimiser moments
+    have = _memory_bytes(device)
+    if have and need > have:
+        raise UsageError(
+            f"--config {' '.join(f'{k}={v}' for k, v in o.config.items())}: model {o.model!r} "
+            f"would have {n:.3g} parameters, {need / 2**30:.3g} GiB to train, more than the "
+            f"{have / 2**30:.3g} GiB of {device}",
+            hint="choose smaller widths, counts or sizes with --config",
+        )
+
+
+def _memory_bytes(device) -> int | None:
+    """The device's total memory (RAM for the CPU), or None when unknown."""
+    try:
+        if device.type == "cuda":
+            return int(torch.cuda.get_device_properties(device).total_memory)
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError, RuntimeError):
+        return None
 
 
 def _loader(o, dist, train_set, seed):

@@ -78,6 +78,38 @@ def write_json(path: Path, obj: Any) -> None:
         f.write("\n")
 
 
+def read_config(path: Path, known: set[str]) -> dict[str, Any]:
+    """A run's config.json for --resume: options (of the `known` names, with a model) and the
+    model config as objects; anything else is a one-line InputError naming the file."""
+    from smnet_cli.errors import InputError
+    from smnet_cli.evaluation.comparison import DAMAGED, read_run_json
+
+    saved = read_run_json(path, ("options", "model_config"))
+    stored = saved["options"]
+    if not isinstance(stored, dict) or not isinstance(saved["model_config"], dict):
+        raise InputError("'options' and 'model_config' must be JSON objects", path, hint=DAMAGED)
+    unknown = sorted(set(stored) - known)
+    if unknown or not stored.get("model"):
+        raise InputError(
+            f"'options' has {f'an unknown key {unknown[0]!r}' if unknown else 'no model'}",
+            path,
+            hint=DAMAGED + " (or resume it with the smnet-cli version that trained it)",
+        )
+    return saved
+
+
+def same_data(recorded: Any, now: dict[str, Any]) -> bool:
+    """Whether a run's recorded training-set identity is that of the set now: the same size,
+    samples, seed, preprocessing and source (not the mtime: a copied file is the same set)."""
+    if not isinstance(recorded, dict):
+        return True  # a run from before identities were recorded: nothing to compare
+
+    def key(ident: dict[str, Any]) -> str:
+        return json.dumps({k: v for k, v in ident.items() if k != "mtime_ns"}, sort_keys=True)
+
+    return key(recorded) == key(now)
+
+
 def write_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
     # a shape loss adds test_shape / targets_shape: after the fixed columns, in first-seen order
     cols = COLUMNS + [k for k in dict.fromkeys(k for r in rows for k in r) if k not in COLUMNS]

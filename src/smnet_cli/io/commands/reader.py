@@ -4,9 +4,12 @@ Accepted layouts, one row per command vector (blank lines and `#` comments skipp
 
 - no header, exactly n_actuators numbers per row;
 - no header, an id column first (non-numeric) then n_actuators numbers;
-- a header: if it names every actuator of the device, those columns are taken in the device's
-  order (other columns, such as `scan` or `trial`, are ignored; the first of them gives row ids);
-  otherwise n_actuators columns, or an id column plus n_actuators columns;
+- a header that names actuators: columns are matched by name, in any order, and every actuator
+  must be named exactly once (a misspelt, missing or repeated name is an error naming the
+  column: read by position, it would shift the commands after it); other columns, such as `scan`
+  or `trial`, are ignored, the first of them giving row ids;
+- a header naming no actuator (`c1,c2,...`): n_actuators columns, or an id column plus
+  n_actuators columns, by position;
 - the long layout `smnet invert` writes by default: a header with `name` and `value` columns
   (and `scan`), one row per scan and actuator; each scan becomes one command vector.
 
@@ -79,6 +82,67 @@ def _long_to_wide(rows: list, names: Sequence[str], label: str) -> list:
     return wide
 
 
+def _names_actuators(header: Sequence[str], names: Sequence[str]) -> bool:
+    """Whether a header is read by name: it names an actuator (a device whose names repeat
+    cannot be read by name, and a header naming none, `c1,c2,...`, is read by position)."""
+    known = set(names)
+    return len(known) == len(names) and any(c in known for c in header)
+
+
+def _by_name(
+    header: Sequence[str], names: Sequence[str], label: str, line: int
+) -> tuple[list[int], int | None]:
+    """(the column of each actuator in device order, the id column or None) for a header that
+    names actuators: each must be named exactly once, in any order. A misspelt or repeated name
+    is refused: read by position, it would move every command after it to another actuator."""
+    import difflib
+
+    seen: dict[str, int] = {}
+    for j, c in enumerate(header):
+        if c in seen:
+            raise InputError(
+                f"column {j + 1} {c!r} repeats column {seen[c] + 1}",
+                label,
+                line,
+                hint="name each actuator once (the names of `smnet devices show DEVICE`)",
+            )
+        seen[c] = j
+    known = set(names)
+    missing = [n for n in names if n not in seen]
+    if missing:
+        from smnet_cli.io.commands.writer import DEVICE_COLUMN
+
+        # the columns that may be a misspelt actuator: not an id first, not invert's own extras
+        unknown = [
+            (j, c)
+            for j, c in enumerate(header)
+            if c not in known and j > 0 and c not in (DEVICE_COLUMN, "orientation")
+        ]
+        close = [
+            (j, c, m[0])
+            for j, c in unknown
+            if (m := difflib.get_close_matches(c, missing, n=1, cutoff=0.6))
+        ]
+        if close or unknown:
+            j, c, m = close[0] if close else (*unknown[0], missing[0])
+            raise InputError(
+                f"column {j + 1} {c!r} is not an actuator of the device",
+                label,
+                line,
+                hint=(f"did you mean {m!r}? " if close else f"actuator {m!r} has no column; ")
+                + f"{len(missing)} of {len(names)} actuators are not named",
+            )
+        raise InputError(
+            f"no column for actuator {missing[0]!r} ({len(missing)} of {len(names)} missing)",
+            label,
+            line,
+            hint="name every actuator in the header (the names of `smnet devices show DEVICE`)",
+        )
+    take = [seen[n] for n in names]
+    others = [j for j in range(len(header)) if j not in set(take)]
+    return take, (others[0] if others else None)
+
+
 def _check_device_column(rows: list, names: Sequence[str], check, label: str) -> None:
     """Pass every row's `device` cell (when the header has that column) to `check`."""
     from smnet_cli.io.commands.writer import DEVICE_COLUMN
@@ -132,11 +196,9 @@ def read_commands(
     first_line, first = rows[0]
     # a header has no number after its first cell (a data row with one typo is not a header)
     if all(_num(c) is None for c in first[1:]) and (len(first) > 1 or _num(first[0]) is None):
-        index = {c: j for j, c in enumerate(first)}
-        if all(n in index for n in names):
-            take, width = [index[n] for n in names], len(first)
-            others = [j for j in range(len(first)) if j not in set(take)]
-            id_col = others[0] if others else None
+        if _names_actuators(first, names):
+            take, id_col = _by_name(first, names, label, first_line)
+            width = len(first)
         elif len(first) == n_act + 1:
             id_col, take = 0, list(range(1, n_act + 1))
         elif len(first) == n_act:

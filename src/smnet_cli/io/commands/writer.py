@@ -8,6 +8,9 @@ Wide (`--wide`), one row per scan, one column per actuator name (the order of th
 
     scan,<name 0>,<name 1>,...,device
 
+`extra` columns (e.g. `orientation`, which `--orient auto` fills) come before `device`: every
+row is data, for `csv.DictReader` and pandas alike (no comment rows).
+
 Values are written with 6 decimals (commands live in the device's range, [-1, 1] for built-ins).
 The last column, `device`, names the device the commands are for (the model's device), so that
 `smnet reproduce` can refuse them for another one; it is left out only when an actuator is itself
@@ -33,7 +36,13 @@ def _cell(v: Any) -> str:
 class CommandWriter:
     """Streams rows for batches of scans to an open text file."""
 
-    def __init__(self, f: TextIO, device_spec: dict[str, Any], wide: bool = False):
+    def __init__(
+        self,
+        f: TextIO,
+        device_spec: dict[str, Any],
+        wide: bool = False,
+        extra: Sequence[str] = (),
+    ):
         self.acts = list(device_spec["actuators"])
         self.wide = wide
         self.w = csv.writer(f, lineterminator="\n")
@@ -44,26 +53,30 @@ class CommandWriter:
         device = str(device_spec.get("name") or "")
         # an actuator named "device" would clash with the column: then the table goes without it
         self.device = [device] if device and DEVICE_COLUMN not in names else []
-        tail = [DEVICE_COLUMN] if self.device else []
+        self.extra = [str(c) for c in extra]
+        tail = [*self.extra, *([DEVICE_COLUMN] if self.device else [])]
         # the header waits for the first row: a run that fails before any scan is inverted
         # prints nothing, so `smnet invert ... > out.csv` leaves no header-only table
         self.header: list | None = ["scan", *names, *tail] if wide else [*LONG_HEADER[:-1], *tail]
 
     def write(
-        self, scans: Sequence[str], commands: np.ndarray, notes: Sequence[str] | None = None
+        self,
+        scans: Sequence[str],
+        commands: np.ndarray,
+        extra: Sequence[dict[str, Any]] | None = None,
     ) -> None:
-        """scans (B,), commands (B, A); `notes`: a `# scan: note` comment line before a scan's
-        rows (readers skip `#` lines), e.g. the orientation `--orient auto` chose."""
+        """scans (B,), commands (B, A); `extra`: per scan, the values of the `extra` columns
+        (missing ones are left empty; columns the writer was not given are dropped)."""
         if self.header is not None:
             self.w.writerow(self.header)
             self.header = None
         commands = np.asarray(commands, dtype=np.float64).reshape(len(scans), len(self.acts))
         for k, (scan, row) in enumerate(zip(scans, commands, strict=True)):
-            if notes is not None and notes[k]:
-                self.w.writerow([f"# {scan}: {notes[k]}"])
+            more = extra[k] if extra is not None else {}
+            tail = [*(_cell(more.get(c)) for c in self.extra), *self.device]
             values = [f"{v:.6f}" for v in row]
             if self.wide:
-                self.w.writerow([scan, *values, *self.device])
+                self.w.writerow([scan, *values, *tail])
                 continue
             for a, v in zip(self.acts, values, strict=True):
                 self.w.writerow(
@@ -75,6 +88,6 @@ class CommandWriter:
                         _cell(a.get("row")),
                         _cell(a.get("col")),
                         v,
-                        *self.device,
+                        *tail,
                     ]
                 )

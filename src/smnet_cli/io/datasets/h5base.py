@@ -63,17 +63,129 @@ def common_attrs(schema: str, version: int, meta: Any) -> dict[str, Any]:
     }
 
 
-def common_meta(attrs: h5py.AttributeManager) -> dict[str, Any]:
-    """The RawMeta / TrainMeta fields that `common_attrs` wrote, read back."""
+def common_meta(f: h5py.File, path: Path, hint: str) -> dict[str, Any]:
+    """The RawMeta / TrainMeta fields that `common_attrs` wrote, read back and checked: a missing
+    or malformed attribute is an InputError naming it (`hint`: how to get a sound file)."""
+
+    def attr(name: str, conv: Callable, expected: str, **kw: Any) -> Any:
+        return read_attr(f, path, name, conv, expected, hint, **kw)
+
     return {
-        "device": str(attrs["device"]),
-        "n_actuators": int(attrs["n_actuators"]),
-        "command_range": tuple(float(x) for x in attrs["command_range"]),
-        "device_spec": json.loads(attrs["device_spec"]) or None,
-        "fixed_node_order": bool(attrs["fixed_node_order"]),
-        "command_line": str(attrs["command_line"]),
-        "extra": json.loads(attrs.get("extra", "{}")),
+        "device": attr("device", str, "a device name"),
+        "n_actuators": attr("n_actuators", _count, "a whole number of actuators >= 1"),
+        "command_range": attr("command_range", _range, "two finite numbers, low < high"),
+        "device_spec": attr("device_spec", _spec, "a JSON object or null") or None,
+        "fixed_node_order": attr("fixed_node_order", _flag, "true or false"),
+        "command_line": attr("command_line", str, "text", default=""),
+        "extra": attr("extra", json_object, "a JSON object", default={}),
     }
+
+
+_MISSING = object()
+
+
+def read_attr(
+    f: h5py.File,
+    path: Path,
+    name: str,
+    conv: Callable,
+    expected: str,
+    hint: str,
+    default: Any = _MISSING,
+) -> Any:
+    """Root attribute `name` through `conv`; missing (without a default) or refused by `conv`
+    (TypeError, ValueError, a JSON error) is a one-line InputError naming the attribute."""
+    if name not in f.attrs:
+        if default is not _MISSING:
+            return default
+        raise InputError(f"attribute {name!r} is missing", path, hint=hint)
+    value = f.attrs[name]
+    try:
+        return conv(value)
+    except (TypeError, ValueError, OverflowError):
+        shown = repr(value.tolist() if hasattr(value, "tolist") else value)
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        raise InputError(
+            f"attribute {name!r} is {shown}: expected {expected}", path, hint=hint
+        ) from None
+
+
+def json_object(text: Any) -> dict[str, Any]:
+    """A JSON attribute that must hold an object (device_spec, extra, preprocess)."""
+    if isinstance(text, bytes):
+        text = text.decode()
+    if not isinstance(text, str):
+        raise TypeError
+    value = json.loads(text)  # JSONDecodeError is a ValueError
+    if not isinstance(value, dict):
+        raise ValueError
+    return value
+
+
+def _spec(text: Any) -> dict[str, Any] | None:
+    return None if text in ("null", b"null") else json_object(text)
+
+
+def _count(value: Any) -> int:
+    v = float(value)
+    if not (v.is_integer() and v >= 1):
+        raise ValueError
+    return int(v)
+
+
+def _flag(value: Any) -> bool:
+    if np.ndim(value) != 0:
+        raise ValueError
+    return bool(value)
+
+
+def _range(value: Any) -> tuple[float, float]:
+    lo, hi = np.asarray(value, dtype=np.float64).reshape(-1).tolist()  # ValueError unless two
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ValueError
+    return lo, hi
+
+
+# a dataset's expected kind: numbers, integers or strings
+_KINDS = {"number": "fiu", "integer": "iu"}
+
+
+def check_layout(
+    f: h5py.File,
+    path: Path,
+    layout: dict[str, tuple[str, tuple[int | str, ...]]],
+    sizes: dict[str, int],
+    hint: str,
+    optional: Sequence[str] = (),
+) -> dict[str, int]:
+    """Check that each dataset of `layout` (name -> (kind, dims)) exists with that kind and shape;
+    a dim is a number or a size's name, the same name the same size in every dataset (`sizes`
+    gives some up front). Returns the sizes; a missing or misshapen dataset is an InputError
+    naming it and what was expected, so a damaged file is refused on opening, not mid-way."""
+    bound = dict(sizes)
+    for name, (kind, dims) in layout.items():
+        obj = f.get(name)
+        if obj is None:
+            if name in optional:
+                continue
+            raise InputError(f"dataset /{name} is missing", path, hint=hint)
+        shape = getattr(obj, "shape", None)
+        ok = isinstance(obj, h5py.Dataset) and shape is not None and len(shape) == len(dims)
+        if ok:
+            is_str = h5py.check_string_dtype(obj.dtype) is not None
+            ok = is_str if kind == "string" else (not is_str and obj.dtype.kind in _KINDS[kind])
+        for d, n in zip(dims, shape or (), strict=False):
+            if ok and isinstance(d, str):
+                ok = bound.setdefault(d, n) == n
+            elif ok:
+                ok = d == n
+        if not ok:
+            want = ", ".join(f"{d}={bound[d]}" if d in bound else str(d) for d in dims)
+            found = "a group" if isinstance(obj, h5py.Group) else f"{obj.dtype} of shape {shape}"
+            raise InputError(
+                f"dataset /{name} is {found}, expected {kind}s of shape ({want})", path, hint=hint
+            )
+    return bound
 
 
 def guarded_write(method: Callable) -> Callable:
@@ -173,8 +285,12 @@ def open_checked(
         f.close()
         hint = hint_other(found) if hint_other else None
         raise InputError(f"not {what} (schema: {found})", path, hint=hint)
-    if int(a["schema_version"]) > version:
-        found_version = int(a["schema_version"])
+    try:
+        found_version = read_attr(f, path, "schema_version", int, "an integer", hint_not_hdf5)
+    except InputError:
+        f.close()
+        raise
+    if found_version > version:
         f.close()
         raise InputError(
             f"schema version {found_version} is newer than this smnet reads",
@@ -224,8 +340,19 @@ class H5Reader:
             hint_not_hdf5=self._hint_not_hdf5,
             hint_other=self._hint_other,
         )
-        self.created = str(self._f.attrs["created"])
-        self.software_version = str(self._f.attrs["software_version"])
+        try:
+            self.created = str(self._f.attrs.get("created", ""))
+            self.software_version = str(self._f.attrs.get("software_version", ""))
+            self._read_layout()
+        except BaseException:
+            self._f.close()
+            raise
+
+    # how to get a sound file, said when a dataset or an attribute is missing or malformed
+    _hint_damaged = "the file is damaged or was not written by smnet: write it again"
+
+    def _read_layout(self) -> None:
+        """Read and check the subclass's attributes and dataset shapes (InputError if unsound)."""
 
     def _hint_other(self, found: str) -> str | None:
         """The hint for a file of another schema `found`."""

@@ -36,9 +36,11 @@ from smnet_cli.io.datasets.h5base import (
     AtomicH5Writer,
     H5Reader,
     array_property,
+    check_layout,
     common_attrs,
     common_meta,
     guarded_write,
+    read_attr,
     str_array,
     strings_property,
 )
@@ -187,6 +189,19 @@ class RawDatasetWriter(AtomicH5Writer):
         self._f.attrs["extra"] = json.dumps(extra)
 
 
+# the datasets a reader checks on opening: (kind, shape by size names)
+_LAYOUT = {
+    "rest": ("number", ("nodes", 3)),
+    "displacement": ("number", ("trials", "nodes", 3)),
+    "commands": ("number", ("trials", "actuators")),
+    "trial_id": ("string", ("trials",)),
+    "node_instance": ("string", ("nodes",)),
+    "node_label": ("integer", ("nodes",)),
+    "provenance/source_path": ("string", ("sources",)),
+    "provenance/source_sha256": ("string", ("sources",)),
+}
+
+
 class RawDataset(H5Reader):
     """Lazy read access to a raw dataset. Use as a context manager or call `close()`."""
 
@@ -196,17 +211,23 @@ class RawDataset(H5Reader):
     def _hint_other(self, found: str) -> str:
         return "raw datasets come from smnet ingest or smnet simulate"
 
-    def __init__(self, path: str | os.PathLike):
-        super().__init__(path)
-        a = self._f.attrs
+    _hint_damaged = (
+        "the file is damaged or was not written by smnet: write it again with smnet ingest "
+        "or smnet simulate"
+    )
+
+    def _read_layout(self) -> None:
+        f, path, hint = self._f, self.path, self._hint_damaged
+        common = common_meta(f, path, hint)
+        check_layout(f, path, _LAYOUT, {"actuators": common["n_actuators"]}, hint)
         self.meta = RawMeta(
-            **common_meta(a),
-            length_unit=str(a["length_unit"]),
-            surface_only=bool(a["surface_only"]),
+            **common,
+            length_unit=read_attr(f, path, "length_unit", str, "a length unit", hint, default="m"),
+            surface_only=read_attr(f, path, "surface_only", bool, "true or false", hint),
             sources=list(
                 zip(
-                    self._f["provenance/source_path"].asstr()[:],
-                    self._f["provenance/source_sha256"].asstr()[:],
+                    f["provenance/source_path"].asstr()[:],
+                    f["provenance/source_sha256"].asstr()[:],
                     strict=True,
                 )
             ),
@@ -244,6 +265,23 @@ class RawDataset(H5Reader):
         """Yield (start, displacement (b, n, 3), commands (b, n_act)) blocks."""
         stop = self.n_trials if stop is None else min(stop, self.n_trials)
         return self._blocks("displacement", size, start, stop)
+
+    def refuse_non_finite(
+        self, name: str, block: np.ndarray, rows: np.ndarray | None = None, hint: str = ""
+    ) -> None:
+        """An InputError naming the first trial whose row of dataset `name` in `block` (b, ...)
+        holds NaN or inf; `rows` (b,): the trial of each row (default: 0..b-1)."""
+        finite = np.isfinite(np.asarray(block))  # (b, ...)
+        bad = np.flatnonzero(~finite.all(axis=tuple(range(1, finite.ndim))))
+        if bad.size:
+            i = int(bad[0] if rows is None else np.asarray(rows)[bad[0]])
+            more = f" (and {bad.size - 1} more)" if bad.size > 1 else ""
+            raise InputError(
+                f"dataset /{name}: trial {self.trial_ids[i]} (row {i}) has NaN or infinite "
+                f"values{more}",
+                self.path,
+                hint=hint or "re-ingest or re-simulate those trials, or drop them",
+            )
 
     def summary(self) -> dict[str, Any]:
         return {

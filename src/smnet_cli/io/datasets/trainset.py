@@ -34,10 +34,13 @@ from smnet_cli.io.datasets.h5base import (
     AtomicH5Writer,
     H5Reader,
     array_property,
+    check_layout,
     common_attrs,
     common_meta,
     guarded_write,
     is_schema,
+    json_object,
+    read_attr,
     str_array,
     strings_property,
 )
@@ -149,6 +152,20 @@ def is_trainset(path: str | os.PathLike) -> bool:
     return is_schema(path, SCHEMA)
 
 
+# the datasets a reader checks on opening: (kind, shape by size names)
+_LAYOUT = {
+    "points": ("number", ("samples", "points", 3)),
+    "commands": ("number", ("samples", "actuators")),
+    "split": ("integer", ("samples",)),
+    "trial_index": ("integer", ("samples",)),
+    "trial_id": ("string", ("samples",)),
+    "centre": ("number", ("samples", 3)),
+    "scale": ("number", ("samples",)),
+    "rest_points": ("number", ("rest points", 3)),
+    "node_index": ("integer", ("points",)),
+}
+
+
 class TrainSet(H5Reader):
     """Lazy read access to a training set. Use as a context manager or call `close()`."""
 
@@ -158,15 +175,22 @@ class TrainSet(H5Reader):
     def _hint_other(self, found: str) -> str | None:
         return "run smnet preprocess on it first" if found == "smnet-raw" else None
 
-    def __init__(self, path: str | os.PathLike):
-        super().__init__(path)
-        a = self._f.attrs
+    _hint_damaged = (
+        "the file is damaged or was not written by smnet: write it again with smnet preprocess"
+    )
+
+    def _read_layout(self) -> None:
+        f, path, hint = self._f, self.path, self._hint_damaged
+        common = common_meta(f, path, hint)
+        check_layout(
+            f, path, _LAYOUT, {"actuators": common["n_actuators"]}, hint, optional=("node_index",)
+        )
         self.meta = TrainMeta(
-            **common_meta(a),
-            preprocess=json.loads(a["preprocess"]),
-            seed=int(a["seed"]),
-            source_path=str(a["source_path"]),
-            source_sha256=str(a["source_sha256"]),
+            **common,
+            preprocess=read_attr(f, path, "preprocess", json_object, "a JSON object", hint),
+            seed=read_attr(f, path, "seed", int, "an integer", hint, default=0),
+            source_path=read_attr(f, path, "source_path", str, "text", hint, default=""),
+            source_sha256=read_attr(f, path, "source_sha256", str, "text", hint, default=""),
         )
 
     @property

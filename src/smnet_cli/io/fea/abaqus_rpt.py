@@ -30,7 +30,7 @@ import numpy as np
 from smnet_cli.errors import ReadError
 from smnet_cli.io.fea import fixed_width
 from smnet_cli.io.fea.base import LABEL_BITS, MAX_ABS, NodalData
-from smnet_cli.io.fea.units import length_factor
+from smnet_cli.io.fea.units import is_length_unit, length_factor
 from smnet_cli.io.text import decode_text
 
 _DASH = re.compile(r"^-{3,}[ \t]*\r?$", re.M)
@@ -537,11 +537,20 @@ def read_buffer(
     rest_frame0: bool = False,
     **_: object,
 ) -> NodalData:
-    """Parse a report. Reports state no unit: lengths are in `length_unit` (default m)."""
-    scale = 1.0 if length_unit is None else length_factor(length_unit)
+    """Parse a report. Abaqus states no unit: lengths are in `length_unit` (default m), unless
+    the block says `Length unit: mm` (as smnet's own reports do), which wins."""
     text = decode_text(data, path)
     raw = data if isinstance(data, bytes) else None  # used only when ASCII (same length as text)
     blocks = parse(text, path, raw)
+    stated = _stated_unit(blocks, path)
+    warnings: list[str] = []
+    if stated is not None:
+        if length_unit and length_factor(length_unit) != length_factor(stated):
+            warnings.append(f"--length-unit {length_unit} ignored: the report states {stated}")
+        length_unit, note = stated, f"file: {stated}"
+    else:
+        note = f"--length-unit {length_unit}" if length_unit else "m (assumed)"
+    scale = 1.0 if length_unit is None else length_factor(length_unit)
     tables = [t for b in blocks for t in b.tables]
     if any(t.footer for t in tables) and not tables[-1].footer:
         raise ReadError(
@@ -552,7 +561,8 @@ def read_buffer(
             hint="export the report again; --skip-bad leaves the trial out",
         )
     s, f, chosen = select_frame(blocks, path, step, frame)
-    insts, keys, u, c, warnings = nodal_fields(chosen, path, strict)
+    insts, keys, u, c, found = nodal_fields(chosen, path, strict)
+    warnings += found
     rest = None
     if rest_frame0:
         s0, f0, first = frames(blocks)[0]
@@ -587,10 +597,26 @@ def read_buffer(
         coord=None if c is None else c * scale,
         rest=rest,
         frame=where,
-        unit=f"--length-unit {length_unit}" if length_unit else "m (assumed)",
+        unit=note,
         warnings=warnings,
         footer=tables[-1].footer,
     )
+
+
+def _stated_unit(blocks: list[Block], path) -> str | None:
+    """The `Length unit:` a block's header states (smnet writes one), checked, or None."""
+    for b in blocks:
+        for k, v, _ in b.meta:
+            if k.lower() == "length unit":
+                if not is_length_unit(v):
+                    raise ReadError(
+                        f"unknown length unit {v!r} in the header",
+                        path,
+                        b.line,
+                        hint="a length unit such as m or mm",
+                    )
+                return v
+    return None
 
 
 def read(path: str | os.PathLike, **options) -> NodalData:

@@ -64,12 +64,16 @@ def format_block(
     newline: str = "\n",
     odb: str = "C:/Users/lab/trials/Job-1.odb",
     when: _dt.datetime | None = None,
+    unit: str | None = None,
+    device: str | None = None,
 ) -> str:
     """One report block: sections of (instance, labels (n,), U (n, 3) or None, COORD or None).
 
     COORD is printed as given (Abaqus reports deformed coordinates: pass rest + U for those).
     `exact=False` prints `%.6G`-style numbers, fast enough to write benchmark batches. `when` is
-    the date in the title (a fixed one when None).
+    the date in the title (a fixed one when None). `unit` adds a `Length unit:` line under the
+    Frame line (Abaqus states none; smnet's own reports do, so ingest assumes nothing), `device`
+    a `smnet device:` line (so ingest keeps the device without --mech).
     """
     written = when.strftime("%a %b %d %H:%M:%S %Y") if when is not None else _WRITTEN
     out = [
@@ -82,6 +86,8 @@ def format_block(
         f"   ODB: {odb}",
         f"   Step: {step}",
         f"   Frame: {frame}",
+        *([f"   Length unit: {unit}"] if unit else []),
+        *([f"   smnet device: {device}"] if device else []),
         "",
         "Loc 1 : Nodal values from source 1",
         "",

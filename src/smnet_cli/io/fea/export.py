@@ -5,7 +5,9 @@ The layouts follow docs/fea-formats.md (and the samples in tests/fixtures/ingest
 
 - Abaqus (written by `abaqus_rpt_writer.format_block`): one block (`Field Output Report`,
   `Source 1`, ODB/Step/Frame), one section `Field Output reported at nodes for part: <INSTANCE>`,
-  columns `Node Label`, `U.Magnitude`, `U.U1..3`, `COORD.COOR1..3`, no footer, CRLF line ends.
+  columns `Node Label`, `U.Magnitude`, `U.U1..3`, `COORD.COOR1..3`, no footer, CRLF line ends,
+  and `Length unit: m` and `smnet device: NAME` lines under the Frame line (Abaqus writes
+  neither; ingest reads both).
   COORD holds the deformed coordinates (as Abaqus does), so rest = COORD - U.
 - COMSOL: `%` header (values at column 22), coordinates X Y Z (material frame) then u v w, units
   in the column names, values left-aligned in 25-character fields.
@@ -150,6 +152,8 @@ class TrialExporter:
                     newline="\r\n",
                     odb=f"{device.name}/{tid}.odb",
                     when=self.when,
+                    unit="m",  # the simulator's lengths; ingest then assumes nothing
+                    device=device.name,
                 )
                 write_text(self.dirs["abaqus"] / f"{tid}.rpt", text, self.force)
             if "comsol" in self.dirs:

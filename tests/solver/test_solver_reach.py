@@ -1,0 +1,85 @@
+"""solver.reach: the figure's gradient is the figure's, the descent never ends above its start,
+and on a shape the device makes the reach comes down to the shape's noise floor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smnet_cli.geometry.metrics import rest_ratio
+from smnet_cli.solver.bases import load_forward
+from smnet_cli.solver.reach import ReachSettings, UnitFigure, descend, reach
+
+
+@pytest.fixture(scope="module")
+def made():
+    """The ionic2d plate at known commands, with scanner-like noise: its reach is known."""
+    fm = load_forward("ionic2d")
+    rng = np.random.default_rng(3)
+    c = rng.uniform(-0.7, 0.7, fm.n_actuators)
+    target = fm.shape(c) + rng.normal(0.0, 1e-4, fm.rest.shape)  # (n, 3)
+    return fm, c, target
+
+
+def test_gradient_matches_finite_differences(made):
+    fm, c, target = made
+    fig = UnitFigure(fm, target)
+    c0 = np.random.default_rng(1).uniform(-0.5, 0.5, fm.n_actuators)
+    _, g = fig.value_grad(c0)
+    for i in (0, 7, fm.n_actuators - 1):
+        e = np.zeros_like(c0)
+        e[i] = 1e-6
+        fd = (fig.value(c0 + e) - fig.value(c0 - e)) / 2e-6
+        assert g[i] == pytest.approx(fd, rel=1e-3, abs=1e-9)
+
+
+def test_descent_never_ends_above_its_start(made):
+    fm, _, target = made
+    fig = UnitFigure(fm, target)
+    c0 = np.full(fm.n_actuators, 0.9)
+    best, c = descend(fig, c0, (-1.0, 1.0), steps=40, lr=0.02)
+    assert best <= fig.value(c0) and np.all(np.abs(c) <= 1.0)
+    assert best == pytest.approx(fig.value(c))
+
+
+def test_reach_of_a_made_shape_is_its_noise_floor(made):
+    fm, c, target = made
+    truth = rest_ratio(target, fm.shape(c), fm.rest)  # the noise's own figure
+    res = reach(fm, target, (-1.0, 1.0), settings=ReachSettings(steps=150, random_starts=1))
+    assert set(res.starts) == {"zero", "random 1"}
+    assert res.ratio == pytest.approx(min(res.starts.values()))
+    assert res.ratio <= 1.1 * truth and res.ratio < 0.05
+    assert res.ratio == pytest.approx(rest_ratio(target, fm.shape(res.commands), fm.rest))
+
+
+def test_reach_keeps_a_given_start_and_is_seeded(made):
+    fm, c, target = made
+    s = ReachSettings(steps=20, random_starts=2, seed=4)
+    a = reach(fm, target, (-1.0, 1.0), {"truth": c}, s)
+    b = reach(fm, target, (-1.0, 1.0), {"truth": c}, s)
+    assert list(a.starts) == ["truth", "zero", "random 1", "random 2"]
+    assert a.ratio == min(a.starts.values()) and np.array_equal(a.commands, b.commands)
+    other = reach(fm, target, (-1.0, 1.0), {"truth": c}, ReachSettings(steps=20, random_starts=2))
+    assert other.starts["random 1"] != a.starts["random 1"]  # another seed, other draws
+
+
+def test_search_subsample_reports_the_full_figure(made):
+    fm, _, target = made
+    res = reach(
+        fm,
+        target,
+        (-1.0, 1.0),
+        settings=ReachSettings(steps=10, random_starts=0, search_points=300),
+    )
+    assert res.ratio == pytest.approx(rest_ratio(target, fm.shape(res.commands), fm.rest))
+
+
+def test_a_surrogate_is_refused():
+    from smnet_cli.solver.forward import ForwardModel
+
+    fm = load_forward("ionic2d")
+    quad = ForwardModel(
+        fm.rest, fm.basis, fm.meta, quad=fm.basis[:1], quad_pairs=np.array([[0, 0]])
+    )
+    with pytest.raises(ValueError, match="linear"):
+        UnitFigure(quad, fm.rest)
