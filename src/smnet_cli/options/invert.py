@@ -25,6 +25,11 @@ class Orient(Choice):
     auto = "auto"  # try the device's symmetries, keep the closest
 
 
+class Effort(Choice):
+    quick = "quick"  # the closed loop alone (a fraction of a second per scan)
+    thorough = "thorough"  # then smnet reach's descent from its answer (seconds per scan)
+
+
 class Pose(Choice):
     frame = "frame"  # none: the frame rule (centroid, largest norm) places the scan
     shift_scale = "shift-scale"
@@ -96,6 +101,14 @@ class Options:
             panel=LOOP,
         ),
     )
+    effort: Effort = field(
+        default=Effort.quick,
+        metadata=flag(
+            "--effort",
+            help="thorough: then descend from the loop's answer as smnet reach does (~3 s a scan).",
+            panel=LOOP,
+        ),
+    )
     forward: str | None = field(
         default=None,
         metadata=flag(
@@ -156,6 +169,13 @@ class Options:
             raise UsageError(
                 "--forward only applies with refining (not --no-refine), --method optimize, "
                 "--reproduce DIR or --plot DIR"
+            )
+        if self.effort not in Effort.values():
+            raise UsageError(f"--effort {self.effort!r}: use {' or '.join(Effort.values())}")
+        if self.effort == "thorough" and (network_only or self.pose != "frame"):
+            raise UsageError(
+                "--effort thorough continues the closed loop in the scan's frame: drop "
+                "--no-refine and --pose"
             )
         if self.pose != "frame" and network_only:
             raise UsageError(f"--pose {self.pose} fits the closed loop's pose: drop --no-refine")

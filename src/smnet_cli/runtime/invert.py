@@ -328,19 +328,40 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
     target = prep.dense if scan else prep.points
     if o.method == "optimize":
         start = commands[b] if o.orient == "auto" else None
-        res = loop.run(target, start, scan_frame=scan)
-        out = res.to_dict()
+        res, more = loop.run(target, start, scan_frame=scan), {}
     else:
         starts = {s: (commands[b].copy() if s == "network" else None) for s in o.starts}
         name, res, finals = loop.best_of(target, starts, scan_frame=scan)
-        out = {**res.to_dict(), "start": name, "starts": finals}
+        more = {"start": name, "starts": finals}
+    if o.effort == "thorough":  # smnet reach's descent from the loop's answer, kept if closer
+        more["thorough"] = _thorough(loop, target, res, scan)
     commands[b] = res.commands
     # the answer against leaving the device at rest, in the frame the loop matched in: the
     # figure a user compares with `smnet reach` (1.0: no closer than the rest shape)
     rest = loop.rest_distance(target, scan_frame=scan)
-    out["chamfer_rest"] = rest
+    out = {**res.to_dict(), **more, "chamfer_rest": rest}
     out["rest_ratio"] = round(res.chamfer_after / rest, 6) if rest > 0 else None
     return {**out, "against": "scan" if scan else "prepared", "pose": str(o.pose)}
+
+
+def _thorough(loop, target: np.ndarray, res, scan: bool) -> dict:
+    """`--effort thorough`: projected Adam on the loop's own figure through exact pairs
+    (`solver.reach`, as `smnet reach` searches) from the loop's answer, settled by Gauss-Newton;
+    `res` takes its commands and distance where they are closer. The figure is the loop's: the
+    target in its unit frame, the forward shape in its own (the same as `UnitFigure`'s)."""
+    from smnet_cli.solver.reach import ReachSettings, reach
+
+    framed, _ = loop.framed(target, scan)
+    t0 = time.perf_counter()
+    # from the loop's answer alone: the loop already raced the zero start
+    settings = ReachSettings(random_starts=0, zero_start=False)
+    found = reach(loop.fm, framed, loop.bounds, {"loop": res.commands}, settings)
+    before = res.chamfer_after
+    if found.chamfer < before:
+        res.commands, res.chamfer_after = found.commands, found.chamfer
+    seconds = time.perf_counter() - t0
+    res.seconds += seconds
+    return {"chamfer_loop": before, "seconds": round(seconds, 3)}
 
 
 # a quick closed loop scores each turn when there is no network to answer it

@@ -37,14 +37,16 @@ POLISH_ITERATIONS = 20  # the closed loop's own cap (`ClosedLoop.max_iter`)
 @dataclass(frozen=True)
 class ReachSettings:
     """`steps` Adam steps per start at `lr` (half-widths of the range); `random_starts` seeded
-    uniform draws (`seed`) beside the given starts; the search matches up to `search_points` of
-    the target (a seeded subsample; the reported figure is always over all of them)."""
+    uniform draws (`seed`) beside the given starts and zero commands (`zero_start`); the search
+    matches up to `search_points` of the target (a seeded subsample; the reported figure is
+    always over all of them)."""
 
     steps: int = 300
     lr: float = 0.02
     random_starts: int = 8
     seed: int = 0
     search_points: int = 8192
+    zero_start: bool = True
 
 
 @dataclass
@@ -152,7 +154,9 @@ def reach(
     fig = UnitFigure(fm, search)
     full = UnitFigure(fm, target) if search is not target else fig
     a = fm.n_actuators
-    runs = {**(starts or {}), "zero": np.zeros(a)}
+    runs = {**(starts or {}), **({"zero": np.zeros(a)} if settings.zero_start else {})}
+    if not runs and not settings.random_starts:
+        raise ValueError("no start: give one, or zero_start or random_starts")
     draws = rng.uniform(*bounds, size=(settings.random_starts, a))  # (K, A)
     runs.update({f"random {k + 1}": c for k, c in enumerate(draws)})
     rest = full.value(np.zeros(a))
