@@ -62,7 +62,7 @@ class SMNetConfig(ModelConfig):
     pn_width: float = 1.0
     pn_features: int = 1024
     head: tuple[int, ...] = (512, 256)
-    norm: str = "batch"  # the paper's; group: per cloud; layer (models/norms.py)
+    norm: str = "batch"  # the paper's, fixed, group or layer (models/norms.py)
     input: str = "ones"  # or xyz: ones + coordinates
     readout: str = "mean"  # or anchors: one token per actuator (models/readouts.py)
     readout_k: int = 32  # points per actuator token (readout=anchors)
@@ -103,7 +103,7 @@ class KPConvConfig(ModelConfig):
     kp_width: int = 64
     kernel_seed: int = 0
     head: tuple[int, ...] = (512, 256)
-    norm: str = "batch"  # the paper's; group: per cloud; layer (models/norms.py)
+    norm: str = "batch"  # the paper's, fixed, group or layer (models/norms.py)
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class PointNet2Config(ModelConfig):
     samples: tuple[int, ...] = (64, 32, 16)
     pn_width: float = 1.0
     head: tuple[int, ...] = (512, 256)
-    norm: str = "batch"  # the paper's; group: per cloud; layer (models/norms.py)
+    norm: str = "batch"  # the paper's, fixed, group or layer (models/norms.py)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """The normalisation of the paper's point networks: `--config norm=batch` (the paper's, default),
-`norm=group` (per cloud) or `norm=layer`.
+`norm=fixed` (BatchNorm by the statistics of a fixed set of clouds), `norm=group` (per cloud) or
+`norm=layer`.
 
 KPConv and PointNet++ as the paper built them normalise with BatchNorm over every point of every
 cloud in the batch. The signal that tells two deformed clouds apart is a few per cent of the
@@ -24,6 +25,13 @@ The layers pass each norm the layout of its rows (`normalise`): `n_clouds` block
 (`seg`: KPConv's levels and the input points; structure/kpconv.py). BatchNorm and LayerNorm
 ignore it.
 
+`fixed` (`FixedBatchNorm1d`) keeps BatchNorm's statistics over many clouds, and with them that
+signal, but takes them from a fixed set of clouds instead of the batch: its layers normalise by
+their running statistics in train mode too, and the training loop recomputes them over its
+`--bn-clouds` clouds every `FIXED_EVERY` steps (`recompute_batchnorm`). A cloud's output does
+not depend on its batch-mates, and train mode equals eval mode. At batch 4 `smnet-xs` memorised
+16 clouds faster with it than with `batch` or `group` (docs/results.md, memorisation).
+
 `recompute_batchnorm` is the measured remedy for the other half of BatchNorm's gap: its running
 statistics (momentum 0.02 in KPConv) trail the weights, and these nets amplify the lag. `kpconv`
 fitted 16 clouds exactly in train mode (R2 1.000) and scored -0.92 in eval mode with running means
@@ -42,7 +50,9 @@ from torch import nn
 
 from smnet_cli.errors import UsageError
 
-NORMS = ("batch", "group", "layer")
+NORMS = ("batch", "fixed", "group", "layer")
+# norm=fixed: the training loop recomputes the statistics from its fixed clouds this often
+FIXED_EVERY = 20  # optimiser steps
 GROUP_MAX, GROUP_MIN_WIDTH = 32, 4  # at most 32 groups (GroupNorm's), at least 4 channels each
 
 
@@ -100,6 +110,22 @@ class CloudGroupNorm(nn.Module):
         return f"{self.num_channels}, groups={self.groups}, eps={self.eps}"
 
 
+class FixedBatchNorm1d(nn.BatchNorm1d):
+    """BatchNorm whose statistics come from a fixed set of clouds, not from the batch: it
+    normalises by its running statistics in train mode as in eval mode (so a cloud's output
+    does not depend on its batch-mates, and training sees what evaluation will), and takes
+    batch statistics only while `recompute_batchnorm` collects them over those clouds."""
+
+    collecting = False
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.collecting:
+            return super().forward(x)
+        return nn.functional.batch_norm(
+            x, self.running_mean, self.running_var, self.weight, self.bias, False, 0.0, self.eps
+        )
+
+
 def normalise(
     norm: nn.Module, x: torch.Tensor, n_clouds: int | None, seg: torch.Tensor | None = None
 ) -> torch.Tensor:
@@ -117,7 +143,7 @@ def check_norm(norm: str) -> str:
         raise UsageError(
             f"--config norm={norm}",
             hint=f"choose one of {', '.join(NORMS)} (batch: the paper's BatchNorm over the "
-            "batch's points, the default; group: per cloud)",
+            "batch's points, the default; fixed: statistics from fixed clouds; group: per cloud)",
         )
     return norm
 
@@ -130,7 +156,11 @@ def apply_norm(model: nn.Module, norm: str) -> nn.Module:
         for name, child in list(parent.named_children()):
             if isinstance(child, nn.BatchNorm1d):
                 c = child.num_features
-                setattr(parent, name, CloudGroupNorm(c) if norm == "group" else nn.LayerNorm(c))
+                if norm == "fixed":
+                    new = FixedBatchNorm1d(c, child.eps, child.momentum)
+                else:
+                    new = CloudGroupNorm(c) if norm == "group" else nn.LayerNorm(c)
+                setattr(parent, name, new)
     return model
 
 
@@ -148,6 +178,8 @@ def recompute_batchnorm(model: nn.Module, batches: Iterable[dict[str, torch.Tens
     for m in bns:
         m.reset_running_stats()
         m.momentum = None  # a cumulative average over the batches, not an exponential one
+        if isinstance(m, FixedBatchNorm1d):
+            m.collecting = True
     model.train()
     # dropout on a GPU draws from that GPU's generator: fork it too, or training would change
     cuda = sorted({p.device.index or 0 for p in model.parameters() if p.device.type == "cuda"})
@@ -158,5 +190,7 @@ def recompute_batchnorm(model: nn.Module, batches: Iterable[dict[str, torch.Tens
     finally:
         for m, mom in zip(bns, momenta, strict=True):
             m.momentum = mom
+            if isinstance(m, FixedBatchNorm1d):
+                m.collecting = False
         model.train(was_training)
     return len(bns)

@@ -40,7 +40,7 @@ from smnet_cli.evaluation import plots
 from smnet_cli.evaluation.evaluate import predict
 from smnet_cli.evaluation.metrics import Accumulator, scores
 from smnet_cli.log import info
-from smnet_cli.models.norms import recompute_batchnorm
+from smnet_cli.models.norms import FIXED_EVERY, FixedBatchNorm1d, recompute_batchnorm
 from smnet_cli.options.train import TrainOptions, check_config, check_numbers
 from smnet_cli.specs import get_spec, resolve_config, stored_config
 from smnet_cli.structure.batches import Collate, Samples, TrainData, ensure_cache, iter_batches
@@ -329,6 +329,7 @@ class _Run:
     history: list[dict[str, Any]] = field(default_factory=list)  # the metrics rows
     best: float = -math.inf  # the best row's key (test R2, or minus the shape ratio)
     last_plot: float = 0.0  # time.monotonic() of the last learning-curve plot
+    steps: int = 0  # optimiser steps taken by this process (norm=fixed recomputes on them)
 
     @property
     def names(self) -> list[str]:
@@ -517,6 +518,10 @@ def _step(run: _Run, idx, batch, target, epoch: int, step: int) -> tuple[float, 
     o = run.o
     x = {n: torch.as_tensor(batch[n]).to(run.device, non_blocking=True) for n in run.names}
     y = torch.as_tensor(target).to(run.device)
+    if run.steps % FIXED_EVERY == 0 and _has_fixed(run.model) and len(run.bn_set):
+        # norm=fixed normalises by statistics of the fixed clouds: keep them near the weights
+        recompute_batchnorm(run.model, _bn_batches(run))
+    run.steps += 1
     pred = run.net(**x)  # (B, A)
     loss = shape.batch_loss(o, pred, y, idx, run.train_set, run.objective)
     run.opt.zero_grad(set_to_none=True)
@@ -557,6 +562,10 @@ def _agree(dist, device, clock: _Clock) -> tuple[bool, bool]:
         flags = distributed.broadcast_array(dist, flags, device)
     clock.agreed = float(flags[2])  # the schedule reads this, so all ranks step the same rate
     return bool(flags[0]), bool(flags[1])
+
+
+def _has_fixed(model) -> bool:
+    return any(isinstance(m, FixedBatchNorm1d) for m in model.modules())
 
 
 def _bn_batches(run: _Run):

@@ -1,0 +1,81 @@
+"""norm=fixed: BatchNorm with statistics from a fixed set of clouds. A cloud's output does not
+depend on its batch-mates and train mode equals eval mode; `recompute_batchnorm` collects the
+statistics; `smnet train` recomputes them as it trains and saves them with the weights."""
+
+from __future__ import annotations
+
+import pytest
+
+from smnet_cli import structure
+from smnet_cli.specs import resolve_config
+
+torch = pytest.importorskip("torch")
+
+from smnet_cli.models.norms import FIXED_EVERY, FixedBatchNorm1d, recompute_batchnorm  # noqa: E402
+from smnet_cli.models.registry import build_model  # noqa: E402
+
+from helpers.model_kit import cloud, tensors  # noqa: E402
+from helpers.runtime_kit import TINY, make_trainset  # noqa: E402
+
+pytestmark = pytest.mark.torch
+CLOUDS = [cloud(300, 1), cloud(220, 2), cloud(260, 3)]
+
+
+def _model_and_feeds(name):
+    cfg = resolve_config(name, {**TINY[name], "norm": "fixed"})
+    torch.manual_seed(0)
+    model = build_model(name, cfg, 4)
+    items = [structure.compute(name, cfg, p) for p in CLOUDS]
+    feed = [
+        {n: v for n, v in tensors(structure.collate(name, batch)).items() if n in model.input_names}
+        for batch in (items, items[1:2])
+    ]
+    return model, feed
+
+
+@pytest.mark.parametrize("name", ["smnet-xs", "kpconv", "pointnet2"])
+def test_statistics_come_from_the_fixed_clouds_not_the_batch(name):
+    model, (batch_feed, alone_feed) = _model_and_feeds(name)
+    fixed = [m for m in model.modules() if isinstance(m, FixedBatchNorm1d)]
+    assert fixed and not [m for m in model.modules() if type(m) is torch.nn.BatchNorm1d]
+    assert recompute_batchnorm(model, [batch_feed]) == len(fixed)
+    assert all(not m.collecting for m in fixed)
+    assert any(float(m.running_var.sub(1).abs().max()) > 1e-3 for m in fixed)  # collected
+    with torch.no_grad():
+        batch, alone = model.train()(**batch_feed), model.train()(**alone_feed)
+        assert torch.allclose(batch[1], alone[0], atol=1e-5)  # batch-mates do not matter
+        assert torch.allclose(model.eval()(**batch_feed), batch, atol=1e-6)  # train = eval
+        assert float(batch.std(0).max()) > 1e-3  # the clouds differ: not vacuous
+
+
+def test_training_recomputes_and_saves_the_fixed_statistics(tmp_path):
+    from smnet_cli.training.loop import TrainOptions, train
+
+    trainset = make_trainset(tmp_path)  # 36 training clouds
+    cfg = {**TINY["pointnet2"], "norm": "fixed"}
+    opts = TrainOptions(
+        data=str(trainset), model="pointnet2", config=cfg, epochs=1, batch_size=8, lr=1e-3,
+        optimizer="adamw", project=str(tmp_path / "runs"), name="fixed", threads=1, bn_clouds=16,
+    )  # fmt: skip
+    ckpt = torch.load(f"{train(opts)['run']}/last.pt", weights_only=True)
+    assert ckpt["config"]["norm"] == "fixed" and FIXED_EVERY >= 1
+    running = [v for k, v in ckpt["state_dict"].items() if k.endswith("running_var")]
+    assert running and any(float((v - 1).abs().max()) > 1e-3 for v in running)
+
+
+def test_export_parity_smnet_xs_with_fixed(tmp_path):
+    """Eval mode is a plain BatchNorm's: it exports as one, with the statistics it was saved with."""
+    pytest.importorskip("onnxscript")
+    import numpy as np
+
+    from smnet_cli.runtime import load_model
+
+    from helpers.runtime_kit import export_model, hand_checkpoint
+
+    ts = make_trainset(tmp_path)
+    ckpt = hand_checkpoint(tmp_path / "m.pt", ts, "smnet-xs", {**TINY["smnet-xs"], "norm": "fixed"})
+    assert export_model(ckpt, tmp_path / "m.onnx")["max_abs_diff"] <= 1e-4
+    pred = load_model(tmp_path / "m.onnx")
+    assert pred.meta.config["norm"] == "fixed"
+    out = pred.predict([cloud(300, 5), cloud(350, 6)])
+    assert out.shape == (2, pred.n_actuators) and np.isfinite(out).all()
