@@ -95,6 +95,8 @@ def test_bad_input_is_one_line_and_writes_nothing(cli, targets, tmp_path):
     assert code == 2 and "-o" in err
     code, _, err = cli("reach", folder, "-o", out)
     assert code == 2 and "--mech" in err
+    code, _, err = cli("reach", "--mech", "ionic2d", "-o", out)
+    assert code == 2 and "no scans given" in err
     code, _, err = cli("reach", folder, "--mech", "nosuch", "-o", out)
     assert code != 0 and "nosuch" in err and not out.exists()
     out.write_text("keep me")

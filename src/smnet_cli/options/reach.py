@@ -67,9 +67,9 @@ class ReachOptions:
     force: bool = field(default=False, metadata=force_flag(panel=OUT))
 
     def __post_init__(self) -> None:
+        if not self.scans:
+            raise UsageError("no scans given", hint="smnet reach SCAN... --mech NAME")
         if not self.mech:
             raise UsageError(
                 "give --mech NAME", hint="e.g. --mech thermal; `smnet devices` lists them"
             )
-        if not self.scans:
-            raise UsageError("no scans given", hint="smnet reach SCAN... --mech NAME")
