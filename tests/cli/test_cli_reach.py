@@ -106,3 +106,28 @@ def test_bad_input_is_one_line_and_writes_nothing(cli, targets, tmp_path):
     bad.write_text("ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n")
     code, _, err = cli("reach", bad, "--mech", "ionic2d", *FAST, "-o", tmp_path / "b.csv")
     assert code != 0 and "bad.ply" in err and not (tmp_path / "b.csv").exists()
+
+
+def test_a_forward_model_from_a_file(cli, targets, tmp_path):
+    """--forward: a lab's linear fit (here the shipped ionic2d basis saved as a file) is searched
+    through; a quadratic one, another device's and a missing file are refused in one line."""
+    from smnet_cli.solver.forward import ForwardModel
+
+    folder, truth = targets
+    fm = load_forward("ionic2d")
+    linear = tmp_path / "linear.npz"
+    fm.save(linear)
+    out = tmp_path / "f.csv"
+    args = ("reach", folder / "a.ply", "--mech", "ionic2d", *FAST, "--no-network", "-o", out)
+    code, stdout, err = cli(*args, "--forward", linear, "--json")
+    assert code == 0, err
+    (row,) = json.loads(stdout)["scans"]
+    assert row["reach"]["ratio"] <= 1.2 * truth["a"]
+    pairs = np.array([[0, 1]], dtype=np.int32)
+    quad = tmp_path / "quad.npz"
+    ForwardModel(fm.rest, fm.basis, fm.meta, quad=fm.basis[:1] * 0.1, quad_pairs=pairs).save(quad)
+    other = tmp_path / "other.npz"
+    load_forward("thermal").save(other)
+    for bad, words in ((quad, "linear"), (other, "actuators"), (tmp_path / "no.npz", "no.npz")):
+        code, _, err = cli(*args, "--forward", bad, "--force")
+        assert code != 0 and words in err, err

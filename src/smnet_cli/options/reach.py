@@ -27,6 +27,14 @@ class ReachOptions:
         default="",
         metadata=flag("--mech", help="The device (thermal, pneumatic, ionic3d, ...).", panel=IN),
     )
+    forward: Path | None = field(
+        default=None,
+        metadata=flag(
+            "--forward",
+            help="A linear .npz from smnet fit-forward (default: the device's shipped basis).",
+            panel=IN,
+        ),
+    )
     starts: int = field(
         default=8,
         metadata=flag(

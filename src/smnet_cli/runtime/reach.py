@@ -45,19 +45,47 @@ class _Keep(CommandWriter):
 def invert_answers(dev, sources: Sequence[str], seed: int) -> list[np.ndarray] | None:
     """`smnet invert`'s default answer (A,) for each scan, or None where the device has no
     shipped model (with a note)."""
-    from smnet_cli.errors import InputError
     from smnet_cli.options.invert import Options
     from smnet_cli.runtime import load_model
     from smnet_cli.runtime.invert import invert_scans
+    from smnet_cli.runtime.shipped import shipped_names
 
-    try:
-        pred = load_model(mech=dev.name)
-    except InputError:
+    if dev.name not in shipped_names():  # a lab's device: a damaged shipped model still fails
         info(f"{dev.name} has no shipped model: the search starts from zero and random commands")
         return None
+    pred = load_model(mech=dev.name)
     keep = _Keep(pred.meta.device_spec)
     invert_scans(pred, sources, keep, Options(seed=seed))
     return keep.rows
+
+
+def forward_for(dev, forward: Path | None):
+    """The linear forward model the search runs through: `forward` (a fit-forward .npz) or the
+    device's shipped basis (thermal-nl's through thermal's, with a note)."""
+    from smnet_cli.errors import InputError, UsageError
+    from smnet_cli.solver.bases import checking_forward, load_forward
+
+    if forward is None:
+        fm, note = checking_forward(dev)  # a device without one: an error naming --forward
+        if note:
+            info(note)
+    else:
+        if not Path(forward).is_file():
+            raise InputError("no such forward model", forward, hint="smnet fit-forward makes one")
+        fm = load_forward(forward)
+    if not fm.is_linear:
+        raise UsageError(
+            f"--forward {forward}: smnet reach searches a linear forward model, this one is "
+            "quadratic",
+            hint="fit a linear one: smnet fit-forward RAW.h5 -o linear.npz (the default method)",
+        )
+    if fm.n_actuators != dev.n_actuators:
+        raise InputError(
+            f"forward model has {fm.n_actuators} actuators, device {dev.name} {dev.n_actuators}",
+            forward,
+            hint="use the forward model of this device (or pass its --mech)",
+        )
+    return fm
 
 
 def reach_scans(
@@ -67,12 +95,9 @@ def reach_scans(
     scan into `plot` (a folder) when given."""
     from smnet_cli.geometry.metrics import rest_ratio
     from smnet_cli.io.scans import read_scan
-    from smnet_cli.solver.bases import checking_forward
     from smnet_cli.solver.reach import ReachSettings, reach
 
-    fm, note = checking_forward(dev)
-    if note:
-        info(note)
+    fm = forward_for(dev, opts.forward)
     targets = [read_scan(s, seed=opts.seed) for s in sources]  # every file checked first
     starts = invert_answers(dev, sources, opts.seed) if opts.network else None
     settings = ReachSettings(steps=opts.steps, random_starts=opts.starts, seed=opts.seed)
