@@ -12,7 +12,10 @@ script puts the repository's `tests/` folder on sys.path to import it) and by th
 `ClosedLoop.best_of` (the linear model's assembled normal equations, `box_qp`, the
 predicted-decrease stop), interleaved, `--repeat` times each (median). Both must end at the same
 distance; the table prints both, their ratio, and the fast path's seconds against the 0.25 s
-target. The `scan s` column times invert's default, the same loop against the scan's own points.
+target. The `scan s` column times invert's default, the same loop against the scan's own points,
+and `x CD` puts it in units of one Chamfer distance of that scan (every point of the scan as
+read against the forward shape at the answer, both in their unit frames, both k-d trees built:
+`solver.matching.chamfer`) timed in the same run, a figure that carries across machines.
 """
 
 from __future__ import annotations
@@ -65,8 +68,8 @@ def starts_for(pred, scan: Path, dense: bool = False):
 
 
 def time_case(loop, target, starts, reference: bool, scan_frame: bool = False):
-    """(seconds, distance, iterations) of `best_of` from the starts: the library's, or with
-    `reference` the reference method's (tests/helpers/refine_reference.py)."""
+    """(seconds, distance, iterations, commands) of `best_of` from the starts: the library's, or
+    with `reference` the reference method's (tests/helpers/refine_reference.py)."""
     if str(REPO / "tests") not in sys.path:
         sys.path.insert(0, str(REPO / "tests"))  # the reference method is a test helper
     from helpers.refine_reference import best_of_reference
@@ -76,7 +79,25 @@ def time_case(loop, target, starts, reference: bool, scan_frame: bool = False):
         _, res, _ = best_of_reference(loop, target, starts, scan_frame=scan_frame)
     else:
         _, res, _ = loop.best_of(target, starts, scan_frame=scan_frame)
-    return time.perf_counter() - t0, res.chamfer_after, res.iterations
+    return time.perf_counter() - t0, res.chamfer_after, res.iterations, res.commands
+
+
+def chamfer_seconds(loop, scan: Path, commands, repeat: int = 5) -> float:
+    """The median seconds of one Chamfer distance between the scan (every point, its unit frame)
+    and the forward shape at `commands` (its unit frame)."""
+    from smnet_cli.io.scans import read_scan
+    from smnet_cli.solver.matching import chamfer
+
+    target, frame = loop.framed(read_scan(scan, None, seed=0), True)
+    y = loop.fm.shape(np.clip(commands, *loop.bounds)).astype(np.float64)  # (n, 3)
+    mu, s = frame.value(y)
+    y = (y - mu) / s
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        chamfer(y, target)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
 
 
 def main(argv=None) -> int:
@@ -86,28 +107,31 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     print(
-        f"{'case':<34} {'reference s':>11} {'fast s':>7} {'ratio':>6} {'scan s':>7}"
+        f"{'case':<34} {'reference s':>11} {'fast s':>7} {'ratio':>6} {'scan s':>7} {'x CD':>5}"
         "  chamfer (ref / fast)"
     )
-    fast_all, ratios, scan_all = [], [], []
+    fast_all, ratios, scan_all, cds = [], [], [], []
     loops = {m: setup(m) for m in args.mechs}
     for scan, mech in cases(args.scans, args.mechs):
         pred, loop = loops[mech]
         target, starts, dense = starts_for(pred, scan, dense=True)
-        ref_t, fast_t, scan_t = [], [], []
+        ref_t, fast_t, scan_t, cd_t = [], [], [], []
         for _ in range(args.repeat):  # interleaved, so that load drifts hit all alike
-            t, cd_ref, _ = time_case(loop, target, starts, True)
+            t, cd_ref, _, _ = time_case(loop, target, starts, True)
             ref_t.append(t)
-            t, cd_fast, _ = time_case(loop, target, starts, False)
+            t, cd_fast, _, _ = time_case(loop, target, starts, False)
             fast_t.append(t)
-            scan_t.append(time_case(loop, dense, starts, False, scan_frame=True)[0])
-        r, f, sc = (statistics.median(x) for x in (ref_t, fast_t, scan_t))
+            t, _, _, answer = time_case(loop, dense, starts, False, scan_frame=True)
+            scan_t.append(t)
+            cd_t.append(chamfer_seconds(loop, scan, answer))
+        r, f, sc, one = (statistics.median(x) for x in (ref_t, fast_t, scan_t, cd_t))
         fast_all.append(f)
         scan_all.append(sc)
+        cds.append(sc / one)
         ratios.append(r / f)
         print(
             f"{scan.stem + ' / ' + mech:<34} {r:>11.3f} {f:>7.3f} {r / f:>5.1f}x {sc:>7.3f}"
-            f"  {cd_ref:.6g} / {cd_fast:.6g}"
+            f" {sc / one:>5.1f}  {cd_ref:.6g} / {cd_fast:.6g}"
         )
     print(
         f"fast path: median {statistics.median(fast_all):.3f} s, max {max(fast_all):.3f} s, "
@@ -117,7 +141,8 @@ def main(argv=None) -> int:
     print(
         f"against the scan itself (invert's default): median "
         f"{statistics.median(scan_all):.3f} s, max {max(scan_all):.3f} s, "
-        f"{sum(f <= 0.25 for f in scan_all)}/{len(scan_all)} cases at most 0.25 s"
+        f"{sum(f <= 0.25 for f in scan_all)}/{len(scan_all)} cases at most 0.25 s; "
+        f"{statistics.median(cds):.1f} Chamfer distances of the scan (max {max(cds):.1f})"
     )
     return 0
 

@@ -73,11 +73,12 @@ def test_a_start_behind_its_rival_stops_sooner_and_is_never_the_one_kept():
     assert raced.iterations < full.iterations - 3
     assert raced.chamfer_after > 0.8 * full.chamfer_after
     assert not raced.converged
-    # the same path until it stops (to rounding: the shared count Gram, single precision, is updated, not rebuilt)
-    np.testing.assert_allclose(raced.history, full.history[: len(raced.history)], rtol=1e-6)
+    # the same path until it stops, to single-precision rounding: the shared count Gram is
+    # updated, not rebuilt, and the steps' right-hand sides are single precision
+    np.testing.assert_allclose(raced.history, full.history[: len(raced.history)], rtol=2e-5)
     # a rival it will beat does not stop it
     ahead = loop.run(target, None, scan_frame=True, rival=1.5 * full.chamfer_after)
-    np.testing.assert_allclose(ahead.history, full.history, rtol=1e-6)
+    np.testing.assert_allclose(ahead.history, full.history, rtol=2e-5)
 
 
 def test_best_of_races_the_later_start_and_keeps_the_same_answer_here():
@@ -93,3 +94,19 @@ def test_best_of_races_the_later_start_and_keeps_the_same_answer_here():
     assert finals_r["zero"] > 1.02 * finals["zero"]  # raced: stopped on its way down
     assert finals["zero"] >= finals["network"] * (1 - 1e-6)
     assert res_r.iterations == res.iterations  # the first start runs as before
+
+
+def test_best_of_runs_the_closer_start_first_whatever_the_given_order():
+    """A start given first but farther (commands at the top of the range against a clay scan)
+    races the zero start, which begins closer: zero runs its full course, the far start stops
+    on its way down, and the answer reports the first-named start's distance as its before."""
+    loop, target = _thermal_demo1()
+    far = np.ones(loop.fm.n_actuators)
+    assert loop.score(target, far) > loop.rest_distance(target)  # the far start is farther
+    alone = {k: loop.run(target, c, scan_frame=True) for k, c in (("far", far), ("zero", None))}
+    name, res, finals = loop.best_of(target, {"far": far, "zero": None}, scan_frame=True)
+    assert name == "zero"
+    assert res.chamfer_after == pytest.approx(alone["zero"].chamfer_after, rel=2e-5)
+    assert res.iterations == alone["zero"].iterations  # unraced: it ran first
+    assert finals["far"] > alone["far"].chamfer_after  # raced: stopped before its own end
+    assert res.chamfer_before == pytest.approx(alone["far"].chamfer_before)

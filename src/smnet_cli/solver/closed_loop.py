@@ -19,7 +19,13 @@ from smnet_cli.solver.frames import UNIT_FRAME, FrameRule, cloud_transform_jacob
 from smnet_cli.solver.free_pose import refine_free_pose
 from smnet_cli.solver.gram import LinearGram
 from smnet_cli.solver.matching import chamfer
-from smnet_cli.solver.refine import RefineResult, RefineSettings, refine
+from smnet_cli.solver.refine import (
+    RefineResult,
+    RefineSettings,
+    matcher_for,
+    refine,
+    start_commands,
+)
 
 
 def canonical_forward(fm: ForwardModel, record: dict[str, Any]) -> ForwardModel:
@@ -131,11 +137,13 @@ class ClosedLoop:
         scan_frame: bool = False,
         rival: float | None = None,
         max_iter: int | None = None,
+        first: tuple | None = None,
     ) -> RefineResult:
         """target: a prepared scan (N, 3) in the normalised frame, or with `scan_frame` the scan
         at its own density (D, 3) (`PreparedScan.dense`, any centre and scale); start: (A,) or
         None (zeros); rival: another start's distance to race (`refine(rival=...)`, not with a
-        fitted pose); max_iter: at most this many iterations (None: the loop's own `max_iter`).
+        fitted pose); max_iter: at most this many iterations (None: the loop's own `max_iter`);
+        first: (this target's matcher, the start's match) when `best_of` has them.
 
         `scan_frame`: match the scan as `evaluation.targets` judges an answer, both clouds
         centred on their centroid and scaled to a largest norm of 1, not the model's prepared
@@ -165,6 +173,7 @@ class ClosedLoop:
             gram=self.gram(),
             rival=rival,
             settings=RefineSettings(max_iter=max_iter),
+            **({} if first is None else {"matcher": first[0], "first": first[1]}),
         )
 
     def gram(self) -> LinearGram | None:
@@ -202,10 +211,26 @@ class ClosedLoop:
         (`closest`: its name, its result, each start's final distance). `scan_frame`,
         `max_iter`: as in `run`. `race`: every start after the first stops once its projected
         end is not below the closest end so far (`refine(rival=...)`); its distance is where it
-        stopped, never the one kept."""
+        stopped, never the one kept.
+
+        The starts run closest first (with the fitted frame: every start is matched once, the
+        match handed to its run), so the one that began farther races the likelier winner:
+        on the lettered scans the network's answer began farther than the rest shape for the
+        thermal cube and ran 10 iterations to end behind the zero start's 6."""
+        order = list(starts)
+        firsts: dict[str, tuple] = {}
+        if self.pose == "frame":
+            framed, frame = self.framed(target, scan_frame)
+            matcher = matcher_for(self.fm, framed, frame, self.gram())
+            for name, c in starts.items():
+                firsts[name] = (matcher, matcher(start_commands(self.fm, c, self.bounds)))
+            order.sort(key=lambda k: firsts[k][1].chamfer)  # stable: ties keep the given order
         runs: dict[str, RefineResult] = {}
-        for name, c in starts.items():
+        for name in order:
             # a later start races the closest end so far: it stops once it would not beat it
             rival = min((r.chamfer_after for r in runs.values()), default=None) if race else None
-            runs[name] = self.run(target, c, scan_frame=scan_frame, rival=rival, max_iter=max_iter)
-        return closest(runs)
+            runs[name] = self.run(
+                target, starts[name], scan_frame=scan_frame, rival=rival, max_iter=max_iter,
+                first=firsts.get(name),
+            )  # fmt: skip
+        return closest({name: runs[name] for name in starts})

@@ -16,8 +16,9 @@ the loop settles); the frame terms are a rank-4 correction (P = [e_x, e_y, e_z, 
 
 C and J^T g are one product of the basis with five columns. With `count_dtype=float64` the same
 H and b as the explicit build, to rounding (tests/solver/test_solver_gram.py); by default Gc's
-updates run in single precision (~1e-6 relative error; 11-30% less time for a thermal refine;
-the loop's ends moved by at most 2e-5 over the 42 cases measured).
+updates and the product with the five columns run in single precision (~1e-6 relative error;
+11-30% less time for a thermal refine; the loop's ends moved by at most 2e-5 over the 42 cases
+measured), and every step is still judged by the exact distance.
 """
 
 from __future__ import annotations
@@ -68,6 +69,9 @@ class LinearGram:
         # iteration), and a step needs H only to ~1e-6, far inside its damping (1e-3 of the mean
         # curvature); every step is judged by the exact distance
         self.by_node_count = self.by_node.astype(count_dtype, copy=False)
+        # the basis for the step's five columns, in the same precision: the product reads the
+        # whole basis (12 MB in float64 for the thermal cube), 3x faster in single precision
+        self.flat_cols = self.flat.astype(count_dtype, copy=False)
         self.g0 = self.flat @ self.flat.T  # (A, A) every row once
         self.response_stats = response_stats(jac)  # the frame derivative's constant parts
         self.counts = np.zeros(self.n)  # the match counts Gc was built for
@@ -121,7 +125,8 @@ class LinearGram:
         cols[..., 0], cols[..., 1] = g, wy
         for k in range(3):
             cols[:, k, 2 + k] = w
-        jr = self.flat @ cols.reshape(3 * n, 5)  # (A, 5) one pass over the basis
+        cols = cols.reshape(3 * n, 5).astype(self.flat_cols.dtype, copy=False)
+        jr = (self.flat_cols @ cols).astype(np.float64)  # (A, 5) one pass over the basis
         c_mat = jr[:, [2, 3, 4, 1]]  # (A, 4) J^T W P
         dm = np.c_[d_mu, d_s]  # (A, 4)
         q = np.zeros((4, 4))  # P^T W P

@@ -98,10 +98,17 @@ def line_search(
     m: Match,
     bounds: tuple[float, float],
     stretch: float | None = None,
+    promise: tuple[float, float, float] | None = None,
 ) -> tuple[np.ndarray, Match]:
     """The commands tried along the step dc from c (at match m) and their match: the step
     stretched `stretch` times (clipped to the range) when given and closer than c; else the
-    full step or its first closer halving (at most four), else the last halving tried."""
+    full step or its first closer halving (at most four), else the last halving tried.
+
+    `promise` (b.dc, dc.H dc, floor): the step's linearised model and the least decrease worth
+    a match. A halving t whose model promises less (2t b.dc - t^2 dc.H dc < floor) is not
+    evaluated: the search returns (c, m) itself, which the loop takes as converged. Where the
+    loop would have stopped on that halving's gain anyway (its tol), this saves the matches;
+    on the lettered scans the last line search of a start often tried all five."""
     if stretch is not None:
         c_try = np.clip(c + stretch * dc, *bounds)
         tried = matcher(c_try, m)
@@ -109,7 +116,11 @@ def line_search(
             return c_try, tried
     # backtracking: correspondences and the frame change with c, so a full step can overshoot
     step = 1.0
-    for _ in range(5):
+    for k in range(5):
+        if k and promise is not None:
+            bd, dhd, floor = promise
+            if step * (2.0 * bd - step * dhd) < floor:
+                return c, m
         c_try = c + step * dc
         tried = matcher(c_try, m)
         if tried.chamfer < m.chamfer:
@@ -135,6 +146,22 @@ def _behind(history: list[float], rival: float) -> bool:
     return history[-1] - d_now * rho / (1.0 - rho) > rival
 
 
+def start_commands(model: ForwardModel, start, bounds: tuple[float, float]) -> np.ndarray:
+    """A start (A,) clipped into the range, or zero commands for None."""
+    if start is None:
+        return np.zeros(model.n_actuators)
+    return np.clip(np.asarray(start, float), *bounds)
+
+
+def matcher_for(
+    model: ForwardModel, target: np.ndarray, frame: FrameRule, gram: LinearGram | None
+) -> Matcher:
+    """The matcher of `refine` for this model and target (M, 3): a linear model's shapes from
+    its `gram`'s one product."""
+    shape = model.shape if gram is None else gram.shape
+    return Matcher(shape, frame.value, np.asarray(target, dtype=np.float64))
+
+
 @dataclass
 class LoopState:
     """The loop's iterate, its best so far and its distances; `take` is the acceptance rule."""
@@ -148,14 +175,11 @@ class LoopState:
     converged: bool = False
 
     @classmethod
-    def start(cls, model, matcher: Matcher, start, bounds) -> LoopState:
-        """At `start` (A,) clipped into the range, or zero commands for None."""
-        c = (
-            np.zeros(model.n_actuators)
-            if start is None
-            else np.clip(np.asarray(start, float), *bounds)
-        )
-        m = matcher(c)
+    def start(cls, model, matcher: Matcher, start, bounds, m: Match | None = None) -> LoopState:
+        """At `start` (A,) clipped into the range, or zero commands for None; `m`: its match
+        when the caller has it (`start_commands`)."""
+        c = start_commands(model, start, bounds)
+        m = matcher(c) if m is None else m
         return cls(c, m, c.copy(), [m.chamfer])
 
     @property
@@ -202,6 +226,8 @@ def refine(
     gram: LinearGram | None = None,
     rival: float | None = None,
     settings: RefineSettings = RefineSettings(),
+    matcher: Matcher | None = None,
+    first: Match | None = None,
 ) -> RefineResult:
     """Refine commands so that the normalised forward shape matches `target` (M, 3).
 
@@ -213,13 +239,16 @@ def refine(
     is not below it (`_behind`), since the caller keeps the closer of the two: on the thermal
     cube's demo1 scans the zero start ran 9-13 iterations to end within 0.2-1.4% of the network
     start's end.
+
+    `matcher`, `first`: this target's `matcher_for` and the start's match, when the caller has
+    them (`ClosedLoop.best_of` matches every start before it orders them).
     """
     t0 = time.perf_counter()
     target = np.asarray(target, dtype=np.float64)
     if gram is None and model.is_linear:
         gram = LinearGram(model.basis, model.rest)
-    matcher = Matcher(model.shape if gram is None else gram.shape, frame.value, target)
-    state = LoopState.start(model, matcher, start, bounds)
+    matcher = matcher_for(model, target, frame, gram) if matcher is None else matcher
+    state = LoopState.start(model, matcher, start, bounds, first)
     for it in range(1, settings.max_iter + 1):
         state.iterations = it
         h, b = step_equations(model, target, state.c, state.match, frame, gram)
@@ -231,7 +260,8 @@ def refine(
             state.converged = True
             break
         stretch = state.stretch() if settings.relax else None
-        c_try, tried = line_search(matcher, state.c, dc, state.match, bounds, stretch)
+        promise = (float(b @ dc), float(dc @ (h @ dc)), settings.tol * state.best)
+        c_try, tried = line_search(matcher, state.c, dc, state.match, bounds, stretch, promise)
         if not state.take(c_try, tried, promised, settings.tol):
             break
         if rival is not None and _behind(state.history, rival):
