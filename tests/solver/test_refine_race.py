@@ -104,7 +104,8 @@ def test_best_of_runs_the_closer_start_first_whatever_the_given_order():
     far = np.ones(loop.fm.n_actuators)
     assert loop.score(target, far) > loop.rest_distance(target)  # the far start is farther
     alone = {k: loop.run(target, c, scan_frame=True) for k, c in (("far", far), ("zero", None))}
-    name, res, finals = loop.best_of(target, {"far": far, "zero": None}, scan_frame=True)
+    starts = {"far": far, "zero": None}
+    name, res, finals = loop.best_of(target, starts, scan_frame=True, polish_end=False)
     assert name == "zero"
     assert res.chamfer_after == pytest.approx(alone["zero"].chamfer_after, rel=2e-5)
     assert res.iterations == alone["zero"].iterations  # unraced: it ran first

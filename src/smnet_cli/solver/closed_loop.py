@@ -20,9 +20,11 @@ from smnet_cli.solver.free_pose import refine_free_pose
 from smnet_cli.solver.gram import LinearGram
 from smnet_cli.solver.matching import chamfer
 from smnet_cli.solver.refine import (
+    POLISH_ITER,
     RefineResult,
     RefineSettings,
     matcher_for,
+    polish,
     refine,
     start_commands,
 )
@@ -206,6 +208,7 @@ class ClosedLoop:
         scan_frame: bool = False,
         race: bool = True,
         max_iter: int | None = None,
+        polish_end: bool = True,
     ) -> tuple[str, RefineResult, dict[str, float]]:
         """Refine from every start (name -> commands, None for zeros) and keep the closest
         (`closest`: its name, its result, each start's final distance). `scan_frame`,
@@ -216,7 +219,11 @@ class ClosedLoop:
         The starts run closest first (with the fitted frame: every start is matched once, the
         match handed to its run), so the one that began farther races the likelier winner:
         on the lettered scans the network's answer began farther than the rest shape for the
-        thermal cube and ran 10 iterations to end behind the zero start's 6."""
+        thermal cube and ran 10 iterations to end behind the zero start's 6.
+
+        `polish_end` (with the fitted frame): the closest end goes on by `refine.polish`,
+        damped and plain phases in turn, until neither gains, within the iterations its run
+        left of `max_iter`."""
         order = list(starts)
         firsts: dict[str, tuple] = {}
         if self.pose == "frame":
@@ -233,4 +240,12 @@ class ClosedLoop:
                 target, starts[name], scan_frame=scan_frame, rival=rival, max_iter=max_iter,
                 first=firsts.get(name),
             )  # fmt: skip
-        return closest({name: runs[name] for name in starts})
+        name, best, finals = closest({name: runs[name] for name in starts})
+        # the polish's iterations count against the run's: a loop asked for k stays within k
+        left = (self.max_iter if max_iter is None else max_iter) - best.iterations
+        if self.pose == "frame" and polish_end and left > 0:
+            matcher = firsts[name][0]
+            best = polish(self.fm, matcher.target, best, self.bounds, frame, gram=self.gram(),
+                          matcher=matcher, max_iter=min(left, POLISH_ITER))  # fmt: skip
+            finals[name] = best.chamfer_after
+        return name, best, finals

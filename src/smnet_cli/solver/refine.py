@@ -13,7 +13,8 @@ prepared scan, in the normalised frame) over commands inside the range. Each out
    current commands; tried stretched first when the last step gained more than its linearised
    model promised (`RefineSettings.relax`);
 until the Chamfer distance stops improving. The best iterate is returned, so the result is never
-worse than the start. A target the device cannot reach converges to the nearest reachable shape and
+worse than the start. `polish` goes on from such an end with heavily damped steps, which follow
+the gradient where the full Gauss-Newton step over-commits to the current pairs. A target the device cannot reach converges to the nearest reachable shape and
 the remaining distance says how far it is.
 """
 
@@ -36,6 +37,11 @@ RELAX_AT, RELAX_MAX = 1.25, 3.0
 # a start racing a `rival` (`refine(rival=...)`) stops once its projected end, the rest of its
 # decreases taken as geometric with a ratio of at least RIVAL_TAIL, is not below the rival's
 RIVAL_TAIL = 0.7
+# `polish`: its damped phases' damping (a multiple of the mean curvature per command: steps
+# close to scaled gradient steps) and its iterations at most
+POLISH_DAMPING, POLISH_ITER = 10.0, 8
+# and its plain phases' line-search trials: the full step alone (a halving is the damped phase's job)
+POLISH_PLAIN_TRIALS = 1
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,7 @@ class RefineSettings:
     tol: float = 1e-3
     damping: float = 1e-3
     relax: bool = True
+    trials: int = 5  # a line search's trials at most: the full step and its halvings
 
 
 @dataclass
@@ -70,12 +77,13 @@ class RefineResult:
     converged: bool
     history: list[float] = field(default_factory=list)
     pose: dict | None = None  # the pose fitted with the commands (`free_pose`), for --json
+    match: Match | None = None  # the kept commands' match (`refine`), for a run from them
 
     @classmethod
-    def of_loop(cls, commands, history, best, iterations, t0, converged, pose=None):
+    def of_loop(cls, commands, history, best, iterations, t0, converged, pose=None, match=None):
         """A loop's result: it began at history[0], kept `best` at `commands`, started at t0."""
         return cls(commands, history[0], best, iterations, time.perf_counter() - t0, converged,
-                   history, pose)  # fmt: skip
+                   history, pose, match)  # fmt: skip
 
     def to_dict(self) -> dict:
         return {
@@ -99,6 +107,7 @@ def line_search(
     bounds: tuple[float, float],
     stretch: float | None = None,
     promise: tuple[float, float, float] | None = None,
+    trials: int = 5,
 ) -> tuple[np.ndarray, Match]:
     """The commands tried along the step dc from c (at match m) and their match: the step
     stretched `stretch` times (clipped to the range) when given and closer than c; else the
@@ -116,7 +125,7 @@ def line_search(
             return c_try, tried
     # backtracking: correspondences and the frame change with c, so a full step can overshoot
     step = 1.0
-    for k in range(5):
+    for k in range(trials):
         if k and promise is not None:
             bd, dhd, floor = promise
             if step * (2.0 * bd - step * dhd) < floor:
@@ -212,8 +221,9 @@ class LoopState:
     def result(self, t0: float) -> RefineResult:
         """The loop's result, timed from t0."""
         return RefineResult.of_loop(
-            self.best_c, self.history, self.best, self.iterations, t0, self.converged
-        )
+            self.best_c, self.history, self.best, self.iterations, t0, self.converged,
+            match=self.match,
+        )  # fmt: skip
 
 
 def refine(
@@ -261,9 +271,64 @@ def refine(
             break
         stretch = state.stretch() if settings.relax else None
         promise = (float(b @ dc), float(dc @ (h @ dc)), settings.tol * state.best)
-        c_try, tried = line_search(matcher, state.c, dc, state.match, bounds, stretch, promise)
+        c_try, tried = line_search(
+            matcher, state.c, dc, state.match, bounds, stretch, promise, settings.trials
+        )
         if not state.take(c_try, tried, promised, settings.tol):
             break
         if rival is not None and _behind(state.history, rival):
             break  # not converged: stopped behind the rival, which `best_of` keeps
     return state.result(t0)
+
+
+def polish(
+    model: ForwardModel,
+    target: np.ndarray,
+    found: RefineResult,
+    bounds: tuple[float, float],
+    frame: FrameRule,
+    *,
+    gram: LinearGram | None,
+    matcher: Matcher,
+    settings: RefineSettings = RefineSettings(),
+    max_iter: int = POLISH_ITER,
+) -> RefineResult:
+    """Go on from a converged loop's answer (`found`, from `refine` on this `matcher`): phases
+    of heavily damped steps (`POLISH_DAMPING`) and of the loop's own Gauss-Newton steps in turn,
+    each from the last's end, until a damped and a plain phase in a row gain less than `tol`
+    (the loop's own end counts as a plain one) or `max_iter` iterations are spent. Returns
+    the closest commands, with the loop's history, iterations and seconds continued.
+
+    Why: a Gauss-Newton step solves the pairs' quadratic exactly and moves each point onto its
+    current partner, but as the points move they re-pair, and near such an end no step along
+    that direction, halved down to 1/16, is closer: the loop stops. A heavily damped step is
+    nearly the gradient's, whose pairs hold for its length. On the pneumatic example scan through
+    the thermal cube the loop stopped at a rest ratio of 0.921 and the damped phase went on to
+    0.868 in 4 iterations (`smnet reach`: 0.848); where the loop's end is a true optimum the
+    damped step promises less than `tol` and costs one set of normal equations."""
+    t0 = time.perf_counter()
+    best, history = found, list(found.history)
+    # the loop's own end is a plain phase that gained nothing more: the first phase is damped
+    iterations, stalled, damped = found.iterations, True, True
+    while iterations - found.iterations < max_iter:
+        phase = RefineSettings(
+            max_iter=max_iter - (iterations - found.iterations),
+            tol=settings.tol,
+            damping=POLISH_DAMPING if damped else settings.damping,
+            relax=settings.relax,
+            trials=settings.trials if damped else POLISH_PLAIN_TRIALS,
+        )
+        r = refine(model, target, best.commands, bounds, frame, gram=gram, settings=phase,
+                   matcher=matcher, first=best.match)  # fmt: skip
+        iterations += r.iterations
+        gained = best.chamfer_after - r.chamfer_after > settings.tol * best.chamfer_after
+        if r.chamfer_after < best.chamfer_after:
+            best = r
+            history += r.history[1:]
+        if not gained and stalled:
+            break  # a damped and a plain phase in a row gained nothing: an end for both
+        stalled, damped = not gained, not damped
+    return RefineResult(
+        best.commands, found.chamfer_before, best.chamfer_after, iterations,
+        found.seconds + time.perf_counter() - t0, best.converged, history, match=best.match,
+    )  # fmt: skip
