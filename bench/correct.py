@@ -97,13 +97,21 @@ def make_targets(true, fm, n: int, tmp: Path) -> list[Path]:
 
 
 def run_case(true, fm, judge, target, c0, case: int, bounds, normals, steps: int):
-    """The loop on one target: figures after 0..steps rescans, and the last two flag counts."""
+    """The loop on one target: figures after 0..steps rescans, and the flag counts after each.
+    Where the true device cannot be simulated at the commands applied (thermal-nl's FEA does not
+    converge there), the case stops: its later figures are nan, its flags the last ones."""
+    from smnet_cli.errors import SmnetError
     from smnet_cli.solver.correct import correct
 
     dead = set(true_dead(true))
     applied, scans, figs, flags = [c0], [], [judge.ratio(target, c0)], {}
     for k in range(1, steps + 1):
-        scans.append(true.scan(applied[-1], [SEED, case, k, 3]))
+        try:
+            scans.append(true.scan(applied[-1], [SEED, case, k, 3]))
+        except (SmnetError, RuntimeError):  # no rescan to take: the FEA did not converge
+            figs += [float("nan")] * (steps + 1 - len(figs))
+            flags.update({j: flags.get(k - 1, (0, 0)) for j in range(k, steps + 1)})
+            break
         res = correct(fm, target, applied, scans, bounds, normals)
         applied.append(res.commands)
         figs.append(judge.ratio(target, res.commands))
@@ -177,14 +185,17 @@ def main(argv=None) -> int:
             figs = np.array([r[0] for r in rows])  # (cases, steps + 1)
             reaches = np.array([r[1] for r in rows])
             worse = int((np.diff(figs, axis=1) > 1e-9).any(axis=1).sum())
+            stopped = int(np.isnan(figs[:, 1:]).any(axis=1).sum())  # the FEA did not converge
             k3 = min(3, args.steps)
-            ratio3 = float(np.nanmean(figs[:, k3]) / np.nanmean(reaches))
+            ok = np.isfinite(figs[:, k3])  # over the cases that ran: a stopped one has no figure
+            ratio3 = float(figs[ok, k3].mean() / reaches[ok].mean()) if ok.any() else float("nan")
             false = max(r[2][args.steps][1] for r in rows)
             found = np.mean([r[2][args.steps][0] / max(len(true.dead), 1) for r in rows])
             line = (f"{name}: mean " + "  ".join(f"after {k} {np.nanmean(figs[:, k]):.3f}" for k in shown)
                     + f"  reach {np.nanmean(reaches):.3f}  (after {k3} / reach {ratio3:.2f}; "
                     f"{worse} of {len(rows)} cases worse after some rescan; most false flags "
                     f"in a case {false}" + (f"; dead flagged {found:.0%}" if true.dead else "")
+                    + (f"; {stopped} stopped where the FEA did not converge" if stopped else "")
                     + f"; {time.perf_counter() - t0:.0f} s)")  # fmt: skip
             summary.append(line)
             print(line, flush=True)

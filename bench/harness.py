@@ -169,6 +169,47 @@ def sculpt(mech: str, n: int, seed: int, tmp: Path, regime: str = "features") ->
     return Targets(folder, h5, sorted(folder.glob("*.ply")))
 
 
+def stray_free(h5: Path, folder: Path, seed: int, mech: str) -> dict[str, np.ndarray]:
+    """target id -> its scan (`folder`/ID.ply) without the points `scan_like` made strays: the
+    scan replayed from the targets file by `sim.targets.target_scan`, as `smnet targets
+    --write-ply` wrote it, checked against the written scan point for point."""
+    import h5py
+
+    from smnet_cli.devices import get_device
+    from smnet_cli.geometry.scanner import surface_normals
+    from smnet_cli.io.datasets.raw import RawDataset
+    from smnet_cli.io.scans import read_scan
+    from smnet_cli.sim.targets import draw_target, sculptor_for, target_scan
+    from smnet_cli.solver.bases import load_forward
+
+    dev = get_device(mech)
+    with h5py.File(h5, "r") as f:
+        rest = f["rest"][()].astype(np.float64)  # (n, 3) the forward model's rest surface
+        disp = f["displacement"][()].astype(np.float64)  # (K, n, 3)
+        ids = [t.decode() if isinstance(t, bytes) else str(t) for t in f["trial_id"][()]]
+    with RawDataset(h5) as ds:
+        extra = ds.meta.extra
+    normals = surface_normals(rest, dev.kind)
+    sculptor = None
+    if extra.get("regime") == "all-over":  # its scans are drawn from the field, not the nodes
+        fm = load_forward(dev.name if dev.name != "thermal-nl" else "thermal")
+        scale = extra["reach_m"] * extra["amplitude"]
+        sculptor = sculptor_for(dev, fm, "all-over", scale, normals)
+    out = {}
+    for i, tid in enumerate(ids):
+        if sculptor is None:
+            scan, strays = target_scan(rest + disp[i], normals, seed, i, return_strays=True)
+        else:
+            fld = draw_target(sculptor, seed, i)[2]
+            scan, strays = target_scan(rest, normals, seed, i, return_strays=True, field=fld)
+        written = read_scan(folder / f"{tid}.ply")
+        # the file holds float32 displacements: the replay is the scan to ~1e-7 of its size
+        if scan.shape != written.shape or np.abs(scan - written).max() > 1e-5 * np.ptp(rest):
+            raise SystemExit(f"{tid}: the replayed scan is not the written one")
+        out[tid] = written[~strays]
+    return out
+
+
 def cases(
     scans: Path | None,
     mechs: list[str],

@@ -14,6 +14,13 @@ Gauss-Newton steps) from refine's answer, from zero commands and from `--random-
 uniform draws inside the range (`--start-seed`). Prints the ratio of each and the lowest found:
 a local optimum of the judged figure from each start, so an estimate of the device's reach from
 above, not a proof of it. numpy + scipy (the shipped forward models), no torch.
+
+`--without-strays` judges and searches each held-out target against its scan without the points
+the scanner model made strays (`harness.stray_free`), while invert still reads the scan as
+written: a stray far out sets the judged frame's scale, and the descent on the scan as written
+fits it, which invert (dropping far strays) does not.
+
+    python bench/reach.py --targets 3 --random-starts 8 --without-strays
 """
 
 from __future__ import annotations
@@ -46,6 +53,12 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=0.02)
     ap.add_argument("--random-starts", type=int, default=0, help="more starts, uniform in range")
     ap.add_argument("--start-seed", type=int, default=0, help="the random starts' seed")
+    ap.add_argument(
+        "--without-strays",
+        action="store_true",
+        help="judge and search each held-out target against its scan without the scanner's "
+        "strays (invert still reads the scan as written)",
+    )
     args = ap.parse_args(argv)
 
     from smnet_cli.devices import get_device
@@ -59,12 +72,17 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         seed = harness.HELD_OUT[args.regime] if args.seed is None else args.seed
-        cases, _ = harness.cases(args.scans, args.mechs, args.targets, seed, tmp, args.regime)
+        cases, targets = harness.cases(args.scans, args.mechs, args.targets, seed, tmp, args.regime)
+        clean = {}  # (mech, target id) -> the scan without its strays (`--without-strays`)
+        if args.without_strays:
+            for m, t in targets.items():
+                clean.update({(m, k): v for k, v in harness.stray_free(t.h5, t.folder, seed, m).items()})  # fmt: skip
         for label, mech, scan in cases:
             if mech not in judges:
                 judges[mech] = harness.Judge(mech)
             judge, bounds = judges[mech], get_device(mech).command_range
-            target = read_scan(scan)
+            target = clean.get((mech, scan.stem)) if scan.stem.startswith("target_") else None
+            target = read_scan(scan) if target is None else target
             got = harness.invert(scan, mech, ["--refine"], tmp / "c.csv")
             if got is None:
                 continue  # refused (a plate's scan for a cube device)

@@ -35,7 +35,7 @@ The held-out targets' scans carry the scanner model's stray points (0.5% of each
 past the shape), and the figure above judges an answer against the scan as written, strays and
 all: where one sets the scan's largest norm it sets the judge's frame too. So each held-out case
 is also judged against the same scan without the points the scanner model made strays (found by
-replaying its seeded draws, `stray_free`), the shape as sculpted and scanned: the `w/o strays`
+replaying its seeded draws, `harness.stray_free`), the shape as sculpted and scanned: the `w/o strays`
 lines and means.
 
 `--regime` picks the held-out targets' kind (`smnet targets --regime`): `features` (1-4 features
@@ -61,47 +61,6 @@ METHODS = {
     "refine": ["--refine"],
     "optimize": ["--method", "optimize"],
 }
-
-
-def stray_free(h5: Path, folder: Path, seed: int, mech: str) -> dict[str, np.ndarray]:
-    """target id -> its scan (`folder`/ID.ply) without the points `scan_like` made strays: the
-    scan replayed from the targets file by `sim.targets.target_scan`, as `smnet targets
-    --write-ply` wrote it, checked against the written scan point for point."""
-    import h5py
-
-    from smnet_cli.devices import get_device
-    from smnet_cli.geometry.scanner import surface_normals
-    from smnet_cli.io.datasets.raw import RawDataset
-    from smnet_cli.io.scans import read_scan
-    from smnet_cli.sim.targets import draw_target, sculptor_for, target_scan
-    from smnet_cli.solver.bases import load_forward
-
-    dev = get_device(mech)
-    with h5py.File(h5, "r") as f:
-        rest = f["rest"][()].astype(np.float64)  # (n, 3) the forward model's rest surface
-        disp = f["displacement"][()].astype(np.float64)  # (K, n, 3)
-        ids = [t.decode() if isinstance(t, bytes) else str(t) for t in f["trial_id"][()]]
-    with RawDataset(h5) as ds:
-        extra = ds.meta.extra
-    normals = surface_normals(rest, dev.kind)
-    sculptor = None
-    if extra.get("regime") == "all-over":  # its scans are drawn from the field, not the nodes
-        fm = load_forward(dev.name if dev.name != "thermal-nl" else "thermal")
-        scale = extra["reach_m"] * extra["amplitude"]
-        sculptor = sculptor_for(dev, fm, "all-over", scale, normals)
-    out = {}
-    for i, tid in enumerate(ids):
-        if sculptor is None:
-            scan, strays = target_scan(rest + disp[i], normals, seed, i, return_strays=True)
-        else:
-            fld = draw_target(sculptor, seed, i)[2]
-            scan, strays = target_scan(rest, normals, seed, i, return_strays=True, field=fld)
-        written = read_scan(folder / f"{tid}.ply")
-        # the file holds float32 displacements: the replay is the scan to ~1e-7 of its size
-        if scan.shape != written.shape or np.abs(scan - written).max() > 1e-5 * np.ptp(rest):
-            raise SystemExit(f"{tid}: the replayed scan is not the written one")
-        out[tid] = written[~strays]
-    return out
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -160,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         cases, targets = harness.cases(
             args.scans, args.mechs, args.targets, args.seed, tmp, args.regime
         )
-        clean = {m: stray_free(t.h5, t.folder, args.seed, m) for m, t in targets.items()}
+        clean = {m: harness.stray_free(t.h5, t.folder, args.seed, m) for m, t in targets.items()}
         held_out = {(p.stem, m) for m, t in targets.items() for p in t.scans}
         for label, mech, scan in cases:
             if mech not in judges:

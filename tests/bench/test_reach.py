@@ -31,3 +31,18 @@ def test_random_starts_are_seeded_and_reported(capsys):
         runs.append(float(row.split()[5]))
         assert "best random start" in out[-1]
     assert runs[0] == runs[1] and 0 < runs[0]
+
+
+def test_without_strays_judges_the_scan_as_sculpted(capsys):
+    """--without-strays: the same target judged against its scan minus the scanner's strays; the
+    figures are the clean scan's, not the written scan's (a stray sets the frame's scale)."""
+    mod = load_script(REPO / "bench" / "reach.py", "bench_reach")
+    args = ["--mechs", "pneumatic", "--targets", "1", "--seed", "77", "--steps", "2"]
+    rows = []
+    for extra in ([], ["--without-strays"]):
+        assert mod.main([*args, *extra]) == 0
+        out = capsys.readouterr().out.splitlines()
+        (row,) = [line for line in out if line.startswith("target_00001")]
+        rows.append([float(v) for v in row.split()[2:5]])
+    assert rows[0][0] != rows[1][0]  # refine's answer judged on two different targets
+    assert 0 < rows[1][1] <= rows[1][0] + 1e-9

@@ -1,6 +1,6 @@
-"""bench/real_scans.py judges each held-out target also without the scanner model's strays: the
-replay finds exactly the points `scan_like` made strays, and a scan that is not the replayed one
-is refused."""
+"""bench/real_scans.py (and bench/reach.py with --without-strays) judge each held-out target also
+without the scanner model's strays (`harness.stray_free`): the replay finds exactly the points
+`scan_like` made strays, and a scan that is not the replayed one is refused."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from helpers.paths import REPO, load_script
 
 
 def test_stray_free_drops_exactly_the_generated_strays(cli, tmp_path):
-    mod = load_script(REPO / "bench" / "real_scans.py", "bench_real_scans_strays")
+    mod = load_script(REPO / "bench" / "harness.py", "bench_harness_strays")
     folder = tmp_path / "ply"
     code, _, err = cli("targets", "pneumatic", "-n", "2", "--seed", "9", "--write-ply", folder,
                        "-o", tmp_path / "t.h5", "-q")  # fmt: skip
