@@ -161,6 +161,25 @@ class Targets:
 HELD_OUT = {"features": 424242, "all-over": 535353}
 
 
+def add_target_arguments(ap) -> None:
+    """`--regime` (the held-out targets' `smnet targets --regime`) and `--seed` (their seed,
+    default the regime's held-out one: `targets_seed`)."""
+    ap.add_argument(
+        "--regime",
+        choices=list(HELD_OUT),
+        default="features",
+        help="the held-out targets' `smnet targets --regime`",
+    )
+    ap.add_argument(
+        "--seed", type=int, default=None, help="the targets' seed (default: the regime's held-out)"
+    )
+
+
+def targets_seed(args) -> int:
+    """The targets' seed: `--seed`, or the regime's held-out seed."""
+    return HELD_OUT[args.regime] if args.seed is None else args.seed
+
+
 def sculpt(mech: str, n: int, seed: int, tmp: Path, regime: str = "features") -> Targets:
     """`n` sculpted targets of `mech` with `seed` (pick one no training used)."""
     folder, h5 = tmp / f"targets_{mech}", tmp / f"{mech}.h5"

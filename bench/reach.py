@@ -39,15 +39,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mechs", nargs="+", default=["thermal", "pneumatic", "ionic3d"])
     ap.add_argument("--targets", type=int, default=10, help="sculpted targets per device")
-    ap.add_argument(
-        "--regime",
-        choices=list(harness.HELD_OUT),
-        default="features",
-        help="the targets' `smnet targets --regime`",
-    )
-    ap.add_argument(
-        "--seed", type=int, default=None, help="the targets' seed (default: the regime's held-out)"
-    )
+    harness.add_target_arguments(ap)  # --regime, --seed
     ap.add_argument("--scans", type=Path, help="also every .ply here (default: none)")
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--lr", type=float, default=0.02)
@@ -71,7 +63,7 @@ def main(argv=None) -> int:
     judges: dict[str, harness.Judge] = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        seed = harness.HELD_OUT[args.regime] if args.seed is None else args.seed
+        seed = harness.targets_seed(args)
         cases, targets = harness.cases(args.scans, args.mechs, args.targets, seed, tmp, args.regime)
         clean = {}  # (mech, target id) -> the scan without its strays (`--without-strays`)
         if args.without_strays:

@@ -68,15 +68,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--scans", type=Path, default=harness.EXAMPLE_SCANS)
     ap.add_argument("--mechs", nargs="+", default=["thermal", "pneumatic", "ionic3d"])
     ap.add_argument("--targets", type=int, default=10, help="held-out sculpted targets per device")
-    ap.add_argument(
-        "--regime",
-        choices=list(harness.HELD_OUT),
-        default="features",
-        help="the held-out targets' `smnet targets --regime`",
-    )
-    ap.add_argument(
-        "--seed", type=int, default=None, help="the targets' seed (default: the regime's held-out)"
-    )
+    harness.add_target_arguments(ap)  # --regime, --seed
     ap.add_argument(
         "--fea", action="store_true", help="judge thermal through its nonlinear FEA (thermal-nl)"
     )
@@ -92,8 +84,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    if args.seed is None:
-        args.seed = harness.HELD_OUT[args.regime]
+    args.seed = harness.targets_seed(args)
     extra = harness.extra_methods(args.extra)
     methods = {**METHODS, **extra}
     chosen = list(dict.fromkeys([*args.methods, *extra]))
