@@ -176,3 +176,19 @@ def test_a_scan_missing_the_face_it_stood_on_is_the_mean_of_five():
     assert r["complexity"] == pytest.approx(np.mean(list(r["faces"].values())), rel=1e-12)
     with pytest.raises(ValueError, match="almost no points"):
         cube_complexity(p[~bottom & (p[:, 0] < 0.99)])
+
+
+def test_a_face_with_points_only_along_its_border_was_not_scanned(monkeypatch):
+    # a scan that misses the face it stood on still has the neighbouring faces' borders there:
+    # they cover under half of the face's grid, so the face is left out, not extrapolated
+    p = _cube_surface(6000)
+    top = p[:, 2] > 0.99
+    p[top, 2] += 0.4 * (p[top, 0] ** 2 - p[top, 1] ** 2)  # a saddle on +z
+    bottom = p[:, 2] < -0.99
+    rim = bottom & (np.abs(p[:, :2]).max(axis=1) > 0.8)
+    r = cube_complexity(p[~bottom | rim])
+    assert r["missing"] == ["-z"] and len(r["faces"]) == 5
+    from smnet_cli.geometry import complexity
+
+    monkeypatch.setattr(complexity, "COVER", 0.0)  # enough points that the count alone keeps it
+    assert "-z" in cube_complexity(p[~bottom | rim])["faces"]

@@ -35,8 +35,10 @@ face is ambiguous, are left out). Each face's grid is the same centred square of
 `face_window`): the face less the edge strip and one kernel width, so that every node has points
 on all sides and a clay cube's rounded edges (a flat-faced cube with edges rounded to a tenth of
 the edge scores 0.01) stay out of the faces' figures. The face's outward coordinate is the height;
-the complexity is the mean of the six, or of five when one has almost no points (a scan often
-misses the face the model stood on).
+the complexity is the mean of the six, or of five when one was not scanned: almost no points, or
+points in under half of its grid's blocks (a scan often misses the face the model stood on, and
+then only the neighbouring faces' borders reach into its square: fitted, that face would be an
+extrapolation from its rim, and scored up to 24 on a clay-like scan whose other faces score 2-7).
 """
 
 from __future__ import annotations
@@ -53,6 +55,8 @@ MIN_WEIGHT = 6.0  # points' worth of weight under the kernel: a quadratic has si
 BIN_ABOVE = 4000  # points on one face above which they are averaged in cells first (speed)
 BIN_CELL = 0.5  # that cell, in grid spacings: its error is second order in cell / kernel
 MISSING_FACE = 0.1  # a face with under this share of the fullest face's points was not scanned
+COVER = 0.5  # ... or with points in under this share of its grid's COVER_BLOCKS^2 blocks
+COVER_BLOCKS = 6
 STRAY_SIGMAS = 5.0  # residuals beyond this many robust sigmas (and one grid spacing) are strays
 _MONOMIALS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))  # u^a v^b of a quadratic
 
@@ -264,7 +268,7 @@ def cube_complexity(
     largest = max(len(uv) for uv, _ in split.values())
     faces, missing = {}, []
     for face, (uv, h) in split.items():
-        if len(uv) < max(MISSING_FACE * largest, len(_MONOMIALS)):
+        if len(uv) < max(MISSING_FACE * largest, len(_MONOMIALS)) or _cover(uv, half) < COVER:
             missing.append(face)  # the face it stood on in the scanner: left out of the mean
             continue
         try:
@@ -274,12 +278,20 @@ def cube_complexity(
         faces[face] = height_field_complexity(z, 2.0 * half / (n - 1))
     if len(missing) > 1:
         raise ValueError(
-            f"faces {', '.join(missing)} have almost no points; is this a cube-shaped cloud?"
+            f"faces {', '.join(missing)} have almost no points (or points on under half of "
+            "their area); is this a cube-shaped cloud?"
         )
     out: dict[str, object] = {"complexity": float(np.mean(list(faces.values()))), "faces": faces}
     if missing:
         out["missing"] = missing
     return out
+
+
+def _cover(uv: np.ndarray, half: float) -> float:
+    """Share of a face grid's COVER_BLOCKS x COVER_BLOCKS blocks that hold at least one point."""
+    inside = uv[np.abs(uv).max(axis=1) < half]
+    blocks = np.floor((inside + half) / (2.0 * half) * COVER_BLOCKS).astype(np.int64)
+    return len(np.unique(blocks[:, 0] * COVER_BLOCKS + blocks[:, 1])) / COVER_BLOCKS**2
 
 
 def shape_complexity(

@@ -1,0 +1,148 @@
+"""Shape complexity on check shapes of the paper's kinds, against the figure without coverage.
+
+Extended Data Table 5 scores the paper's demos 0.81 (demo 1, clay), 4.36 (demo 2, clay dented
+all over) and 13.64 (demo 3, a CAD cube with a word raised on each face). This script builds
+shapes of each kind and scores them with `geometry.complexity` as shipped and with the baseline
+(a face left out only when it has almost no points, not also when its points cover under half
+of its grid), side by side:
+
+- demo 1: the three clay scans in examples/scans;
+- worded / dented all over: thermal targets of `smnet targets --regime all-over` (seeded as
+  `--seed`, scanned as `--write-ply` scans them) whose six faces all carry a word, or all dents;
+- lettered cube: the thermal cube with a raised letter 45 mm tall on every face (strokes about an
+  actuator cell wide, 1-3 mm high, no body deformation), scanned with `geometry.scanner`'s
+  realism, and the same at 2-3 mm;
+- noise floor: the rest cube scanned with that realism (noise, density, holes, strays, a
+  missing face, a turn);
+- `--scans DIR`: every PLY in a folder, scored as it is.
+
+    python bench/complexity.py                     # held-out seed of the all-over regime
+    python bench/complexity.py --scans DIR --count 8   # also every PLY in DIR
+"""
+
+import argparse
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from harness import EXAMPLE_SCANS  # noqa: E402
+
+from smnet_cli.geometry import complexity as cx  # noqa: E402
+
+PAPER = {"demo 1": 0.81, "dented all over": 4.36, "worded all over": 13.64, "lettered": 13.64}
+
+
+@contextmanager
+def baseline():
+    """Without the coverage test: a face is missing only when it has almost no points."""
+    saved = cx.COVER
+    cx.COVER = 0.0
+    try:
+        yield
+    finally:
+        cx.COVER = saved
+
+
+def letter(ao, face, rng) -> np.ndarray:
+    """One letter 45 mm tall (three quarters of the face) with strokes 0.8-1.2 actuator cells
+    wide, as `sim.allover.Field` takes a word: segments (s, 2, 2) and the half stroke."""
+    from smnet_cli.sim.allover import FONT
+
+    lines = FONT[sorted(FONT)[rng.integers(len(FONT))]]
+    size = 1.5 * face.half  # 0.75 of the face's edge
+    segs = [
+        np.stack([(p[:, 0] - 0.5) * 0.7 * size, (p[:, 1] - 0.5) * size], 1)[j : j + 2]
+        for p in map(np.asarray, lines)
+        for j in range(len(p) - 1)
+    ]
+    half = ao.cell * rng.uniform(0.8, 1.2) / 2
+    return np.concatenate([np.asarray(segs, dtype=float).ravel(), [half]])
+
+
+def check_shapes(seed: int, count: int) -> dict[str, list[np.ndarray]]:
+    """{kind: scans}: the all-over targets of `seed` and the lettered cubes (module docstring)."""
+    from smnet_cli.devices import get_device
+    from smnet_cli.geometry.scanner import Realism, scan_like, surface_normals
+    from smnet_cli.sim.allover import AllOver, Field, cell_size
+    from smnet_cli.sim.targets import reach, target_scan
+    from smnet_cli.solver.bases import load_forward
+
+    dev, fm = get_device("thermal"), load_forward("thermal")
+    rest = np.asarray(fm.rest, dtype=np.float64)
+    normals = surface_normals(rest, "cube")
+    ao = AllOver(
+        rest, normals, reach(fm, dev.command_range, seed), cell_size(rest, "cube", dev.n_actuators)
+    )
+    out: dict[str, list[np.ndarray]] = {"worded all over": [], "dented all over": []}
+    for i in range(40 * count):  # as `smnet targets` draws target i of a seed
+        if min(map(len, out.values())) >= count:
+            break
+        f = ao.draw(np.random.default_rng([seed, i]))
+        kinds = {k for _, k, _, _ in f.faces}
+        key = {"word": "worded all over", "dents": "dented all over"}.get(kinds.pop())
+        if not kinds and len(out[key]) < count:
+            out[key].append(target_scan(rest, normals, seed, i, field=f))
+    for label, amp in (("lettered", (1e-3, 3e-3)), ("lettered, 2-3 mm", (2e-3, 3e-3))):
+        out[label] = []
+        for i in range(count):
+            rng = np.random.default_rng([seed, 10_000 + i])
+            faces = [(fc, "word", letter(ao, fc, rng), rng.uniform(*amp)) for fc in ao.faces]
+            field = Field(faces, None, ao.centre, ao.size)
+            out[label].append(scan_like(rest, normals, rng, Realism(), field=field))
+    flat = [
+        scan_like(rest, normals, np.random.default_rng([seed, 20_000 + i])) for i in range(count)
+    ]
+    out["noise floor"] = flat
+    return out
+
+
+def score(clouds: list[np.ndarray]) -> tuple[list[float], int, float]:
+    """Complexities of the clouds that are cubes, how many were refused, seconds per cloud."""
+    vals, refused, t0 = [], 0, time.perf_counter()
+    for c in clouds:
+        try:
+            vals.append(cx.cube_complexity(c)["complexity"])
+        except ValueError:
+            refused += 1
+    return vals, refused, (time.perf_counter() - t0) / max(len(clouds), 1)
+
+
+def cell(vals: list[float]) -> str:
+    return f"{np.mean(vals):.2f} ({min(vals):.2f}-{max(vals):.2f})" if vals else "-"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seed", type=int, default=535353, help="all-over targets' seed (held out)")
+    ap.add_argument("--count", type=int, default=8, help="check shapes of each kind")
+    ap.add_argument("--scans", type=Path, help="also score every PLY in this folder")
+    args = ap.parse_args(argv)
+    from smnet_cli.io.scans import read_scan
+
+    groups = {"demo 1": [read_scan(p) for p in sorted(EXAMPLE_SCANS.glob("demo1_*.ply"))]}
+    groups.update(check_shapes(args.seed, args.count))
+    if args.scans:
+        groups.update({p.name: [read_scan(p)] for p in sorted(args.scans.glob("*.ply"))})
+    print(f"check shapes: seed {args.seed}, {args.count} of each kind; mean (min-max)")
+    print(
+        "| shape | n | baseline (no coverage test) | shipped | shipped / baseline | Table 5 | s |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for name, clouds in groups.items():
+        with baseline():
+            base, _, _ = score(clouds)
+        new, refused, sec = score(clouds)
+        ratio = f"{np.mean(new) / np.mean(base):.2f}x" if base and np.mean(base) > 0 else "-"
+        n = f"{len(new)}" + (f" ({refused} not a cube)" if refused else "")
+        paper = PAPER.get(name, "")
+        print(f"| {name} | {n} | {cell(base)} | {cell(new)} | {ratio} | {paper} | {sec:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""bench/complexity.py: the check shapes are of their kinds, and the table has a row for each."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from helpers.paths import REPO, load_script
+
+
+def test_check_shapes_are_of_their_kinds():
+    mod = load_script(REPO / "bench" / "complexity.py", "bench_complexity")
+    shapes = mod.check_shapes(535353, 1)
+    assert set(shapes) == {
+        "worded all over",
+        "dented all over",
+        "lettered",
+        "lettered, 2-3 mm",
+        "noise floor",
+    }
+    assert all(len(v) == 1 and v[0].shape[1] == 3 for v in shapes.values())
+    # the same seed, the same shapes
+    again = mod.check_shapes(535353, 1)
+    assert np.array_equal(shapes["lettered"][0], again["lettered"][0])
+
+
+def test_complexity_bench_prints_a_row_per_kind(capsys, tmp_path):
+    mod = load_script(REPO / "bench" / "complexity.py", "bench_complexity")
+    assert mod.main(["--count", "1"]) == 0
+    out = capsys.readouterr().out
+    for name in ("demo 1", "worded all over", "dented all over", "lettered", "noise floor"):
+        assert f"| {name} |" in out
