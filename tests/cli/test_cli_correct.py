@@ -69,6 +69,7 @@ def test_two_rescans_through_the_cli(cli, loop):
     second = json.loads(out)
     assert [s["rescan"] for s in second["steps"]] == [str(d / "s0.ply"), str(d / "s1.ply")]
     assert 0 < second["predicted"] <= min(s["measured"] for s in second["steps"]) + 1e-9
+    assert first["miss"] == 0.0 and second["miss"] >= 0.0  # one rescan: nothing to have missed
     assert isinstance(second["flagged"], list) and set(second["flagged"]) <= set(names)
     # the table is invert's long layout, device column included
     header = (d / "c2.csv").read_text().splitlines()[0]

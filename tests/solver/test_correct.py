@@ -110,3 +110,46 @@ def test_the_loop_judges_as_the_benchmarks_do():
     from smnet_cli.solver.correct.step import rest_ratio as own
 
     assert own is judged
+
+
+def test_a_model_that_promised_and_did_not_deliver_must_promise_more(pneumatic):
+    """The device changes after the first rescan (half its actuators stop): the model learnt
+    from that rescan promised a figure for the step that the second rescan does not measure,
+    and that shortfall is the margin the next step has to beat on top of MIN_GAIN."""
+    from smnet_cli.solver.correct.step import MIN_GAIN
+
+    fm, rest, normals = pneumatic
+    weak = np.full(fm.n_actuators, 0.5)
+    c_star = np.random.default_rng(0).uniform(-0.45, 0.45, fm.n_actuators)
+    target = fm.shape(c_star).astype(np.float64)
+    scan0 = _scan(_device(fm, rest, weak), normals, c_star, 0)
+    first = correct(fm, target, [c_star], [scan0], (-1.0, 1.0), normals)
+    assert first.moved and first.miss == 0.0
+    broken = weak * (np.arange(fm.n_actuators) % 2)
+    scan1 = _scan(_device(fm, rest, broken), normals, first.commands, 1)
+    res = correct(fm, target, [c_star, first.commands], [scan0, scan1], (-1.0, 1.0), normals)
+    assert res.miss == pytest.approx(abs(res.measured[1] - first.predicted), abs=1e-9)
+    assert res.miss > MIN_GAIN * first.predicted  # it measured well short of the promise
+
+
+@pytest.mark.parametrize("gain", [0.03, 0.5])
+def test_no_step_keeps_the_latest_commands_where_they_measured_within_noise(
+    pneumatic, monkeypatch, gain
+):
+    """Two rescans of commands that differ by a hair (the second measured 19% farther, by the
+    scans' noise alone). When no step gains enough, the latest commands stay where they measured
+    within MIN_GAIN of the closest (here with MIN_GAIN 0.5), else the closest rescan's return."""
+    from smnet_cli.solver.correct import step
+
+    monkeypatch.setattr(step, "MIN_GAIN", gain)
+    fm, rest, normals = pneumatic
+    true = _device(fm, rest, np.ones(fm.n_actuators))
+    c = np.random.default_rng(1).uniform(-1.0, 1.0, fm.n_actuators)
+    target = fm.shape(c).astype(np.float64)
+    applied = [c, np.clip(c + 1e-3, -1.0, 1.0)]
+    scans = [_scan(true, normals, a, 20 + k) for k, a in enumerate(applied)]
+    res = correct(fm, target, applied, scans, (-1.0, 1.0), normals)
+    assert not res.moved and res.anchor == 0 and res.measured[1] > res.measured[0]
+    within = res.measured[1] <= res.measured[0] * (1.0 + gain)
+    assert within == (gain == 0.5)
+    assert np.array_equal(res.commands, applied[1] if within else applied[0])

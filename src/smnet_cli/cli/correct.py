@@ -93,6 +93,7 @@ def correct(
                 "anchor": res.anchor,
                 "predicted": round(res.predicted, 6),
                 "moved": res.moved,
+                "miss": round(res.miss, 6),
                 "flagged": flagged,
                 "gains": {
                     n: round(float(g), 4) for n, g in zip(names, res.learnt.gains, strict=True)

@@ -12,8 +12,11 @@
    between target and measured shape mapped back through the learnt model's Jacobian.
 4. Damped: when the latest rescan measured farther than the anchor (its step made the shape
    worse), the next step from the anchor is at most half that step's largest command change; a
-   step predicted to gain less than `MIN_GAIN` of the learnt model's figure at the anchor is not
-   taken (the anchor's commands come back), so the loop does not chase scan noise.
+   step predicted to gain less than `MIN_GAIN` of the learnt model's figure at the anchor, plus
+   the farthest any rescan measured from what the model learnt before it predicted for its
+   commands (`miss`: the model's own demonstrated error), is not taken: the latest commands
+   come back where their rescan measured within `MIN_GAIN` of the anchor's, else the anchor's,
+   so the loop chases neither scan noise nor a model that promised and did not deliver.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ class Correction:
     observations: list[Observation]
     learnt: Learnt
     moved: bool  # False: no step gained enough, the anchor's commands are returned
+    miss: float = 0.0  # the farthest a rescan measured from what was predicted for it
 
 
 def correct(
@@ -66,7 +70,6 @@ def correct(
     obs = [
         observe(c, s, rest, basis, normals, spacing) for c, s in zip(applied, scans, strict=True)
     ]
-    learnt = learn(basis, obs)
     # each rescan's shape as the learnt model reads it: the ideal one at the rescan's apparent
     # commands, noise shrunk out (a scan's noise alone raised a pneumatic figure from 0.36 to 0.6)
     seen = [
@@ -76,17 +79,15 @@ def correct(
         for o in obs
     ]
     measured = [rest_ratio(target, y, rest) for y in seen]
-    k = int(np.argmin(measured))
+    learnt, k, through, shifted = _through_anchor(rest, basis, obs, measured)
     anchor = obs[k]
-    # the learnt model, through what it says of the anchor (its map, and what all rescans left)
-    through = (
-        rest
-        + np.tensordot(learnt.jacobian @ anchor.commands + learnt.offset, basis, axes=1)
-        + anchor.leftover
-    )
-    shifted = ForwardModel(
-        rest=through - np.tensordot(anchor.commands, learnt.basis, axes=1), basis=learnt.basis
-    )
+    # how far from what it measured the model learnt before each rescan put that rescan's
+    # commands, at most: a step must promise more than that on top of MIN_GAIN
+    miss = 0.0
+    for j in range(1, len(obs)):
+        before = _through_anchor(rest, basis, obs[:j], measured[:j])[3]
+        promised = rest_ratio(target, before.shape(obs[j].commands), rest)
+        miss = max(miss, abs(measured[j] - promised))
     mu, s = sphere_frame(target)
     res = refine(
         shifted,
@@ -103,7 +104,28 @@ def correct(
     nxt = np.clip(anchor.commands + dc, *bounds)
     predicted = rest_ratio(target, shifted.shape(nxt), rest)
     here = rest_ratio(target, through, rest)  # the learnt model's figure at the anchor
-    moved = predicted < here * (1.0 - MIN_GAIN)
+    moved = predicted < here * (1.0 - MIN_GAIN) - miss
     if not moved:
         nxt, predicted = anchor.commands.copy(), here
-    return Correction(nxt, predicted, k, measured, obs, learnt, moved)
+        if measured[-1] <= measured[k] * (1.0 + MIN_GAIN):  # the latest is as close, within noise
+            nxt = obs[-1].commands.copy()
+            predicted = rest_ratio(target, shifted.shape(nxt), rest)
+    return Correction(nxt, predicted, k, measured, obs, learnt, moved, miss)
+
+
+def _through_anchor(rest: np.ndarray, basis: np.ndarray, obs: list[Observation], measured):
+    """The model learnt from `obs`, the anchor (the closest measured), the learnt model's shape
+    at the anchor (its map at the anchor's commands, what all rescans left, the anchor's
+    leftover) (n, 3), and that model as a ForwardModel about the anchor."""
+    learnt = learn(basis, obs)
+    k = int(np.argmin(measured))
+    anchor = obs[k]
+    through = (
+        rest
+        + np.tensordot(learnt.jacobian @ anchor.commands + learnt.offset, basis, axes=1)
+        + anchor.leftover
+    )
+    shifted = ForwardModel(
+        rest=through - np.tensordot(anchor.commands, learnt.basis, axes=1), basis=learnt.basis
+    )
+    return learnt, k, through, shifted
