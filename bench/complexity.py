@@ -122,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--count", type=int, default=8, help="check shapes of each kind")
     ap.add_argument("--scans", type=Path, help="also score every PLY in this folder")
     args = ap.parse_args(argv)
+    if args.scans is not None and not args.scans.is_dir():
+        ap.error(f"--scans {args.scans}: not a folder (give a folder of .ply scans)")
     from smnet_cli.io.scans import read_scan
 
     groups = {"demo 1": [read_scan(p) for p in sorted(EXAMPLE_SCANS.glob("demo1_*.ply"))]}

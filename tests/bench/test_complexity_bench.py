@@ -29,3 +29,12 @@ def test_complexity_bench_prints_a_row_per_kind(capsys, tmp_path):
     out = capsys.readouterr().out
     for name in ("demo 1", "worded all over", "dented all over", "lettered", "noise floor"):
         assert f"| {name} |" in out
+
+
+def test_complexity_bench_refuses_a_scans_path_that_is_not_a_folder(tmp_path, capsys):
+    import pytest
+
+    mod = load_script(REPO / "bench" / "complexity.py", "bench_complexity")
+    with pytest.raises(SystemExit) as exc:
+        mod.main(["--scans", str(tmp_path / "missing"), "--count", "1"])
+    assert exc.value.code == 2 and "not a folder" in capsys.readouterr().err

@@ -70,7 +70,7 @@ def correct(
     info(
         f"rescans measured {' '.join(f'{m:.3f}' for m in res.measured)}; next commands "
         f"predicted {res.predicted:.3f}" + ("" if res.moved else " (no step gains enough: the "
-        "closest rescan's commands again)") + f"; wrote {opts.output}"
+        f"{_which(res)} rescan's commands again)") + f"; wrote {opts.output}"
     )  # fmt: skip
     if json_:
         emit_json(
@@ -100,3 +100,12 @@ def correct(
                 },
             }
         )
+
+
+def _which(res) -> str:
+    """Whose commands a correction without a step returns: the latest rescan's (measured within
+    noise of the closest) or the closest's."""
+    import numpy as np
+
+    latest = res.observations[-1].commands
+    return "latest" if np.array_equal(res.commands, latest) else "closest"
