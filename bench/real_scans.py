@@ -31,6 +31,9 @@ the device the shipped thermal model was trained on; needs the sim extra) instea
 basis that `invert` refines through; where the FEA does not converge at an answer, that case is
 `nan` and counted.
 
+`--stray-free-input` hands invert each held-out target's scan without those strays instead of
+the scan as written: the best that invert's own stray rules could do, to compare them with.
+
 The held-out targets' scans carry the scanner model's stray points (0.5% of each, in a box 10%
 past the shape), and the figure above judges an answer against the scan as written, strays and
 all: where one sets the scan's largest norm it sets the judge's frame too. So each held-out case
@@ -73,6 +76,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--fea", action="store_true", help="judge thermal through its nonlinear FEA (thermal-nl)"
     )
     ap.add_argument(
+        "--stray-free-input",
+        action="store_true",
+        help="invert reads each held-out target's scan without the scanner's strays (what "
+        "invert's stray rules could at best give it), judged as always",
+    )
+    ap.add_argument(
         "--methods",
         nargs="+",
         default=list(METHODS),
@@ -93,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     methods = {m: methods[m] for m in chosen}
     models = harness.parse_models(args.model)
 
-    from smnet_cli.io.scans import read_scan
+    from smnet_cli.io.scans import read_scan, write_ply
 
     print(
         f"{'case':28s} {'device':9s} "
@@ -118,9 +127,14 @@ def main(argv: list[str] | None = None) -> int:
             judge = judges[mech]
             target = read_scan(scan)
             dry_target = clean[mech][label] if (label, mech) in held_out else None
+            read = scan
+            if args.stray_free_input and dry_target is not None:
+                read = tmp / "stray_free" / mech / scan.name
+                read.parent.mkdir(parents=True, exist_ok=True)
+                write_ply(read, dry_target, force=True)
             ratios, secs, dry = {}, {}, {}
             for name, flags in methods.items():
-                got = harness.invert(scan, mech, flags, tmp / "c.csv", models)
+                got = harness.invert(read, mech, flags, tmp / "c.csv", models)
                 answer = None if got is None else got[scan.stem]
                 secs[name] = float("nan") if answer is None else answer.time_s
                 ratios[name] = judge.answer(target, answer)

@@ -30,3 +30,25 @@ def test_stray_free_drops_exactly_the_generated_strays(cli, tmp_path):
     write_ply(folder / "target_00001.ply", read_scan(folder / "target_00002.ply"), force=True)
     with pytest.raises(SystemExit, match="target_00001"):
         mod.stray_free(tmp_path / "t.h5", folder, 9, "pneumatic")
+
+
+def test_stray_free_input_hands_invert_the_scan_without_its_strays(tmp_path, monkeypatch, capsys):
+    """`--stray-free-input`: invert reads each held-out target without its strays (the best its
+    own stray rules could give it); the judge's targets stay as they were."""
+    mod = load_script(REPO / "bench" / "real_scans.py", "bench_real_scans_free")
+    read = {}
+
+    def fake_invert(scan, mech, flags, out, models=None, check=False):
+        read[scan.stem] = len(read_scan(scan))
+        return {scan.stem: mod.harness.Answer(np.zeros(152), 0.1, None)}  # pneumatic: 152
+
+    monkeypatch.setattr(mod.harness, "invert", fake_invert)
+    args = ["--mechs", "pneumatic", "--targets", "2", "--seed", "9", "--methods", "network"]
+    assert mod.main([*args, "--scans", str(tmp_path), "--stray-free-input"]) == 0
+    free = dict(read)
+    read.clear()
+    assert mod.main([*args, "--scans", str(tmp_path)]) == 0
+    assert sorted(free) == sorted(read) == ["target_00001", "target_00002"]
+    for tid, n in read.items():  # as written, then without the scanner's strays
+        assert free[tid] == n - round(Realism().strays * n)
+    assert "w/o strays" in capsys.readouterr().out

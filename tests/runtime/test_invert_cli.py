@@ -140,6 +140,21 @@ def test_align_and_outlier_removal(cli, setup, tmp_path):
     assert "strays_removed" not in s and s["outliers_removed"] >= 15
 
 
+def test_strays_off_the_surface_go_with_the_far_ones(cli, setup, tmp_path):
+    k, _ = setup
+    rng = np.random.default_rng(12)
+    inside = np.array(np.meshgrid(*[[-0.013, 0.013]] * 3)).reshape(3, -1).T  # within the corners
+    far = np.array([[0.09, 0.0, 0.0], [0.0, -0.09, 0.0]])  # past them
+    write_ply(tmp_path / "s.ply", np.vstack([cube_scan(rng, 3000), inside, far]))
+    code, stdout, err = cli("invert", tmp_path / "s.ply", "--model", k["onnx"],
+                            "-o", tmp_path / "c.csv", "--json")  # fmt: skip
+    assert code == 0, err
+    s = json.loads(stdout)["scans"][0]
+    assert s["strays_removed"] == 10 and s["points_read"] == 3010
+    (w,) = [w for w in s["warnings"] if "stray" in w]
+    assert "2 far outside the scan" in w and "8 off its surface" in w
+
+
 @pytest.mark.parametrize("case", ["empty", "nan", "format", "plate", "coplanar", "few"])
 def test_bad_scans_fail_clearly_and_write_nothing(cli, setup, tmp_path, case):
     k, _ = setup

@@ -20,6 +20,7 @@ from smnet_cli.geometry.outliers import (
     far_strays,
     remove_statistical_outliers,
     statistical_outliers,
+    surface_strays,
 )
 from smnet_cli.geometry.sampling import (
     as_points,
@@ -53,6 +54,7 @@ __all__ = [
     "rotation_angle_deg",
     "shape_complexity",
     "statistical_outliers",
+    "surface_strays",
     "surface_complexity",
     "three_nn",
     "voxel_keys",

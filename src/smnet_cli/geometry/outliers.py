@@ -141,3 +141,53 @@ def remove_statistical_outliers(
     """The points that pass `statistical_outliers`: (M, 3)."""
     p = as_points(points)
     return p[statistical_outliers(p, k, std_ratio)]
+
+
+SURFACE_K = 16  # neighbours a point's local surface is fitted to
+SURFACE_CANDIDATE = 1.5  # only points whose 4th neighbour is this far (x the median) are tested
+SURFACE_OFF = 1.0  # off the neighbours' plane by more than their spread in it ...
+SURFACE_THICK = 3.0  # ... and by more than 3 times their spread across it (noise, an edge)
+SURFACE_LONE = 3.0  # or its nearest neighbour 3x as far as its neighbours' 4th (deep inside)
+
+
+def surface_strays(points: np.ndarray) -> np.ndarray:
+    """Boolean mask (N,): True for the points to KEEP, False for the strays off the surface.
+
+    `far_strays` leaves a stray that lies nearer the centre than the scan's farthest point, as it
+    does not set the frame's scale; but the closed loop matches every point, and such points pull
+    it: 20 of them in a 4,090-point sculpted target left invert's answer at 0.366 of the rest
+    shape's distance from the scan without them, against 0.294 from that clean scan
+    (docs/results.md). A point is such a stray when it lies off the plane of its SURFACE_K nearest
+    neighbours by more than their spread within that plane and 3 times their spread across it (a
+    surface point lies in its neighbours' plane up to the scanner's noise; at an edge the spread
+    across is wide too), or when its nearest neighbour is 3 times as far as its neighbours' 4th
+    are from them (inside the shape, where neighbours on several faces fit no plane). Only points
+    whose 4th neighbour is 1.5 times the scan's median of that distance are tested: a surface
+    point has near neighbours. Strays within about two spacings of the surface stay (they cost
+    the answer little). The example scans lose no point. Clouds of more than LARGE points are
+    tested on fine voxel means, as `statistical_outliers` does."""
+    p = as_points(points)
+    if len(p) > LARGE:
+        cells, inverse = _fine_cells(p)
+        return surface_strays(cells)[inverse]
+    keep = np.ones(len(p), dtype=bool)
+    if len(p) <= 2 * (SURFACE_K + 1):
+        return keep
+    tree = cKDTree(p)
+    dist = tree.query(p, k=STRAY_K + 1)[0]  # (N, 5) itself, then its 4 nearest neighbours
+    d1, d4 = dist[:, 1], dist[:, STRAY_K]  # (N,) each point's nearest and 4th neighbour
+    cand = np.flatnonzero(d4 > SURFACE_CANDIDATE * np.median(d4))  # (C,)
+    if len(cand) == 0:
+        return keep
+    idx = tree.query(p[cand], k=SURFACE_K + 1)[1][:, 1:]  # (C, K) neighbours, itself excluded
+    nb = p[idx]  # (C, K, 3)
+    mu = nb.mean(axis=1)  # (C, 3)
+    x = nb - mu[:, None]
+    w, v = np.linalg.eigh(np.einsum("cki,ckj->cij", x, x) / SURFACE_K)  # ascending (C, 3)
+    h = np.abs(np.einsum("ci,ci->c", p[cand] - mu, v[:, :, 0]))  # (C,) off the plane
+    along = np.sqrt(w[:, 1] + w[:, 2])  # (C,) the neighbours' spread in the plane
+    across = np.sqrt(np.maximum(w[:, 0], 0.0))  # (C,) and across it
+    off = (h > SURFACE_OFF * along) & (h > SURFACE_THICK * across)
+    lone = d1[cand] > SURFACE_LONE * np.median(d4[idx], axis=1)
+    keep[cand[off | lone]] = False
+    return keep

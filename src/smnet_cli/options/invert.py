@@ -56,7 +56,7 @@ class Options:
         default=False,
         metadata=flag(
             "--remove-outliers",
-            help="Drop statistical outliers first (far strays always are).",
+            help="Drop statistical outliers first (strays far out or off the surface always are).",
             panel=INPUT,
         ),
     )
@@ -146,7 +146,7 @@ class Options:
         metadata=seed_flag(RUNTIME),
     )
     # library only (the benchmarks measure them; the command line keeps the measured defaults)
-    keep_strays: bool = False  # keep the far strays `prepare` drops
+    keep_strays: bool = False  # keep the strays `prepare` drops (far out and off the surface)
     starts: tuple[str, ...] = ("network", "zero")  # where the refining loop starts; closest kept
     against: str = "scan"  # what the loop matches: scan (its own points) | prepared (N points)
     trim: float | None = None  # with a fitted pose: pairs further apart are cut (unit frame)

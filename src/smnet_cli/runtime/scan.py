@@ -5,9 +5,11 @@ checks that the scan looks like the device the model was trained for.
     prep.points      # (N, 3) float32, ready for `Predictor.predict`
     prep.warnings    # plausibility warnings (also in invert's --json summary)
 
-Far strays (isolated points farther out than any point that is not,
-`geometry.outliers.far_strays`) are dropped first (unless `keep_strays`, for the benchmarks that
-measure them): they alone would set the frame's scale. Reported as a warning and in the info (`strays_removed`).
+Strays are dropped first (unless `keep_strays`, for the benchmarks that measure them): far
+strays, isolated points farther out than any point that is not (`geometry.outliers.far_strays`),
+which alone would set the frame's scale, then strays off the surface nearer in
+(`geometry.outliers.surface_strays`), which would pull the closed loop's answer towards them.
+Reported as a warning and in the info (`strays_removed`, both kinds).
 
 Checks (an error stops the scan; a warning is reported with its answer):
 
@@ -108,16 +110,17 @@ def prepare(
     warnings: list[str] = []
     n_read, strays = len(p), 0
     if not keep_strays:
-        from smnet_cli.geometry.outliers import far_strays
+        from smnet_cli.geometry.outliers import far_strays, surface_strays
 
         keep = far_strays(p)
-        strays = int((~keep).sum())
+        far = int((~keep).sum())
+        p = p[keep] if far else p
+        keep = surface_strays(p)
+        off = int((~keep).sum())
+        p = p[keep] if off else p
+        strays = far + off
         if strays:
-            p = p[keep]
-            warnings.append(
-                f"dropped {strays} stray point{'s' * (strays > 1)} far outside the scan, which "
-                "would set its scale"
-            )
+            warnings.append(f"dropped {_stray_words(far, off)}")
     kind = str(meta.device_spec.get("kind", "cube"))
     if kind == "cube":
         spread = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)  # (3,) principal spreads
@@ -194,3 +197,17 @@ def _extent_warnings(q: np.ndarray, meta: ModelMeta, name: str) -> list[str]:
             f"the scan does not look like the {meta.device_name} device: {what}", name, hint=hint
         )
     return [f"{what}: the scan may not match the device"]
+
+
+def _stray_words(far: int, off: int) -> str:
+    """'N stray point(s) far outside the scan, which would set its scale', '... off its surface,
+    which would pull the answer', or both kinds with their counts."""
+    n = far + off
+    head = f"{n} stray point{'s' * (n > 1)}"
+    far_w, off_w = (
+        "far outside the scan, which would set its scale",
+        "off its surface, which would pull the answer",
+    )
+    if far and off:
+        return f"{head} ({far} {far_w}; {off} {off_w})"
+    return f"{head} {far_w if far else off_w}"
