@@ -15,16 +15,12 @@ def cloud(n: int, seed: int = 0) -> np.ndarray:
 
 
 def calibrate(model, example: dict[str, torch.Tensor]):
-    """BatchNorm statistics from one batch, then eval(): with the untrained (0, 1) statistics the
-    signal shrinks to ~1e-5 and every output would be the same (a vacuous comparison)."""
-    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    for m in bns:
-        m.momentum, m.saved = 1.0, m.momentum
-    with torch.no_grad():
-        model.train()(**example)
-    for m in bns:
-        m.momentum = m.saved
-        del m.saved
+    """BatchNorm statistics from one batch (norm=fixed's too), then eval(): with the untrained
+    (0, 1) statistics the signal shrinks to ~1e-5 and every output would be the same (a vacuous
+    comparison)."""
+    from smnet_cli.models.norms import recompute_batchnorm
+
+    recompute_batchnorm(model, [example])
     return model.eval()
 
 

@@ -79,3 +79,51 @@ def test_export_parity_smnet_xs_with_fixed(tmp_path):
     assert pred.meta.config["norm"] == "fixed"
     out = pred.predict([cloud(300, 5), cloud(350, 6)])
     assert out.shape == (2, pred.n_actuators) and np.isfinite(out).all()
+
+
+def test_smnet_normalises_its_cloud_means_by_the_fixed_clouds():
+    """The head reads how a cloud's mean features differ from the fixed clouds' (what tells
+    clouds apart), not what all share; the paper's network reads the raw means."""
+    model, (batch_feed, alone_feed) = _model_and_feeds("smnet-xs")
+    assert isinstance(model.mean_norm, FixedBatchNorm1d)
+    recompute_batchnorm(model, [batch_feed])
+    assert float((model.mean_norm.running_var - 1).abs().max()) > 1e-3  # taken over the clouds
+    seen = []
+    hook = model.mean_norm.register_forward_hook(lambda m, i, o: seen.append((i[0], o)))
+    with torch.no_grad():
+        model.eval()(**batch_feed)
+    hook.remove()
+    (means, out) = seen[0]  # (3, C) the clouds' mean features, and normalised
+    m = model.mean_norm
+    want = (means - m.running_mean) / torch.sqrt(m.running_var + m.eps) * m.weight + m.bias
+    assert torch.allclose(out, want, atol=1e-5)
+    cfg = resolve_config("smnet-xs", {**TINY["smnet-xs"], "norm": "batch"})
+    assert build_model("smnet-xs", cfg, 4).mean_norm is None
+
+
+def test_fixed_needs_clouds_to_take_its_statistics_from(tmp_path):
+    from smnet_cli.errors import UsageError
+    from smnet_cli.training.loop import TrainOptions, train
+
+    trainset = make_trainset(tmp_path)
+    opts = TrainOptions(
+        data=str(trainset), model="smnet-xs", config={**TINY["smnet-xs"], "norm": "fixed"},
+        epochs=1, project=str(tmp_path / "runs"), threads=1, bn_clouds=0, name="none",
+    )  # fmt: skip
+    with pytest.raises(UsageError, match="--bn-clouds 0"):
+        train(opts)
+
+
+def test_the_fixed_statistics_come_from_two_clouds_at_a_time_at_batch_1(monkeypatch):
+    """The normalised cloud means need two clouds a batch: at --batch-size 1 the statistics are
+    still taken, two fixed clouds at a time (a batch of one is skipped)."""
+    from types import SimpleNamespace
+
+    from smnet_cli.training import loop
+
+    sizes = []
+    monkeypatch.setattr(
+        loop, "iter_batches", lambda s, m, size: sizes.append(size) or iter([([0, 1], {}, None)])
+    )
+    run = SimpleNamespace(bn_set=None, o=SimpleNamespace(model="smnet-xs", batch_size=1), names=[])
+    assert len(list(loop._bn_batches(run))) == 1 and sizes == [2]

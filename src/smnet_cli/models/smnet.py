@@ -2,7 +2,8 @@
 
 KPConv U-Net (input: a column of ones; `input=xyz`: ones and the coordinates) -> 6 features per
 point -> PointNet++ U-Net on (xyz, features) -> 1024 features per point -> mean over each cloud's
-points -> MLP head (1024-512-256-A, ReLU). `readout=anchors` replaces the mean and the head by one
+points -> MLP head (1024-512-256-A, ReLU); with `norm=fixed` the means are normalised by the
+fixed clouds' statistics before the head. `readout=anchors` replaces the mean and the head by one
 token per actuator (models/readouts.py; docs/results.md). Full size: 14.07M + 2.81M + 0.71M =
 17.60M parameters for 216 outputs (docs/models-architecture.md). The presets keep every layer and
 shrink the widths and the PointNet++ centroid counts (specs.py, docs/models-architecture.md).
@@ -74,6 +75,15 @@ class SMNet(nn.Module):
             self.head = AnchorReadout(c, anchors, normals, list(config["head"]))
         else:  # the paper's: the mean over each cloud's points, then an MLP
             self.head = regression_head(c, list(config["head"]), n_actuators)
+        # norm=fixed also normalises the cloud means by the fixed clouds' statistics: each
+        # channel centred on their mean and scaled by their spread, so the head reads how a
+        # cloud differs from the others at unit scale, not the part all share (smnet-xs at
+        # batch 4 memorised 16 clouds to train R2 0.71-0.85 after 1,200 steps without it,
+        # past 0.9 with it: docs/results.md, memorisation). A BatchNorm1d here;
+        # models/norms.apply_norm makes it a FixedBatchNorm1d.
+        self.mean_norm = None
+        if self.readout == "mean" and config.get("norm") == "fixed":
+            self.mean_norm = nn.BatchNorm1d(c)
 
     # fmt: off
     def forward(self, points, kp_pts1, kp_pts2, kp_pts3, kp_pts4,
@@ -90,7 +100,10 @@ class SMNet(nn.Module):
         y = self.pointnet2(points, feats, t)  # (P0, 1024)
         if self.readout == "anchors":
             return self.head(y, an_idx)  # (B, A)
-        return self.head(segment_mean(y, seg0, n_clouds))  # (B, A)
+        pooled = segment_mean(y, seg0, n_clouds)  # (B, C)
+        if self.mean_norm is not None:
+            pooled = self.mean_norm(pooled)  # (B, C) at the fixed clouds' scale
+        return self.head(pooled)  # (B, A)
 
 
 def build(config: dict[str, Any], n_actuators: int, device_spec: dict | None = None) -> SMNet:

@@ -360,12 +360,19 @@ def _build(o, cfg, data, device):
     from smnet_cli.models.registry import build_model
 
     try:
-        return build_model(o.model, cfg, data.n_actuators, data.device_spec).to(device)
+        model = build_model(o.model, cfg, data.n_actuators, data.device_spec).to(device)
     except (ValueError, TypeError) as exc:  # a config value of the right type, out of range
         raise UsageError(
             f"--config: model {o.model!r} cannot be built with {o.config}: {exc}",
             hint="see the model's options in docs/models.md, or drop --config",
         ) from None
+    if _has_fixed(model) and o.bn_clouds < 2:  # its statistics would never be taken
+        raise UsageError(
+            f"--bn-clouds {o.bn_clouds}: norm=fixed normalises by the statistics of the first "
+            "--bn-clouds training clouds",
+            hint="give --bn-clouds 2 or more (default 128), or --config norm=batch",
+        )
+    return model
 
 
 def _check_size(o, cfg, data, device) -> None:
@@ -569,9 +576,10 @@ def _has_fixed(model) -> bool:
 
 
 def _bn_batches(run: _Run):
-    """The first --bn-clouds training clouds in batches of the training size, as tensors (a
-    trailing batch of one cloud is left out: BatchNorm cannot take its statistics)."""
-    for i, batch, _ in iter_batches(run.bn_set, run.o.model, run.o.batch_size):
+    """The first --bn-clouds training clouds in batches of the training size, at least 2, as
+    tensors (a trailing batch of one cloud is left out: BatchNorm cannot take its statistics, and
+    norm=fixed's normalised cloud means need two clouds in every batch)."""
+    for i, batch, _ in iter_batches(run.bn_set, run.o.model, max(2, run.o.batch_size)):
         if len(i) > 1:
             yield {n: torch.as_tensor(batch[n]).to(run.device) for n in run.names}
 
