@@ -56,7 +56,7 @@ class Options:
         default=False,
         metadata=flag(
             "--remove-outliers",
-            help="Drop statistical outliers first (strays far out or off the surface always are).",
+            help="Drop statistical outliers first (strays always go).",
             panel=INPUT,
         ),
     )
