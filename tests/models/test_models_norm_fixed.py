@@ -127,3 +127,40 @@ def test_the_fixed_statistics_come_from_two_clouds_at_a_time_at_batch_1(monkeypa
     )
     run = SimpleNamespace(bn_set=None, o=SimpleNamespace(model="smnet-xs", batch_size=1), names=[])
     assert len(list(loop._bn_batches(run))) == 1 and sizes == [2]
+
+
+def test_statistics_are_pooled_exactly_and_a_regular_grid_trains(tmp_path):
+    """The statistics are the pooled float64 mean and variance of every collected row, and one
+    collected batch comes out the same in train and eval mode. BatchNorm's float32 running
+    update was 2.8e-6 off on a regular grid of nodes, where the first KPConv layers vary by 1e-13:
+    a dozen layers of 316x made an untrained smnet-xs predict 1e15-1e21 and the loss infinite at
+    the first step of this run."""
+    import math
+
+    from smnet_cli.training.loop import TrainOptions, train
+
+    norm = FixedBatchNorm1d(2)
+    rows = torch.tensor([[0.2, 1.0], [0.2, 3.0], [0.2 + 1e-7, 5.0], [0.2, 7.0], [0.2, 9.0]])
+    norm.begin()
+    with torch.no_grad():
+        norm.train()(rows[:2]), norm(rows[2:])  # two batches of different sizes
+    norm.finish()
+    assert torch.equal(norm.running_mean, rows.double().mean(0).float())  # float64, then stored
+    assert torch.equal(norm.running_var, rows.double().var(0).float())
+    model, (batch_feed, _) = _model_and_feeds("smnet-xs")
+    fixed = [m for m in model.modules() if isinstance(m, FixedBatchNorm1d)]
+    for m in fixed:
+        m.begin()
+    with torch.no_grad():
+        collected = model.train()(**batch_feed)
+        for m in fixed:
+            m.finish()
+        assert torch.equal(model.eval()(**batch_feed), collected)
+    trainset = make_trainset(tmp_path)
+    opts = TrainOptions(
+        data=str(trainset), model="smnet-xs", config={**TINY["smnet-xs"], "norm": "fixed"},
+        epochs=1, batch_size=4, limit_train=4, bn_clouds=4, optimizer="adamw", lr=1e-3,
+        project=str(tmp_path / "runs"), threads=1, name="grid",
+    )  # fmt: skip
+    mse = train(opts)["final"]["mse"]["mean"]
+    assert math.isfinite(mse) and mse < 10  # of the order of the commands' variance

@@ -114,15 +114,56 @@ class FixedBatchNorm1d(nn.BatchNorm1d):
     """BatchNorm whose statistics come from a fixed set of clouds, not from the batch: it
     normalises by its running statistics in train mode as in eval mode (so a cloud's output
     does not depend on its batch-mates, and training sees what evaluation will), and takes
-    batch statistics only while `recompute_batchnorm` collects them over those clouds."""
+    batch statistics only while `recompute_batchnorm` collects them over those clouds.
+
+    It collects them itself, in float64 over every row of every batch (the pooled mean and
+    variance), and normalises each collected batch by exactly the float32 statistics it will
+    store when there is one batch. BatchNorm's own running update, in float32, put the first
+    KPConv layer's mean 2.8e-6 off the batch's on a regular grid of nodes, where the clouds vary
+    by 1e-13 in variance: each of a dozen such layers then scales that offset by 1 / sqrt(eps) =
+    316x, and an untrained smnet-xs predicted 1e15-1e21 on the very clouds its statistics came
+    from (docs/results.md)."""
 
     collecting = False
+    _n, _mean, _m2 = 0, None, None  # while collecting: rows, float64 mean and squared deviations
+
+    def begin(self) -> None:
+        """Start collecting: the float64 count, mean and sum of squared deviations (Chan's
+        pairwise update, so batches of any size pool exactly)."""
+        self._n, self._mean, self._m2 = 0, None, None
+        self.collecting = True
+
+    def finish(self) -> None:
+        """Stop collecting: the pooled statistics become the running ones (unbiased variance,
+        as BatchNorm keeps it)."""
+        if self._n:
+            self.running_mean.copy_(self._mean.to(self.running_mean.dtype))
+            var = self._m2 / max(self._n - 1, 1)
+            self.running_var.copy_(var.to(self.running_var.dtype))
+        self._n, self._mean, self._m2 = 0, None, None
+        self.collecting = False
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.collecting:
-            return super().forward(x)
+        # x (P, C)
+        if not self.collecting:
+            return nn.functional.batch_norm(
+                x, self.running_mean, self.running_var, self.weight, self.bias, False, 0.0, self.eps
+            )
+        x64 = x.detach().double()
+        n, mean = x64.shape[0], x64.mean(dim=0)  # (C,)
+        m2 = ((x64 - mean) ** 2).sum(dim=0)  # (C,)
+        if self._n == 0:
+            self._n, self._mean, self._m2 = n, mean, m2
+        else:
+            total = self._n + n
+            delta = mean - self._mean
+            self._mean = self._mean + delta * (n / total)
+            self._m2 = self._m2 + m2 + delta**2 * (self._n * n / total)
+            self._n = total
+        # the batch by its own statistics, rounded as they would be stored (the one-batch case)
+        var = (m2 / max(n - 1, 1)).to(x.dtype)
         return nn.functional.batch_norm(
-            x, self.running_mean, self.running_var, self.weight, self.bias, False, 0.0, self.eps
+            x, mean.to(x.dtype), var, self.weight, self.bias, False, 0.0, self.eps
         )
 
 
@@ -179,7 +220,7 @@ def recompute_batchnorm(model: nn.Module, batches: Iterable[dict[str, torch.Tens
         m.reset_running_stats()
         m.momentum = None  # a cumulative average over the batches, not an exponential one
         if isinstance(m, FixedBatchNorm1d):
-            m.collecting = True
+            m.begin()
     model.train()
     # dropout on a GPU draws from that GPU's generator: fork it too, or training would change
     cuda = sorted({p.device.index or 0 for p in model.parameters() if p.device.type == "cuda"})
@@ -191,6 +232,6 @@ def recompute_batchnorm(model: nn.Module, batches: Iterable[dict[str, torch.Tens
         for m, mom in zip(bns, momenta, strict=True):
             m.momentum = mom
             if isinstance(m, FixedBatchNorm1d):
-                m.collecting = False
+                m.finish()
         model.train(was_training)
     return len(bns)
