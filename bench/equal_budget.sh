@@ -31,8 +31,9 @@ mkdir -p "$W/logs"
 [ -f "$W/train_fixed.h5" ] || smnet preprocess "$W/raw.h5" -o "$W/train_fixed.h5" \
     --fixed-order --points "$POINTS" --test "$TEST" --seed 0 --jobs 2
 
-run() {  # run MODEL DATA: one budgeted training, resumable
+run() {  # run MODEL DATA [OPTION...]: one budgeted training, resumable
     local m=$1 data=$2 dir="$W/runs/$1/budget"
+    shift 2
     if [ -f "$dir/summary.json" ]; then return; fi
     if [ -f "$dir/last.pt" ]; then
         smnet train --resume "$dir" --threads 1 2>> "$W/logs/$m.log"
@@ -40,7 +41,7 @@ run() {  # run MODEL DATA: one budgeted training, resumable
         # --epochs far beyond the budget: the clock, not the epoch count, ends every run
         smnet train "$data" --model "$m" --epochs 1000 --time-budget "$BUDGET" \
             --eval-every "$EVAL_EVERY" --threads 1 --jobs 1 --seed 0 \
-            --project "$W/runs" --name budget 2> "$W/logs/$m.log"
+            --project "$W/runs" --name budget "$@" 2> "$W/logs/$m.log"
     fi
     echo "$(date +%T) done $m" >&2
 }
@@ -54,7 +55,8 @@ extend() {  # phase 2: the same smnet-s run resumed to EXTEND minutes
 # Two lanes of one thread each (this machine has 2 cores), about equally long.
 (run anchored "$W/train.h5"; run pointnet "$W/train.h5"; run kpconv "$W/train.h5"
  run mlp "$W/train_fixed.h5") &
-(run smnet-s "$W/train.h5"; extend; run pointnet2 "$W/train.h5") &
+# smnet-s as the paper trained it (its defaults since are norm=fixed and AdamW: docs/results.md)
+(run smnet-s "$W/train.h5" -c norm=batch --optimizer sgd; extend; run pointnet2 "$W/train.h5") &
 wait
 
 mkdir -p "$W/compare"

@@ -62,7 +62,9 @@ class SMNetConfig(ModelConfig):
     pn_width: float = 1.0
     pn_features: int = 1024
     head: tuple[int, ...] = (512, 256)
-    norm: str = "batch"  # the paper's, fixed, group or layer (models/norms.py)
+    # fixed (the default: batch-independent, memorises at batch 4), batch (the paper's), group or
+    # layer (models/norms.py)
+    norm: str = "fixed"
     input: str = "ones"  # or xyz: ones + coordinates
     readout: str = "mean"  # or anchors: one token per actuator (models/readouts.py)
     readout_k: int = 32  # points per actuator token (readout=anchors)

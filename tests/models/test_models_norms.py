@@ -61,15 +61,21 @@ def test_per_cloud_statistics_in_the_stacked_and_block_layouts():
         assert torch.allclose(norm(blocks, 3), norm(blocks, 3, seg3), atol=1e-5)
 
 
-def test_the_point_networks_keep_batch_by_default_and_take_group():
-    """BatchNorm stays the default: measured, norm=group memorises slower (docs/results.md)."""
+def test_smnet_defaults_to_fixed_the_baselines_to_batch_and_all_take_group():
+    """SMNet normalises by fixed clouds' statistics by default (it memorises at batch 4), the
+    paper's baselines keep BatchNorm; norm=group memorises slower (docs/results.md)."""
     from torch import nn
 
+    from smnet_cli.models.norms import FixedBatchNorm1d
+
     for name in POINT_NETS:
-        assert resolve_config(name)["norm"] == "batch"
+        smnet = name.startswith("smnet")
+        assert resolve_config(name)["norm"] == ("fixed" if smnet else "batch")
+        default = build_model(name, TINY[name], 3)
+        assert any(isinstance(m, FixedBatchNorm1d) for m in default.modules()) == smnet
         norms = {type(m) for m in build_model(name, {**TINY[name], "norm": "group"}, 3).modules()}
         assert CloudGroupNorm in norms and nn.BatchNorm1d not in norms, name
-        paper = build_model(name, TINY[name], 3)
+        paper = build_model(name, {**TINY[name], "norm": "batch"}, 3)
         assert any(isinstance(m, nn.BatchNorm1d) for m in paper.modules())
         assert not any(isinstance(m, CloudGroupNorm) for m in paper.modules())
         assert not [n for n in paper.input_names if n.startswith("kp_cloud")]

@@ -39,7 +39,7 @@ def n_params(module) -> int:
 
 
 def test_full_smnet_matches_the_paper():
-    model = build_model("smnet", None, 216)
+    model = build_model("smnet", {"norm": "batch"}, 216)  # the paper's normalisation
     total = n_params(model)
     assert abs(total - 17.60e6) / 17.60e6 < 0.01
     assert total == 17_600_356
@@ -49,6 +49,9 @@ def test_full_smnet_matches_the_paper():
     assert round(n_params(model.head) / 1e6, 2) == 0.71
     assert model.input_names[0] == "points"
     assert model.input_names == structure.input_names("smnet", SPECS["smnet"].defaults)
+    # the default norm=fixed adds a scale and shift per channel of the cloud means, no input
+    default = build_model("smnet", None, 216)
+    assert n_params(default) == total + 2 * 1024 and default.input_names == model.input_names
 
 
 @pytest.mark.parametrize("name", ["smnet", "smnet-s", "smnet-xs", "kpconv", "pointnet2"])
@@ -75,8 +78,10 @@ def test_forward_signature_is_the_structure_order(name):
 
 @pytest.mark.parametrize("name, count", [("smnet-s", 1_119_364), ("smnet-xs", 286_388)])
 def test_preset_sizes(name, count):
-    # documented in docs/models-architecture.md
-    assert n_params(build_model(name, None, 216)) == count
+    # documented in docs/models-architecture.md: the paper's norm, then the default's cloud means
+    assert n_params(build_model(name, {"norm": "batch"}, 216)) == count
+    width = SPECS[name].defaults["pn_features"]
+    assert n_params(build_model(name, None, 216)) == count + 2 * width
 
 
 def test_forward_batch_equals_single_and_order_free():

@@ -117,7 +117,7 @@ def test_limit_train_uses_a_seeded_subset(toy, tmp_path):
 def test_default_optimisers():
     from smnet_cli.training.optim import defaults_for
 
-    paper = defaults_for("smnet")
+    paper = defaults_for("kpconv")  # the paper's baselines keep its optimiser
     assert (paper["optimizer"], paper["lr"], paper["momentum"], paper["batch_size"]) == (
         "sgd",
         0.1,
@@ -126,7 +126,13 @@ def test_default_optimisers():
     )
     anchored = defaults_for("anchored")
     assert (anchored["optimizer"], anchored["scheduler"]) == ("adamw", "cosine")
-    switched = defaults_for("smnet", "adamw")
+    # SMNet's default norm=fixed diverged with SGD: AdamW 1e-3, the paper's batch and epochs
+    for name in ("smnet", "smnet-s", "smnet-xs"):
+        d = defaults_for(name)
+        assert (d["optimizer"], d["lr"], d["batch_size"], d["epochs"]) == ("adamw", 1e-3, 8, 100)
+    sgd = defaults_for("smnet", "sgd")
+    assert (sgd["optimizer"], sgd["lr"], sgd["momentum"], sgd["batch_size"]) == ("sgd", 0.1, 0.9, 8)
+    switched = defaults_for("kpconv", "adamw")
     assert switched["optimizer"] == "adamw" and switched["batch_size"] == 8
 
 

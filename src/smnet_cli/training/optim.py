@@ -1,7 +1,8 @@
 """Each model's default optimiser and schedule, and their construction.
 
 The paper trained its models with SGD, lr 0.1, momentum 0.9, batch 8 and a constant rate; those
-are the defaults of every model of the paper. `anchored` (this project's) defaults to AdamW, lr
+are the defaults of every model of the paper but SMNet, whose default normalisation (`norm=fixed`)
+trains with AdamW (below). `anchored` (this project's) defaults to AdamW, lr
 1e-3, weight decay 0.01, batch 16, with a cosine decay to zero over the run, as in its prototype.
 Any model takes either optimiser (`--optimizer sgd|adamw`); the schedule follows the optimiser
 unless `--scheduler` says otherwise. A model module may also put its own training defaults in
@@ -40,8 +41,16 @@ ADAMW = {
 # model name -> its training defaults (models absent here take the paper's). `linear` and `mlp`
 # read thousands of raw coordinates: SGD at lr 0.1 diverged on thermal data here (test MSE 2e4
 # after 10 epochs), so they keep the paper's optimiser with a tenth of its rate.
+# SMNet and its presets normalise by fixed clouds' statistics by default (`norm=fixed`), with
+# which SGD at 0.1 or 0.02 diverged early (nothing renormalises a batch between the statistics'
+# recomputations): AdamW at 1e-3, with the paper's batch and epochs. `-c norm=batch --optimizer
+# sgd` is the paper's.
+_SMNET = {**ADAMW, "batch_size": PAPER["batch_size"], "epochs": PAPER["epochs"]}
 TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     "anchored": ADAMW,
+    "smnet": _SMNET,
+    "smnet-s": _SMNET,
+    "smnet-xs": _SMNET,
     "linear": {**PAPER, "lr": 0.01},
     "mlp": {**PAPER, "lr": 0.01},
 }
