@@ -16,14 +16,21 @@ of its grid), side by side:
   missing face, a turn);
 - `--scans DIR`: every PLY in a folder, scored as it is.
 
+`--kernels K,K,...` scores every shape at each re-gridding kernel (grid spacings) instead, to
+see what a narrower kernel lets through: the lettered cube's strokes and the scanner's noise
+rise together. `--scan-points P --scan-noise S` scan the lettered cube and the noise floor
+denser or cleaner than the scanner realism does (P points, noise S of the size).
+
     python bench/complexity.py                     # held-out seed of the all-over regime
     python bench/complexity.py --scans DIR --count 8   # also every PLY in DIR
+    python bench/complexity.py --kernels 3.5,2.5,2,1.5 --scan-points 20000 --scan-noise 0.001
 """
 
 import argparse
 import sys
 import time
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -64,14 +71,16 @@ def letter(ao, face, rng) -> np.ndarray:
     return np.concatenate([np.asarray(segs, dtype=float).ravel(), [half]])
 
 
-def check_shapes(seed: int, count: int) -> dict[str, list[np.ndarray]]:
-    """{kind: scans}: the all-over targets of `seed` and the lettered cubes (module docstring)."""
+def check_shapes(seed: int, count: int, realism=None) -> dict[str, list[np.ndarray]]:
+    """{kind: scans}: the all-over targets of `seed` and the lettered cubes (module docstring);
+    `realism` (a `geometry.scanner.Realism`) scans the lettered cubes and the noise floor."""
     from smnet_cli.devices import get_device
     from smnet_cli.geometry.scanner import Realism, scan_like, surface_normals
     from smnet_cli.sim.allover import AllOver, Field, cell_size
     from smnet_cli.sim.targets import reach, target_scan
     from smnet_cli.solver.bases import load_forward
 
+    realism = Realism() if realism is None else realism
     dev, fm = get_device("thermal"), load_forward("thermal")
     rest = np.asarray(fm.rest, dtype=np.float64)
     normals = surface_normals(rest, "cube")
@@ -93,20 +102,21 @@ def check_shapes(seed: int, count: int) -> dict[str, list[np.ndarray]]:
             rng = np.random.default_rng([seed, 10_000 + i])
             faces = [(fc, "word", letter(ao, fc, rng), rng.uniform(*amp)) for fc in ao.faces]
             field = Field(faces, None, ao.centre, ao.size)
-            out[label].append(scan_like(rest, normals, rng, Realism(), field=field))
+            out[label].append(scan_like(rest, normals, rng, realism, field=field))
     flat = [
-        scan_like(rest, normals, np.random.default_rng([seed, 20_000 + i])) for i in range(count)
+        scan_like(rest, normals, np.random.default_rng([seed, 20_000 + i]), realism)
+        for i in range(count)
     ]
     out["noise floor"] = flat
     return out
 
 
-def score(clouds: list[np.ndarray]) -> tuple[list[float], int, float]:
+def score(clouds: list[np.ndarray], kernel: float | None = None) -> tuple[list[float], int, float]:
     """Complexities of the clouds that are cubes, how many were refused, seconds per cloud."""
     vals, refused, t0 = [], 0, time.perf_counter()
     for c in clouds:
         try:
-            vals.append(cx.cube_complexity(c)["complexity"])
+            vals.append(cx.cube_complexity(c, smoothing=kernel)["complexity"])
         except ValueError:
             refused += 1
     return vals, refused, (time.perf_counter() - t0) / max(len(clouds), 1)
@@ -121,15 +131,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=535353, help="all-over targets' seed (held out)")
     ap.add_argument("--count", type=int, default=8, help="check shapes of each kind")
     ap.add_argument("--scans", type=Path, help="also score every PLY in this folder")
+    ap.add_argument("--kernels", help="comma-separated kernels (grid spacings): a sweep")
+    ap.add_argument("--scan-points", type=int, help="lettered and flat scans: this many points")
+    ap.add_argument("--scan-noise", type=float, help="... with this noise (fraction of the size)")
     args = ap.parse_args(argv)
     if args.scans is not None and not args.scans.is_dir():
         ap.error(f"--scans {args.scans}: not a folder (give a folder of .ply scans)")
+    try:
+        kernels = [float(k) for k in args.kernels.split(",")] if args.kernels else []
+    except ValueError:
+        ap.error(f"--kernels {args.kernels}: give numbers separated by commas, e.g. 3.5,2.5")
+    if any(not k > 0 for k in kernels):
+        ap.error(f"--kernels {args.kernels}: every kernel must be > 0 grid spacings")
+    from smnet_cli.geometry.scanner import Realism
     from smnet_cli.io.scans import read_scan
 
+    realism = Realism()
+    if args.scan_points is not None:
+        if args.scan_points < 100:
+            ap.error(f"--scan-points {args.scan_points}: give at least 100")
+        realism = replace(realism, points=(args.scan_points, args.scan_points))
+    if args.scan_noise is not None:
+        if args.scan_noise < 0:
+            ap.error(f"--scan-noise {args.scan_noise}: give 0 or more")
+        realism = replace(realism, noise=args.scan_noise)
     groups = {"demo 1": [read_scan(p) for p in sorted(EXAMPLE_SCANS.glob("demo1_*.ply"))]}
-    groups.update(check_shapes(args.seed, args.count))
+    groups.update(check_shapes(args.seed, args.count, realism))
     if args.scans:
         groups.update({p.name: [read_scan(p)] for p in sorted(args.scans.glob("*.ply"))})
+    if kernels:
+        return sweep(groups, kernels, realism, args)
     print(f"check shapes: seed {args.seed}, {args.count} of each kind; mean (min-max)")
     print(
         "| shape | n | baseline (no coverage test) | shipped | shipped / baseline | Table 5 | s |"
@@ -143,6 +174,23 @@ def main(argv: list[str] | None = None) -> int:
         n = f"{len(new)}" + (f" ({refused} not a cube)" if refused else "")
         paper = PAPER.get(name, "")
         print(f"| {name} | {n} | {cell(base)} | {cell(new)} | {ratio} | {paper} | {sec:.2f} |")
+    return 0
+
+
+def sweep(groups: dict[str, list[np.ndarray]], kernels: list[float], realism, args) -> int:
+    """Mean complexity of every kind at each kernel; the lettered cube over the noise floor."""
+    print(
+        f"kernel sweep: seed {args.seed}, {args.count} of each kind; lettered and flat scans "
+        f"{realism.points[0]}-{realism.points[1]} points, noise {realism.noise:g} of the size"
+    )
+    names = list(groups)
+    print("| kernel | " + " | ".join(names) + " | lettered / noise floor |")
+    print("|---" * (len(names) + 2) + "|")
+    for k in kernels:
+        means = {n: np.mean(score(groups[n], k)[0] or [np.nan]) for n in names}
+        ratio = means["lettered"] / means["noise floor"] if means["noise floor"] > 0 else np.inf
+        cells = " | ".join(f"{means[n]:.2f}" for n in names)
+        print(f"| {k:g} | {cells} | {ratio:.0f} |")
     return 0
 
 

@@ -38,3 +38,26 @@ def test_complexity_bench_refuses_a_scans_path_that_is_not_a_folder(tmp_path, ca
     with pytest.raises(SystemExit) as exc:
         mod.main(["--scans", str(tmp_path / "missing"), "--count", "1"])
     assert exc.value.code == 2 and "not a folder" in capsys.readouterr().err
+
+
+def test_kernel_sweep_prints_a_row_per_kernel(capsys):
+    mod = load_script(REPO / "bench" / "complexity.py", "bench_complexity")
+    assert mod.main(["--count", "1", "--kernels", "3.5,2", "--scan-points", "3000"]) == 0
+    out = capsys.readouterr().out
+    assert "3000-3000 points" in out
+    rows = [
+        line for line in out.splitlines() if line.startswith("| 3.5 |") or line.startswith("| 2 |")
+    ]
+    assert len(rows) == 2
+    # a narrower kernel lets more of every shape through, the noise floor's too
+    wide, narrow = ([float(c) for c in r.strip("|").split("|")[1:-1]] for r in rows)
+    assert all(n >= w for n, w in zip(narrow, wide, strict=True))
+
+
+def test_kernel_sweep_refuses_a_kernel_that_is_not_positive(capsys):
+    import pytest
+
+    mod = load_script(REPO / "bench" / "complexity.py", "bench_complexity")
+    with pytest.raises(SystemExit) as exc:
+        mod.main(["--count", "1", "--kernels", "3.5,0"])
+    assert exc.value.code == 2 and "must be > 0" in capsys.readouterr().err
