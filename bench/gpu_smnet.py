@@ -15,9 +15,11 @@ Stages (each one's seconds printed): `smnet simulate MECH -n SAMPLES+TEST` (the 
 forward model); `smnet preprocess --fixed-order --frame identity --test 100`: every surface node
 in FEA node order, the same nodes in every sample, no voxel averaging, no random subsample, sphere
 normalisation, as the paper's reference training code fed the model (the paper's text describes
-grid averaging then random downsampling instead), and the paper's 100 test samples; the numpy structure cache (`-j` processes); then `smnet_cli.training.loop.train` in this
-process (so that torch.cuda.max_memory_allocated sees it) with the paper's BatchNorm and SGD (lr
-0.1, momentum 0.9, batch 8; `-c norm=fixed` takes the model's default optimiser, AdamW), `--minutes` as its time budget (training only; it stops inside an epoch) and a
+grid averaging then random downsampling instead), and the paper's 100 test samples; the numpy
+structure cache (`-j` processes); then `smnet_cli.training.loop.train` in this process (so that
+torch.cuda.max_memory_allocated sees it) with the paper's BatchNorm and SGD (lr 0.1, momentum
+0.9, batch 8; any `--config`, `-c norm=fixed` say, takes the model's defaults instead, AdamW
+for SMNet), `--minutes` as its time budget (training only; it stops inside an epoch) and a
 test evaluation every `--eval-every` minutes: the learning curve. Seconds per epoch: the mean of
 the whole epochs after the first (warm-up); when fewer fit, the training samples over the
 samples/s of the rows after the first. `epoch_s_20000` scales that rate to 20,000 samples.
