@@ -18,8 +18,7 @@ normalisation, as the paper's reference training code fed the model (the paper's
 grid averaging then random downsampling instead), and the paper's 100 test samples; the numpy
 structure cache (`-j` processes); then `smnet_cli.training.loop.train` in this process (so that
 torch.cuda.max_memory_allocated sees it) with the paper's BatchNorm and SGD (lr 0.1, momentum
-0.9, batch 8; any `--config`, `-c norm=fixed` say, takes the model's defaults instead, AdamW
-for SMNet), `--minutes` as its time budget (training only; it stops inside an epoch) and a
+0.9, batch 8; `-c norm=fixed --optimizer adamw` is SMNet's default since), `--minutes` as its time budget (training only; it stops inside an epoch) and a
 test evaluation every `--eval-every` minutes: the learning curve. Seconds per epoch: the mean of
 the whole epochs after the first (warm-up); when fewer fit, the training samples over the
 samples/s of the rows after the first. `epoch_s_20000` scales that rate to 20,000 samples.
@@ -118,7 +117,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     add("--threads", type=int, help="torch CPU threads (0: torch's default)")
     add("--seed", type=int, default=0)
     add("--config", "-c", action="append", default=[], help="model option key=value, as train's")
-    add("--optimizer", help="as train's (default: the paper's SGD; with a --config, the model's)")
+    add("--optimizer", help="as train's (default: sgd, the paper's; with -c norm=batch)")
     add("--lr", type=float, help="as train's")
     add("--scheduler", help="as train's")
     add("--out", type=Path, default=REPO / "bench_out" / "gpu_smnet", help="work folder")
@@ -140,11 +139,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         if getattr(a, k) is not None and getattr(a, k) <= 0:
             raise UsageError(f"--{k.replace('_', '-')} {getattr(a, k)}: must be positive")
     a.report = a.report or a.out / "report.json"
-    paper = not a.config  # no option given: the paper's network and optimiser, as it timed them
     a.config = parse_config(a.config)  # e.g. readout=anchors (docs/results.md)
-    if paper:
-        a.config = {"norm": "batch"}
-        a.optimizer = a.optimizer or "sgd"
+    # the paper's network and optimiser, as it timed them, unless named otherwise
+    a.config.setdefault("norm", "batch")
+    a.optimizer = a.optimizer or "sgd"
     return a
 
 

@@ -112,6 +112,10 @@ def test_defaults_are_the_papers_and_tiny_flags_give_way(gpu):
     assert a.points is None and a.report == a.out / "report.json"
     t = gpu.parse_args(["--tiny", "--model", "smnet", "--samples", "12"])
     assert (t.model, t.samples, t.device, t.points) == ("smnet", 12, "cpu", 256)
+    # the paper's BatchNorm and SGD, as it timed them; a named norm or optimiser gives way
+    assert (a.config, a.optimizer) == ({"norm": "batch"}, "sgd")
+    f = gpu.parse_args(["-c", "norm=fixed", "--optimizer", "adamw"])
+    assert (f.config, f.optimizer) == ({"norm": "fixed"}, "adamw")
 
 
 @pytest.mark.slow  # a second whole --tiny run (~15-30 s)
@@ -123,10 +127,11 @@ def test_model_options_and_the_optimizer_reach_training(tmp_path):
     r = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((work / "report.json").read_text())
-    assert rep["config"] == {"readout": "anchors"} and rep["optimizer"] == "adamw"
+    assert rep["config"] == {"readout": "anchors", "norm": "batch"} and rep["optimizer"] == "adamw"
     (cfg_file,) = (work / "runs" / "smnet-xs").glob("*/config.json")
     run_cfg = json.loads(cfg_file.read_text())
     assert run_cfg["model_config"]["readout"] == "anchors"
+    assert run_cfg["model_config"]["norm"] == "batch"
     assert (run_cfg["options"]["optimizer"], run_cfg["options"]["lr"]) == ("adamw", 1e-3)
 
 

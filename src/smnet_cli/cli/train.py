@@ -73,8 +73,9 @@ def train(
     momentum 0.9, batch 8, constant rate), SMNet (default `norm=fixed`) with AdamW (lr 1e-3,
     cosine decay, batch 8), `anchored` with AdamW (batch 16). The run folder
     `runs/<model>/<name>` holds config.json, metrics.csv, best.pt (best test R2, or with a shape
-    loss the lowest held-out shape ratio), last.pt, learning_curve.png and summary.json; its path is printed on stdout. Under `torchrun --nproc-per-node N -m
-    smnet_cli train ...` the same command trains with DistributedDataParallel (docs/training.md).
+    loss the lowest held-out shape ratio), last.pt, learning_curve.png and summary.json; its
+    path is printed on stdout. Under `torchrun --nproc-per-node N -m smnet_cli train ...` the
+    same command trains with DistributedDataParallel (docs/training.md).
 
     Example:
 
