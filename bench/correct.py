@@ -38,7 +38,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import harness  # noqa: E402  (the targets and `invert`, as real_scans runs them)
 
-STEPS = (0, 1, 2, 3, 5)
+STEPS = (0, 1, 2, 3, 4, 5)
 SEED = 616161
 
 
@@ -71,7 +71,7 @@ def descent(judge: TrueJudge, target: np.ndarray, c0, bounds, steps: int) -> flo
     return judge.ratio(target, c)
 
 
-def make_targets(true, fm, n: int, tmp: Path) -> list[Path]:
+def make_targets(true, fm, n: int, tmp: Path, seed: int = SEED) -> list[Path]:
     """n targets' scans in a folder: the first half by the ideal model at seeded commands, the
     rest sculpted (`smnet targets`)."""
     from smnet_cli.geometry.scanner import scan_like, surface_normals
@@ -79,12 +79,12 @@ def make_targets(true, fm, n: int, tmp: Path) -> list[Path]:
 
     folder = tmp / f"targets_{true.name}"
     made = n // 2
-    sculpted = harness.sculpt(true.model, n - made, SEED, tmp) if n - made else None
+    sculpted = harness.sculpt(true.model, n - made, seed, tmp) if n - made else None
     folder.mkdir(exist_ok=True)
     rest = fm.rest.astype(np.float64)
     normals = surface_normals(rest, true.kind)
     for i in range(made):
-        rng = np.random.default_rng([SEED, i, 2])
+        rng = np.random.default_rng([seed, i, 2])
         c = rng.uniform(-1.0, 1.0, fm.n_actuators)
         shape = fm.shape(c).astype(np.float64)
         write_ply(folder / f"made_{i + 1:05d}.ply", scan_like(shape, normals, rng))
@@ -96,7 +96,7 @@ def make_targets(true, fm, n: int, tmp: Path) -> list[Path]:
     return paths
 
 
-def run_case(true, fm, judge, target, c0, case: int, bounds, normals, steps: int):
+def run_case(true, fm, judge, target, c0, case: int, bounds, normals, steps: int, seed=SEED):
     """The loop on one target: figures after 0..steps rescans, and the flag counts after each.
     Where the true device cannot be simulated at the commands applied (thermal-nl's FEA does not
     converge there), the case stops: its later figures are nan, its flags the last ones."""
@@ -107,7 +107,7 @@ def run_case(true, fm, judge, target, c0, case: int, bounds, normals, steps: int
     applied, scans, figs, flags = [c0], [], [judge.ratio(target, c0)], {}
     for k in range(1, steps + 1):
         try:
-            scans.append(true.scan(applied[-1], [SEED, case, k, 3]))
+            scans.append(true.scan(applied[-1], [seed, case, k, 3]))
         except (SmnetError, RuntimeError):  # no rescan to take: the FEA did not converge
             figs += [float("nan")] * (steps + 1 - len(figs))
             flags.update({j: flags.get(k - 1, (0, 0)) for j in range(k, steps + 1)})
@@ -136,6 +136,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=5, help="rescans per target")
     ap.add_argument("--descent", type=int, default=300, help="reach: Adam steps per start")
     ap.add_argument("--plot", type=Path, help="PNG of the figure against rescans")
+    ap.add_argument(
+        "--seed", type=int, default=SEED, help=f"the targets' and scans' seed family ({SEED})"
+    )
     args = ap.parse_args(argv)
 
     import torch
@@ -161,7 +164,7 @@ def main(argv=None) -> int:
             fm = load_forward(dev.name)
             judge = TrueJudge(true, fm)
             normals = surface_normals(fm.rest.astype(np.float64), dev.kind)
-            paths = make_targets(true, fm, args.targets, tmp)
+            paths = make_targets(true, fm, args.targets, tmp, args.seed)
             answers = harness.invert(
                 paths[0].parent, dev.name, ["--refine"], tmp / "c.csv", check=True
             )
@@ -171,7 +174,16 @@ def main(argv=None) -> int:
                 target = target[far_strays(target)]  # as invert and correct see it
                 c0 = answers[path.stem].commands
                 figs, flags, applied = run_case(
-                    true, fm, judge, target, c0, case, dev.command_range, normals, args.steps
+                    true,
+                    fm,
+                    judge,
+                    target,
+                    c0,
+                    case,
+                    dev.command_range,
+                    normals,
+                    args.steps,
+                    args.seed,
                 )
                 lo = [descent(judge, target, c, dev.command_range, args.descent)
                       for c in (c0, np.zeros(dev.n_actuators))]  # fmt: skip

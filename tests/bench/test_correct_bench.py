@@ -23,3 +23,7 @@ def test_correct_bench_rows_and_means(capsys, tmp_path):
         assert 0 < reach <= min(after0, after1) + 1e-9
     assert out[-1].startswith("pneumatic-gains: mean after 0")
     assert plot.stat().st_size > 0
+    # another seed family: other targets and scans, so other figures
+    assert mod.main([*args, "--seed", "737373"]) == 0
+    again = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.startswith("made_")]
+    assert again[0][0] == "made_00001" and again[0][2:5] != rows[0][2:5]

@@ -68,8 +68,15 @@ def test_two_rescans_through_the_cli(cli, loop):
     assert code == 0, err
     second = json.loads(out)
     assert [s["rescan"] for s in second["steps"]] == [str(d / "s0.ply"), str(d / "s1.ply")]
-    assert 0 < second["predicted"] <= min(s["measured"] for s in second["steps"]) + 1e-9
+    measured = [s["measured"] for s in second["steps"]]
+    _, (c0,), _ = read_commands(d / "c0.csv", names, dev.command_range)
+    _, (c2,), _ = read_commands(d / "c2.csv", names, dev.command_range)
+    if second["moved"]:  # a step promises to gain on the closest rescan
+        assert 0 < second["predicted"] < min(measured)
+    else:  # none promised enough: the latest rescan's commands, or the closest one's, again
+        assert np.allclose(c2, c1, atol=1e-6) or np.allclose(c2, c0, atol=1e-6)
     assert first["miss"] == 0.0 and second["miss"] >= 0.0  # one rescan: nothing to have missed
+    assert 0.0 < first["noise"] < 0.5 * first["steps"][0]["measured"]  # a standard error
     assert isinstance(second["flagged"], list) and set(second["flagged"]) <= set(names)
     # the table is invert's long layout, device column included
     header = (d / "c2.csv").read_text().splitlines()[0]

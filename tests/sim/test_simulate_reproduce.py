@@ -189,3 +189,30 @@ def test_reproduce_refuses_commands_inverted_for_another_device(cli, tmp_path, w
     table.write_text("\n".join(cut) + "\n")
     code, _, err = cli("reproduce", table, "--mech", "pneumatic", "-o", tmp_path / "y.npy")
     assert code == 0, err
+
+
+def test_a_table_names_its_device_once_per_distinct_name(tmp_path, monkeypatch):
+    """The `device` column is checked on every row of the long layout (152 for a thermal
+    cube): each distinct name is looked up once, not once a row (a device costs ~15 ms)."""
+    import io
+
+    from smnet_cli import devices
+    from smnet_cli.cli import reproduce
+    from smnet_cli.io.commands.reader import read_commands
+    from smnet_cli.io.commands.writer import CommandWriter
+
+    spec = devices.get_device("thermal-nl").to_dict()
+    buf = io.StringIO()
+    CommandWriter(buf, spec).write(["a.ply"], np.full((1, 152), 0.1))
+    table = tmp_path / "c.csv"
+    table.write_text(buf.getvalue())
+    reproduce._family.cache_clear()
+    calls = []
+    real = devices.get_device
+    monkeypatch.setattr(devices, "get_device", lambda name: calls.append(name) or real(name))
+    dev = real("thermal")
+    names = [a.name for a in dev.actuators]
+    _, rows, _ = read_commands(table, names, dev.command_range,
+                               device_check=reproduce.device_check(dev, str(table)))  # fmt: skip
+    assert rows.shape == (1, 152)
+    assert sorted(set(calls)) == sorted(calls) and len(calls) <= 2, calls

@@ -94,6 +94,7 @@ def correct(
                 "predicted": round(res.predicted, 6),
                 "moved": res.moved,
                 "miss": round(res.miss, 6),
+                "noise": round(res.noise, 6),
                 "flagged": flagged,
                 "gains": {
                     n: round(float(g), 4) for n, g in zip(names, res.learnt.gains, strict=True)

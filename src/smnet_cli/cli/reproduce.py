@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -206,8 +207,11 @@ def reproduce(
         )
 
 
+@functools.cache
 def _family(name: str) -> str:
-    """A device and its variants (thermal-nl of thermal) share one actuator table."""
+    """A device and its variants (thermal-nl of thermal) share one actuator table. Cached: a
+    commands table checks it on every row, and building a device costs ~15 ms (a 152-row
+    table took 2.4 s to read)."""
     from smnet_cli.devices import get_device
     from smnet_cli.errors import SmnetError
 

@@ -25,7 +25,8 @@ import numpy as np
 from smnet_cli.solver.correct.observe import Observation, shrink
 
 PRIOR = 0.5  # the gains' prior standard deviation around the model's 1
-WEAK = 0.5  # a gain below this, by three standard errors, is flagged
+WEAK = 0.5  # a gain below this, by FLAG_Z standard errors, is flagged
+FLAG_Z = 2.0  # on pneumatic-gains: 86% of the dead flagged after 5 rescans, no healthy one (3: 82%)
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,9 @@ def fit_gains(obs: list[Observation]) -> tuple[np.ndarray, np.ndarray]:
 
 def broyden(jac: np.ndarray, a: Observation, b: Observation) -> np.ndarray:
     """`jac` (A, A) after Broyden's rank-one update for the step a -> b: it then maps the
-    step's command change onto its observed change of beta."""
+    step's command change onto its observed change of beta. Not shrunk to what stands out of
+    the betas' noise per actuator: that kept a device at half the model's response from its
+    second step (0.117 where the secant reaches 0.068, `tests/solver/test_correct.py`)."""
     dc = b.commands - a.commands  # (A,)
     norm2 = float(dc @ dc)
     if norm2 < 1e-12:
@@ -65,7 +68,7 @@ def broyden(jac: np.ndarray, a: Observation, b: Observation) -> np.ndarray:
 def learn(basis: np.ndarray, obs: list[Observation]) -> Learnt:
     """The gains from all rescans, then a secant update per step (two rescans or more)."""
     g, sd = fit_gains(obs)
-    weak = g + 3.0 * sd < WEAK
+    weak = g + FLAG_Z * sd < WEAK
     jac = np.diag(np.clip(1.0 + shrink(g - 1.0, sd), 0.0, 2.0))
     for a, b in zip(obs[:-1], obs[1:], strict=True):
         jac = broyden(jac, a, b)

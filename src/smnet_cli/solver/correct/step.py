@@ -12,11 +12,15 @@
    between target and measured shape mapped back through the learnt model's Jacobian.
 4. Damped: when the latest rescan measured farther than the anchor (its step made the shape
    worse), the next step from the anchor is at most half that step's largest command change; a
-   step predicted to gain less than `MIN_GAIN` of the learnt model's figure at the anchor, plus
-   the farthest any rescan measured from what the model learnt before it predicted for its
-   commands (`miss`: the model's own demonstrated error), is not taken: the latest commands
-   come back where their rescan measured within `MIN_GAIN` of the anchor's, else the anchor's,
-   so the loop chases neither scan noise nor a model that promised and did not deliver.
+   step must be predicted to gain more than `MIN_GAIN` of the learnt model's figure at the
+   anchor plus the larger of two margins, else it is not taken: the farthest any rescan
+   measured from what the model learnt before it predicted for its commands (`miss`: the
+   model's own demonstrated error), and `Z` standard errors of a rescan's measured figure
+   (`noise.figure_noise`: a step the next rescan could not tell from noise is no step). Then
+   the latest commands come back where their rescan measured within `MIN_GAIN` of the
+   anchor's plus what two rescans' noise makes (sqrt(2) `Z` standard errors), else the
+   anchor's, so the loop chases neither scan noise nor a model that promised and did not
+   deliver.
 """
 
 from __future__ import annotations
@@ -28,12 +32,14 @@ import numpy as np
 from smnet_cli.geometry.metrics import rest_ratio
 from smnet_cli.geometry.outliers import far_strays
 from smnet_cli.solver.correct.model import Learnt, learn
+from smnet_cli.solver.correct.noise import figure_noise
 from smnet_cli.solver.correct.observe import Observation, node_spacing, observe, shrink
 from smnet_cli.solver.forward import ForwardModel
 from smnet_cli.solver.frames import UNIT_FRAME, sphere_frame
 from smnet_cli.solver.refine import RefineSettings, refine
 
 MIN_GAIN = 0.03  # a step predicted to gain less than this fraction of the figure is not taken
+Z = 2.0  # standard errors of a rescan's figure: a step must promise more than Z of them
 
 
 @dataclass
@@ -48,6 +54,7 @@ class Correction:
     learnt: Learnt
     moved: bool  # False: no step gained enough, the anchor's commands are returned
     miss: float = 0.0  # the farthest a rescan measured from what was predicted for it
+    noise: float = 0.0  # the standard error of one rescan's measured figure (`noise`)
 
 
 def correct(
@@ -70,15 +77,20 @@ def correct(
     obs = [
         observe(c, s, rest, basis, normals, spacing) for c, s in zip(applied, scans, strict=True)
     ]
-    # each rescan's shape as the learnt model reads it: the ideal one at the rescan's apparent
-    # commands, noise shrunk out (a scan's noise alone raised a pneumatic figure from 0.36 to 0.6)
-    seen = [
-        rest
-        + np.tensordot(o.commands + shrink(o.beta - o.commands, o.beta_sd), basis, axes=1)
-        + o.leftover
-        for o in obs
-    ]
-    measured = [rest_ratio(target, y, rest) for y in seen]
+
+    def figure(o: Observation) -> float:
+        return rest_ratio(target, _seen(rest, basis, o), rest)
+
+    measured = [figure(o) for o in obs]
+    noise = figure_noise(
+        applied,
+        scans,
+        measured,
+        lambda c, s: observe(c, s, rest, basis, normals, spacing),
+        figure,
+        spacing,
+    )
+    margin = Z * noise  # what a step must promise beyond MIN_GAIN, at the least
     learnt, k, through, shifted = _through_anchor(rest, basis, obs, measured)
     anchor = obs[k]
     # how far from what it measured the model learnt before each rescan put that rescan's
@@ -104,13 +116,22 @@ def correct(
     nxt = np.clip(anchor.commands + dc, *bounds)
     predicted = rest_ratio(target, shifted.shape(nxt), rest)
     here = rest_ratio(target, through, rest)  # the learnt model's figure at the anchor
-    moved = predicted < here * (1.0 - MIN_GAIN) - miss
+    moved = predicted < here * (1.0 - MIN_GAIN) - max(miss, margin)
     if not moved:
         nxt, predicted = anchor.commands.copy(), here
-        if measured[-1] <= measured[k] * (1.0 + MIN_GAIN):  # the latest is as close, within noise
+        # the latest is as close, within noise (the difference of two rescans: sqrt(2) noises)
+        if measured[-1] <= measured[k] * (1.0 + MIN_GAIN) + np.sqrt(2.0) * margin:
             nxt = obs[-1].commands.copy()
             predicted = rest_ratio(target, shifted.shape(nxt), rest)
-    return Correction(nxt, predicted, k, measured, obs, learnt, moved, miss)
+    return Correction(nxt, predicted, k, measured, obs, learnt, moved, miss, noise)
+
+
+def _seen(rest: np.ndarray, basis: np.ndarray, o: Observation) -> np.ndarray:
+    """A rescan's shape (n, 3) as the learnt model reads it: the ideal one at the rescan's
+    apparent commands, noise shrunk out (a scan's noise alone raised a pneumatic figure from
+    0.36 to 0.6), plus what no response makes."""
+    d = shrink(o.beta - o.commands, o.beta_sd)
+    return rest + np.tensordot(o.commands + d, basis, axes=1) + o.leftover
 
 
 def _through_anchor(rest: np.ndarray, basis: np.ndarray, obs: list[Observation], measured):
