@@ -87,3 +87,15 @@ def test_a_step_must_promise_more_than_the_noise(pneumatic, monkeypatch):
     held = correct(fm, target, [c], scans, (-1.0, 1.0), normals)
     assert not held.moved and np.array_equal(held.commands, c)
     assert held.noise == res.noise
+
+
+def test_a_scan_too_small_to_split_is_not_split():
+    """A scan whose halves would hold under MIN_HALF points adds nothing (nor fails)."""
+    from smnet_cli.solver.correct.noise import MIN_HALF
+
+    tiny = [np.random.default_rng(0).normal(size=(MIN_HALF, 3))]
+    calls = []
+    got = figure_noise(
+        [np.zeros(2)], tiny, [0.5], lambda c, s: calls.append(len(s)), lambda o: 1.0, 1.0
+    )
+    assert got == 0.0 and calls == []

@@ -34,6 +34,7 @@ import numpy as np
 from smnet_cli.solver.correct.observe import Observation
 
 BLOCK = 6.0  # node spacings: the width of the blocks a scan is split by
+MIN_HALF = 100  # points: a half with fewer is not read (a scan that small is not split)
 
 
 def figure_noise(
@@ -54,6 +55,8 @@ def figure_noise(
         _, block = np.unique(cell, axis=0, return_inverse=True)
         deal = np.random.default_rng([i, len(s)]).random(int(block.max()) + 1) < 0.5
         half = deal[block.ravel()]  # (m,) bool
+        if min(half.sum(), (~half).sum()) < MIN_HALF:  # too few points (or blocks) to split
+            continue
         a, b = figure(read(c, s[half])), figure(read(c, s[~half]))
         split.append(((a - b) / 2.0) ** 2)
     var = float(np.mean(split)) if split else 0.0
