@@ -12,6 +12,8 @@
 # cloud 2048 (ionic2d 1024: its surface has only 1369 nodes; ionic3d 2048 of its 2168 nodes, with
 # --voxel 0.00875 so that none are merged), or POINTS for all. The thermal model learns the geometrically nonlinear variant
 # (thermal-nl, the FEA solved per sample, ~0.3 CPU s each); the others their linear bases.
+# ionic3d then fine-tunes TUNE_BUDGET=30 minutes on TUNE_TARGETS=3000 targets of each regime that
+# the closed loop labelled (TUNE=0: off).
 # SHIP=0 leaves the package's models and manifest as they are (the ONNX file stays in WORK).
 # Needs the train and sim extras: pip install -e '.[train,sim]'.
 set -euo pipefail
@@ -54,11 +56,42 @@ ship() {
         smnet train "$train" --model anchored "${budget[@]}" --threads "$threads" \
             --project "$WORK/runs" --name "$dev" --seed "${TRAIN_SEED:-0}"
     fi
-    smnet eval "$run/best.pt" "$train" -o "$run/eval" --force --json > "$run/eval.json"
+    local scored="$train"
+    if [ "$dev" = ionic3d ] && [ "${TUNE:-1}" != 0 ]; then
+        tune
+        note="$note; then with targets labelled by examples/label_targets.py (features seed 31001, all-over seed 31002): train --init --lr 3e-4 --time-budget ${TUNE_BUDGET:-30} --threads $threads; test: 200 trials of simulate $sim --seed 2"
+    fi
+    smnet eval "$run/best.pt" "$scored" -o "$run/eval" --force --json > "$run/eval.json"
     smnet export "$run/best.pt" -o "$WORK/$dev.onnx" --force
     [ "${SHIP:-1}" = 0 ] && return    # SHIP=0: train and export only, the package untouched
     python examples/ship_model.py "$dev" "$WORK/$dev.onnx" "$run" "$run/eval" \
         --data "smnet simulate $sim -n $trials --seed 1; preprocess --points $points${voxel[*]:+ ${voxel[*]}} --test 200$note"
+}
+
+# ionic3d, after its simulated trials: a fine-tune on 3,000 sculpted targets of each regime that
+# the closed loop labelled with the first model (the network alone had been further than the
+# rest shape on held-out targets shaped all over; CHANGELOG.md). Its test split holds labelled
+# targets too, so the model is scored on fresh simulated trials. Sets run and scored (TUNE=0: off).
+tune() {
+    local prep=(--points "$points" "${voxel[@]}") lab=() spec regime seed
+    smnet export "$run/best.pt" -o "$WORK/$dev-base.onnx" --force
+    for spec in features:31001 all-over:31002; do
+        regime=${spec%%:*} seed=${spec##*:}
+        lab+=("$WORK/${dev}_$regime.h5")
+        [ -f "${lab[-1]}" ] || python examples/label_targets.py "$dev" -n "${TUNE_TARGETS:-3000}" --seed "$seed" \
+            --regime "$regime" --voxel "${voxel[1]}" --points "$points" \
+            --model "$WORK/$dev-base.onnx" -o "${lab[-1]}"
+    done
+    local mix_raw="$WORK/${dev}_mix_raw.h5" mix="$WORK/${dev}_mix.h5" fresh="$WORK/${dev}_fresh.h5"
+    [ -f "$mix_raw" ] || smnet ingest --merge "$raw" "${lab[@]}" -o "$mix_raw"
+    [ -f "$mix" ] || smnet preprocess "$mix_raw" -o "$mix" "${prep[@]}" --test 200 --seed 0
+    local tuned="$WORK/runs/anchored/$dev-tuned"
+    [ -f "$tuned/best.pt" ] || smnet train "$mix" --model anchored --init "$run/best.pt" \
+        --lr 3e-4 --epochs 1000 --time-budget "${TUNE_BUDGET:-30}" --threads "$threads" \
+        --project "$WORK/runs" --name "$dev-tuned" --seed "${TRAIN_SEED:-0}"
+    [ -f "$WORK/${dev}_fresh_raw.h5" ] || smnet simulate "$sim" -n 400 --seed 2 -o "$WORK/${dev}_fresh_raw.h5"
+    [ -f "$fresh" ] || smnet preprocess "$WORK/${dev}_fresh_raw.h5" -o "$fresh" "${prep[@]}" --test 200 --seed 0
+    run="$tuned" scored="$fresh"
 }
 
 for dev in "${@:-thermal pneumatic ionic3d ionic2d}"; do

@@ -76,3 +76,39 @@ def test_end_to_end_refuses_a_non_empty_folder(tmp_path):
     assert r.returncode == 2
     assert "not empty" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+
+
+def test_label_targets_writes_the_closed_loops_answers_as_commands(tmp_path):
+    """Each target's commands are what `smnet invert` answers for its surface nodes; the set
+    merges with simulated trials; an existing output stays."""
+    import numpy as np
+
+    from smnet_cli.io.datasets.raw import RawDataset
+
+    out = tmp_path / "labelled.h5"
+    cmd = [sys.executable, str(EXAMPLES / "label_targets.py"), "pneumatic", "-n", "3"]
+    cmd += ["--seed", "5", "-o", str(out)]
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    with RawDataset(out) as ds:
+        ids, commands, extra = ds.trial_ids, ds.commands, ds.meta.extra
+        nodes = ds.rest + ds.displacement(0)
+    assert ids == [f"features-5-target_0000{i}" for i in (1, 2, 3)]
+    assert extra["kind"] == "labelled-targets" and extra["labelled"] and extra["seed"] == 5
+    assert np.isfinite(commands).all() and np.abs(commands).max() <= 1.0 + 1e-6
+    np.save(tmp_path / "one.npy", nodes.astype(np.float32))
+    answer = tmp_path / "one.csv"
+    inv = ["smnet", "invert", str(tmp_path / "one.npy"), "--mech", "pneumatic", "--wide"]
+    subprocess.run([*inv, "-o", str(answer), "-q"], env=_env(), check=True, timeout=120)
+    row = [ln for ln in answer.read_text().splitlines() if not ln.startswith("#")][1].split(",")
+    np.testing.assert_allclose(commands[0], [float(v) for v in row[1:-1]], atol=1e-6)
+    sim = tmp_path / "sim.h5"
+    subprocess.run(["smnet", "simulate", "pneumatic", "-n", "4", "--seed", "1", "-o", str(sim),
+                    "-q"], env=_env(), check=True, timeout=120)  # fmt: skip
+    merged = tmp_path / "mix.h5"
+    subprocess.run(["smnet", "ingest", "--merge", str(sim), str(out), "-o", str(merged)],
+                   env=_env(), check=True, capture_output=True, timeout=120)  # fmt: skip
+    with RawDataset(merged) as ds:
+        assert ds.n_trials == 7
+    again = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=60)
+    assert again.returncode != 0 and "exists" in again.stderr

@@ -159,3 +159,17 @@ def test_scan_like_prepares_a_seeded_share_of_the_training_split_as_scans(raw, t
     with pytest.raises(UsageError, match="--scan-like"):
         preprocess_dataset(raw, tmp_path / "g.h5", scan_like=1.5)
     assert not (tmp_path / "f.h5").exists() and not (tmp_path / "g.h5").exists()
+
+
+def test_point_counts_are_what_points_is_checked_against(raw, tmp_path):
+    """Each trial's count after voxel averaging: the smallest is what a run without --points
+    takes, and one point more than it is refused."""
+    from smnet_cli.preprocess.dataset import point_counts
+
+    counts = point_counts(raw, voxel="0.2")
+    assert counts.ndim == 1 and len(counts) > 1 and counts.min() > 0
+    preprocess_dataset(raw, tmp_path / "a.h5", voxel="0.2")
+    _, rec, _, _ = _read(tmp_path / "a.h5")
+    assert rec["points"] == counts.min() and rec["points_from"]["trial"] == counts.argmin()
+    with pytest.raises(InputError, match="fewer than --points"):
+        preprocess_dataset(raw, tmp_path / "b.h5", voxel="0.2", points=int(counts.min()) + 1)

@@ -121,14 +121,19 @@ def test_orientation_is_a_column_every_row_data(tmp_path):
         assert ids == ["a.ply", "b.ply"] and np.allclose(back, c, atol=1e-6)
 
 
-def test_a_scan_of_another_device_is_named_with_the_fix(cli, tmp_path):
-    """A thermal cube through the ionic3d model ran without a word (27 commands clipped)."""
-    code, _, err = cli(
-        "invert", EXAMPLE, "--mech", "ionic3d", "--no-refine", "-o", tmp_path / "c.csv"
-    )
+def test_a_shape_the_device_cannot_take_is_named_with_the_fix(cli, tmp_path):
+    """The thermal cube stretched by 1.3 along z through the ionic3d model: its network asks
+    for 38 of 216 commands beyond the range (the unstretched cube: 12, no warning)."""
+    from smnet_cli.io.scans import read_scan
+
+    pts = read_scan(EXAMPLE)
+    c = pts.mean(axis=0)
+    scan = tmp_path / "stretched.npy"
+    np.save(scan, ((pts - c) * np.array([1.0, 1.0, 1.3]) + c).astype(np.float32))
+    code, _, err = cli("invert", scan, "--mech", "ionic3d", "--no-refine", "-o", tmp_path / "c.csv")
     assert code == 0, err
     (line,) = [ln for ln in err.splitlines() if "poorly" in ln]
-    assert str(EXAMPLE) in line and "--mech" in line and "clipped" in line
+    assert str(scan) in line and "--mech" in line and "clipped" in line
 
 
 def test_fit_warning_thresholds():

@@ -178,6 +178,37 @@ def test_resume_continues_identically(toy, tmp_path):
         assert len(list(csv.DictReader(f))) == 3
 
 
+def test_init_starts_from_a_checkpoints_weights(toy, tmp_path):
+    """--init: the run starts at the checkpoint's weights (its first test loss is the
+    checkpoint's last, not a fresh model's), with its config; a fine-tune at a lower rate."""
+    from smnet_cli.training.checkpoint import load_checkpoint
+    from smnet_cli.training.loop import train
+
+    cfg = {"hidden": 16}
+    base = Path(train(_opts(toy, tmp_path, epochs=3, config=cfg, name="base"))["run"])
+    ckpt = load_checkpoint(base / "last.pt")
+    fresh = train(_opts(toy, tmp_path, epochs=1, config=cfg, name="fresh", lr=1e-9))
+    tuned = train(_opts(toy, tmp_path, epochs=1, name="tuned", lr=1e-9, init=str(base)))
+    first = load_checkpoint(Path(tuned["run"]) / "last.pt")["history"][0]["test_loss"]
+    assert first == pytest.approx(ckpt["history"][-1]["test_loss"], rel=1e-4)
+    unfit = load_checkpoint(Path(fresh["run"]) / "last.pt")["history"][0]["test_loss"]
+    assert first < unfit - 0.05  # a fresh model at the same rate stays where it began
+    run = json.loads((Path(tuned["run"]) / "config.json").read_text())
+    assert run["model_config"]["hidden"] == 16 and run["options"]["init"] == str(base)
+
+
+def test_init_refuses_another_model_or_a_config(toy, tmp_path):
+    from smnet_cli.errors import UsageError
+    from smnet_cli.training.loop import train
+
+    base = Path(train(_opts(toy, tmp_path, epochs=1, name="base"))["run"])
+    with pytest.raises(UsageError, match="--config with --init"):
+        train(_opts(toy, tmp_path, init=str(base), config={"hidden": 8}))
+    with pytest.raises(UsageError, match="holds a 'tiny' model"):
+        train(_opts(toy, tmp_path, init=str(base), model="linear"))
+    assert sorted(p.name for p in (tmp_path / "runs" / "tiny").iterdir()) == ["base"]
+
+
 def test_nan_loss_stops_with_a_hint(toy, tmp_path):
     from smnet_cli.errors import SmnetError
     from smnet_cli.training.loop import train

@@ -208,6 +208,15 @@ class TrainOptions:
             panel=RUNTIME,
         ),
     )
+    init: str | None = field(
+        default=None,
+        metadata=flag(
+            "--init",
+            help="Start from this checkpoint's weights (a best.pt or run folder of the same model "
+            "and device): a fine-tune, with its model config.",
+            panel=MODEL,
+        ),
+    )
     # BatchNorm's statistics recomputed at the current weights over this many training clouds
     # before every evaluation and checkpoint (0: the running averages; models/norms.py says why)
     bn_clouds: int = field(

@@ -227,6 +227,23 @@ def _map(fn, tasks, jobs: int, advance: Callable[[int], None]):
             yield r
 
 
+def point_counts(raw_path: str | os.PathLike, **kw: Any) -> np.ndarray:
+    """Each trial's point count after the voxel averaging that `preprocess_dataset` with these
+    keywords (`voxel="0.00875"`, ...) would apply: the trials a `--points` N refuses are those
+    below N (a set of labelled targets drops them before it is merged with simulated trials)."""
+    o = PreprocessOptions(**{**kw, "points": None})
+    with RawDataset(raw_path) as ds:
+        rec, surf, _ = build_record(
+            ds, points=None, voxel=o.voxel_size, normalize=str(o.normalize), scale=str(o.scale),
+            percentile=o.percentile, frame=str(o.frame), surface=str(o.surface),
+            fixed_order=o.fixed_order, seed=o.seed,
+        )  # fmt: skip
+        n = ds.n_trials
+    path = str(Path(raw_path).resolve())
+    tasks = [(path, s, min(s + o.chunk, n), rec, surf) for s in range(0, n, o.chunk)]
+    return np.array([c for t in tasks for c in _count_chunk(t)], dtype=np.int64)
+
+
 def preprocess_dataset(
     raw_path: str | os.PathLike,
     out_path: str | os.PathLike,

@@ -282,9 +282,10 @@ def _summary(prep: PreparedScan, seconds: float, clipped: int) -> dict[str, Any]
     return r
 
 
-# A scan of another device (a thermal cube inverted as ionic3d) shows in the network's answer:
-# it asks for many commands beyond the range. Measured on the example scans: a device's own scan
-# clips at most 3% of its commands, other devices' scans up to 20%. How far the closed loop ends
+# A shape far from any the device takes shows in the network's answer: it asks for many commands
+# beyond the range. Measured on the example scans: a device's own scan clips at most 3% of its
+# commands; the thermal cube through ionic3d's first model 12% (through the shipped one, which
+# also learned targets beyond its reach, 6%: no warning), stretched by 1.3 along z 18%. How far the closed loop ends
 # does not tell them apart: real clay (demo 1 through thermal: Chamfer 1.9e-3) and targets shaped
 # all over end as far from their own device as other devices' scans (8.6e-4..3.1e-3).
 POOR_CLIPPED = 0.10  # a fraction of the commands clipped

@@ -175,7 +175,10 @@ def _run(
         data = TrainData.open(o.data)
         if resuming:
             _same_set(run_dir, recorded, data)
-        if model_config is None:
+        init = _init_weights(o, data) if o.init and not resuming else None
+        if init is not None:
+            cfg = init["config"]  # the weights were made for exactly it
+        elif model_config is None:
             cfg = resolve_config(o.model, o.config)
             check_config(o.model, cfg, get_spec(o.model).defaults)
             cfg = structure.prepare_config(o.model, cfg, data.info())
@@ -242,9 +245,9 @@ def _run(
             idx = _limit(train_idx, o.limit_train, seed)
             if o.repeats > 1 and dist.is_main:
                 info(f"Repeat {r + 1}/{o.repeats} (seed {seed}) -> {out}")
-            results.append(
-                _fit(o, cfg, data, cache, idx, test_idx, out, seed, dist, device, ckpt, targets)
-            )
+            weights = None if init is None else init["state_dict"]  # --init
+            fit = (o, cfg, data, cache, idx, test_idx, out, seed, dist, device, ckpt, targets)
+            results.append(_fit(*fit, weights))
         summary = runs.summarize(o, cfg, run_dir, results, len(train_idx), len(test_idx))
         if dist.is_main:
             runs.write_json(run_dir / "summary.json", summary)
@@ -255,6 +258,32 @@ def _run(
         raise
     finally:
         distributed.cleanup(dist)
+
+
+def _init_weights(o: TrainOptions, data: TrainData) -> dict[str, Any]:
+    """The --init checkpoint, refused where its weights cannot start this run."""
+    ckpt = load_checkpoint(o.init)
+    where = ckpt["path"]
+    if ckpt["model_name"] != o.model:
+        raise UsageError(
+            f"--init {where} holds a {ckpt['model_name']!r} model, not {o.model!r}",
+            hint=f"train --model {ckpt['model_name']}, or start from scratch without --init",
+        )
+    if o.config:
+        raise UsageError(
+            "--config with --init: the checkpoint's weights were made for its own config",
+            hint="drop --config (the run takes the checkpoint's)",
+        )
+    spec = ckpt.get("device_spec") or {}
+    if int(ckpt["n_actuators"]) != data.n_actuators or spec.get("name", data.device) != data.device:
+        raise InputError(
+            f"--init {where} was trained for {spec.get('name', '?')!r} with "
+            f"{ckpt['n_actuators']} actuators; the training set is {data.device!r} with "
+            f"{data.n_actuators}",
+            data.path,
+            hint="start from a checkpoint of the training set's device",
+        )
+    return ckpt
 
 
 def _same_set(run: Path, recorded: Any, data: TrainData) -> None:
@@ -336,11 +365,17 @@ class _Run:
         return list(self.model.input_names)
 
 
-def _fit(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, ckpt, targets=None):
-    """Train one seed from scratch or from `ckpt` (a last.pt); returns its result entry."""
+def _fit(
+    o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, ckpt, targets=None,
+    init=None,
+):  # fmt: skip
+    """Train one seed from scratch, from `init` (a state dict: --init) or from `ckpt` (a
+    last.pt: --resume); returns its result entry."""
     run = _set_up(o, cfg, data, cache, train_idx, test_idx, out, seed, dist, device, targets)
     if ckpt is not None:
         _restore(run, ckpt)
+    elif init is not None:
+        run.model.load_state_dict(init)
     run.last_plot = time.monotonic()
     _resume_clock(run)
     for epoch in range(run.start, o.epochs):
