@@ -204,7 +204,7 @@ def test_init_refuses_another_model_or_a_config(toy, tmp_path):
     base = Path(train(_opts(toy, tmp_path, epochs=1, name="base"))["run"])
     with pytest.raises(UsageError, match="--config with --init"):
         train(_opts(toy, tmp_path, init=str(base), config={"hidden": 8}))
-    with pytest.raises(UsageError, match="holds a 'tiny' model"):
+    with pytest.raises(UsageError, match="holds model 'tiny'"):
         train(_opts(toy, tmp_path, init=str(base), model="linear"))
     assert sorted(p.name for p in (tmp_path / "runs" / "tiny").iterdir()) == ["base"]
 

@@ -227,17 +227,22 @@ def _map(fn, tasks, jobs: int, advance: Callable[[int], None]):
             yield r
 
 
+def _record(ds: RawDataset, o: PreprocessOptions):
+    """`build_record` with the options' values: (record, surface node indices, rest points)."""
+    return build_record(
+        ds, points=o.points, voxel=o.voxel_size, normalize=str(o.normalize), scale=str(o.scale),
+        percentile=o.percentile, frame=str(o.frame), surface=str(o.surface),
+        fixed_order=o.fixed_order, seed=o.seed,
+    )  # fmt: skip
+
+
 def point_counts(raw_path: str | os.PathLike, **kw: Any) -> np.ndarray:
     """Each trial's point count after the voxel averaging that `preprocess_dataset` with these
     keywords (`voxel="0.00875"`, ...) would apply: the trials a `--points` N refuses are those
     below N (a set of labelled targets drops them before it is merged with simulated trials)."""
     o = PreprocessOptions(**{**kw, "points": None})
     with RawDataset(raw_path) as ds:
-        rec, surf, _ = build_record(
-            ds, points=None, voxel=o.voxel_size, normalize=str(o.normalize), scale=str(o.scale),
-            percentile=o.percentile, frame=str(o.frame), surface=str(o.surface),
-            fixed_order=o.fixed_order, seed=o.seed,
-        )  # fmt: skip
+        rec, surf, _ = _record(ds, o)
         n = ds.n_trials
     path = str(Path(raw_path).resolve())
     tasks = [(path, s, min(s + o.chunk, n), rec, surf) for s in range(0, n, o.chunk)]
@@ -273,18 +278,7 @@ def _run(raw_path, out_path, o: PreprocessOptions) -> dict[str, Any]:
             raise InputError(f"{n_trials} trials: need at least 2 (train and test)", ds.path)
         n_test = parse_test(test, n_trials)
         _check_commands(ds, ds.commands)  # before the long passes over the trials
-        rec, surf, rest_pts = build_record(
-            ds,
-            points=o.points,
-            voxel=o.voxel_size,
-            normalize=normalize,
-            scale=scale,
-            percentile=o.percentile,
-            frame=str(o.frame),
-            surface=str(o.surface),
-            fixed_order=fixed_order,
-            seed=seed,
-        )
+        rec, surf, rest_pts = _record(ds, o)
         path = str(Path(raw_path).resolve())
         tasks = [(path, s, min(s + chunk, n_trials), rec, surf) for s in range(0, n_trials, chunk)]
         counts = None

@@ -266,7 +266,7 @@ def _init_weights(o: TrainOptions, data: TrainData) -> dict[str, Any]:
     where = ckpt["path"]
     if ckpt["model_name"] != o.model:
         raise UsageError(
-            f"--init {where} holds a {ckpt['model_name']!r} model, not {o.model!r}",
+            f"--init {where} holds model {ckpt['model_name']!r}, not {o.model!r}",
             hint=f"train --model {ckpt['model_name']}, or start from scratch without --init",
         )
     if o.config:
