@@ -17,7 +17,6 @@ The output merges with simulated trials: `smnet ingest --merge sim.h5 labelled.h
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import subprocess
@@ -27,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from smnet_cli.devices import get_device
+from smnet_cli.io.commands.reader import read_commands
 from smnet_cli.io.datasets.raw import RawDataset, RawDatasetWriter
 from smnet_cli.preprocess.dataset import point_counts
 
@@ -62,7 +63,9 @@ def main(argv=None) -> int:
         answers = tmp / "labels.csv"
         model = ["--mech", args.device] if args.model is None else ["--model", args.model]
         smnet("invert", clouds, *model, "--wide", "-o", answers, "--force")
-        by_scan = read_wide(answers)
+        names = [a.name for a in get_device(args.device).actuators]
+        rows, cmds, _ = read_commands(answers, names)  # invert's CSV: one row per scan
+        by_scan = {Path(r).stem: c for r, c in zip(rows, cmds, strict=True)}
         commands = np.stack([by_scan[ids[i]] for i in keep]).astype(np.float32)  # (K', A)
 
     extra = {
@@ -80,14 +83,6 @@ def main(argv=None) -> int:
     print(json.dumps({"output": str(args.output), "targets": int(len(ids)),
                       "labelled": int(len(keep))}))  # fmt: skip
     return 0
-
-
-def read_wide(path: Path) -> dict[str, np.ndarray]:
-    """{scan stem: commands (A,)} of `smnet invert --wide`'s CSV (scan, actuators..., device)."""
-    with path.open(newline="") as f:
-        rows = [r for r in csv.reader(f) if r and not r[0].startswith("#")]
-    cols = [j for j, h in enumerate(rows[0]) if h not in ("scan", "device")]
-    return {Path(r[0]).stem: np.array([float(r[j]) for j in cols]) for r in rows[1:]}
 
 
 def smnet(*args) -> None:
