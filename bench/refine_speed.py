@@ -53,8 +53,8 @@ def setup(mech: str):
 
 
 def starts_for(pred, scan: Path, dense: bool = False):
-    """(the prepared scan (N, 3), the starts) or with `dense` also the scan's own points, as
-    `invert` prepares them for its closed loop."""
+    """(the prepared scan (N, 3), the starts) or with `dense` also the scan's own points and
+    the unit frame of all of them, as `invert` prepares them for its closed loop."""
     from smnet_cli.io.scans import read_scan
     from smnet_cli.runtime.scan import prepare
 
@@ -63,13 +63,14 @@ def starts_for(pred, scan: Path, dense: bool = False):
     commands, _ = pred.clip(pred.run([pred.structure(prep.points)]))  # (1, A)
     starts = {"network": commands[0], "zero": None}
     if dense:
-        return prep.points.astype(np.float64), starts, prep.dense
+        return prep.points.astype(np.float64), starts, (prep.dense, prep.dense_frame)
     return prep.points.astype(np.float64), starts
 
 
-def time_case(loop, target, starts, reference: bool, scan_frame: bool = False):
+def time_case(loop, target, starts, reference: bool, scan_frame: bool = False, unit=None):
     """(seconds, distance, iterations, commands) of `best_of` from the starts: the library's, or
-    with `reference` the reference method's (tests/helpers/refine_reference.py)."""
+    with `reference` the reference method's (tests/helpers/refine_reference.py); `unit`: the
+    target's unit frame (`ClosedLoop.framed`)."""
     if str(REPO / "tests") not in sys.path:
         sys.path.insert(0, str(REPO / "tests"))  # the reference method is a test helper
     from helpers.refine_reference import best_of_reference
@@ -78,7 +79,7 @@ def time_case(loop, target, starts, reference: bool, scan_frame: bool = False):
     if reference:
         _, res, _ = best_of_reference(loop, target, starts, scan_frame=scan_frame)
     else:
-        _, res, _ = loop.best_of(target, starts, scan_frame=scan_frame)
+        _, res, _ = loop.best_of(target, starts, scan_frame=scan_frame, unit=unit)
     return time.perf_counter() - t0, res.chamfer_after, res.iterations, res.commands
 
 
@@ -114,14 +115,14 @@ def main(argv=None) -> int:
     loops = {m: setup(m) for m in args.mechs}
     for scan, mech in cases(args.scans, args.mechs):
         pred, loop = loops[mech]
-        target, starts, dense = starts_for(pred, scan, dense=True)
+        target, starts, (dense, unit) = starts_for(pred, scan, dense=True)
         ref_t, fast_t, scan_t, cd_t = [], [], [], []
         for _ in range(args.repeat):  # interleaved, so that load drifts hit all alike
             t, cd_ref, _, _ = time_case(loop, target, starts, True)
             ref_t.append(t)
             t, cd_fast, _, _ = time_case(loop, target, starts, False)
             fast_t.append(t)
-            t, _, _, answer = time_case(loop, dense, starts, False, scan_frame=True)
+            t, _, _, answer = time_case(loop, dense, starts, False, scan_frame=True, unit=unit)
             scan_t.append(t)
             cd_t.append(chamfer_seconds(loop, scan, answer))
         r, f, sc, one = (statistics.median(x) for x in (ref_t, fast_t, scan_t, cd_t))

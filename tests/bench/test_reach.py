@@ -37,12 +37,14 @@ def test_without_strays_judges_the_scan_as_sculpted(capsys):
     """--without-strays: the same target judged against its scan minus the scanner's strays; the
     figures are the clean scan's, not the written scan's (a stray sets the frame's scale)."""
     mod = load_script(REPO / "bench" / "reach.py", "bench_reach")
-    args = ["--mechs", "pneumatic", "--targets", "1", "--seed", "77", "--steps", "2"]
-    rows = []
+    args = ["--mechs", "pneumatic", "--targets", "2", "--seed", "77", "--steps", "2"]
+    runs = []
     for extra in ([], ["--without-strays"]):
         assert mod.main([*args, *extra]) == 0
         out = capsys.readouterr().out.splitlines()
-        (row,) = [line for line in out if line.startswith("target_00001")]
-        rows.append([float(v) for v in row.split()[2:5]])
-    assert rows[0][0] != rows[1][0]  # refine's answer judged on two different targets
-    assert 0 < rows[1][1] <= rows[1][0] + 1e-9
+        rows = [line.split() for line in out if line.startswith("target_0000")]
+        runs.append([[float(v) for v in row[2:5]] for row in rows])  # per target: 3 figures
+    # the same answers judged on two different targets (to the three decimals printed, the
+    # strays of one pneumatic target may not show): some figure differs
+    assert len(runs[1]) == 2 and runs[0] != runs[1]
+    assert all(0 < row[1] <= row[0] + 1e-9 for row in runs[1])

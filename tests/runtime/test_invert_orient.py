@@ -30,6 +30,25 @@ def test_describe_and_rotate():
     assert np.allclose(rotate(turned, r), p)  # rotate() brings it back
 
 
+def test_a_turn_moves_the_loops_target_and_its_frame_together():
+    """`PreparedScan.turn_dense`: the draw turns as `rotate` turns it, and the frame of all the
+    points it was drawn from turns with it (its centre moves, its scale stays)."""
+    from smnet_cli.runtime.scan import PreparedScan
+
+    rng = np.random.default_rng(1)
+    every = rng.normal(size=(400, 3)) + np.array([0.3, -0.2, 0.1])
+    draw = every[:150]
+    centre = every.mean(axis=0)
+    scale = float(np.linalg.norm(every - centre, axis=1).max())
+    prep = PreparedScan("s", draw.astype(np.float32), 400, dense=draw, dense_frame=(centre, scale))
+    r = symmetries("cube")[7]
+    prep.turn_dense(r)
+    np.testing.assert_allclose(prep.dense, rotate(draw, r))
+    turned_all = (every - draw.mean(axis=0)) @ r + draw.mean(axis=0)  # every point, same turn
+    np.testing.assert_allclose(prep.dense_frame[0], turned_all.mean(axis=0), atol=1e-12)
+    assert prep.dense_frame[1] == scale
+
+
 @pytest.fixture(scope="module")
 def turned(tmp_path_factory):
     """A thermal cube shape at random commands, scanned another way round (a cube symmetry)."""

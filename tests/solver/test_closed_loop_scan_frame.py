@@ -82,3 +82,41 @@ def test_a_run_asks_for_fewer_iterations_without_changing_the_loop():
     assert a.iterations == b.iterations == 1 and finals_a == finals_b
     assert loop.max_iter == 20
     assert loop.run(scan, None).iterations > 1  # the loop's own limit again
+
+
+def test_a_draw_of_the_scan_is_matched_in_the_frame_of_all_its_points():
+    """`prepare_scan(dense=...)` keeps the unit frame of every point it drew from, and the loop
+    matches the draw in that frame (the judge's), not in the draw's own."""
+    rng = np.random.default_rng(3)
+    scan = rng.normal(size=(5000, 3))
+    scan /= np.linalg.norm(scan, axis=1, keepdims=True)
+    scan *= rng.uniform(0.9, 1.0, size=(5000, 1))  # a shell: the largest norm is one point's
+    record = {**RECORD, "points": 512, "fixed_order": False}
+    _, every = prepare_scan(scan, record, seed=0, return_info=True, dense=len(scan))
+    _, info = prepare_scan(scan, record, seed=0, return_info=True, dense=1000)
+    d, (centre, scale) = info["dense_points"], info["dense_frame"]
+    assert len(d) == 1000 and len(every["dense_points"]) == len(scan)
+    all_centre = every["dense_points"].mean(axis=0)  # the frame of every point, as judged
+    np.testing.assert_allclose(centre, all_centre, atol=1e-12)
+    assert scale == np.linalg.norm(every["dense_points"] - all_centre, axis=1).max()
+    np.testing.assert_allclose(every["dense_frame"][0], all_centre, atol=1e-12)
+    own_scale = np.linalg.norm(d - d.mean(axis=0), axis=1).max()
+    assert abs(own_scale - scale) > 1e-3 * scale  # the draw's own frame is another
+    loop = ClosedLoop(_toy(), RECORD, (-1.0, 1.0))
+    framed, _ = loop.framed(d, True, (centre, scale))
+    np.testing.assert_allclose(framed, (d - centre) / scale)
+    own, _ = loop.framed(d, True)
+    assert np.abs(own - framed).max() > 1e-3
+    # under the cap the draw is every point: matched exactly as in its own frame
+    whole = every["dense_points"]
+    np.testing.assert_array_equal(loop.framed(whole, True, every["dense_frame"])[0],
+                                  loop.framed(whole, True)[0])  # fmt: skip
+    # the loop, its distances and the rest distance all use the frame given
+    fm = _toy()
+    target = fm.shape(np.full(fm.n_actuators, 0.4)).astype(np.float64)
+    unit = (target.mean(axis=0), 1.1 * np.linalg.norm(target - target.mean(axis=0), axis=1).max())
+    loop = ClosedLoop(fm, RECORD, (-1.0, 1.0))
+    a = loop.run(target, None, scan_frame=True, unit=unit)
+    b = loop.run((target - unit[0]) / unit[1], None, scan_frame=True, unit=(np.zeros(3), 1.0))
+    np.testing.assert_allclose(a.commands, b.commands, atol=1e-10)
+    assert loop.rest_distance(target, True, unit) != loop.rest_distance(target, True)

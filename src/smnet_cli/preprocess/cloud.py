@@ -179,7 +179,9 @@ def prepare_scan(
     `dense` > 0: also the scan itself in the prepared cloud's orientation, before voxel averaging
     (its own density, at most `dense` points drawn at random, outliers removed only with
     `remove_outliers`) as info["dense_points"] (D, 3): the closed loop's target, which it matches
-    as `evaluation.targets` judges an answer (`ClosedLoop.run(scan_frame=True)`). Removing
+    as `evaluation.targets` judges an answer (`ClosedLoop.run(scan_frame=True)`); and the unit
+    frame of all those points, (centroid (3,), largest norm), as info["dense_frame"]: the judge's
+    frame, which a draw of them alone would miss (its own centroid and largest norm differ). Removing
     outliers by default cost more than strays did: it takes the corners of a clean scan, whose
     largest norm sets the frame's scale (the thermal example scan: 0.054 -> 0.155).
     """
@@ -229,7 +231,7 @@ def prepare_scan(
         out = q2[j].astype(np.float32)
         return (out, info) if return_info else out
     if dense > 0:
-        info["dense_points"] = _dense(q, dense, seed)
+        info["dense_points"], info["dense_frame"] = _dense(q, dense, seed)
     fixed = (np.zeros(3), 1.0) if rest_mode else None  # already in the rest-normalised frame
     q, c2, s2 = normalise_cloud(q, record, fixed)
     n = int(record["points"])
@@ -250,8 +252,11 @@ def prepare_scan(
     return (out, info) if return_info else out
 
 
-def _dense(q: np.ndarray, cap: int, seed: int) -> np.ndarray:
-    """At most `cap` of the scan's points (M, 3), drawn at random (its density kept): (D, 3)."""
+def _dense(q: np.ndarray, cap: int, seed: int) -> tuple[np.ndarray, tuple[np.ndarray, float]]:
+    """At most `cap` of the scan's points (M, 3), drawn at random (its density kept): (D, 3);
+    and the unit frame of all of them: (centroid (3,), largest norm about it)."""
     rng = np.random.default_rng([int(seed), 1])  # its own stream: the prepared cloud's is unchanged
     d = q[random_subsample(len(q), cap, rng)] if len(q) > cap else q
-    return np.ascontiguousarray(d, dtype=np.float64)
+    centre = q.mean(axis=0)
+    scale = float(np.linalg.norm(q - centre, axis=1).max())
+    return np.ascontiguousarray(d, dtype=np.float64), (centre.astype(np.float64), scale)

@@ -228,16 +228,13 @@ class _Run:
     def _orient(self, b: _Batch, commands: np.ndarray) -> list[dict]:
         """The device's symmetries against each scan: keep the closest (in place on the
         prepared clouds and commands)."""
-        from smnet_cli.solver.orient import rotate
-
         turns = []
         for k, prep in enumerate(b.preps):
             t1 = time.perf_counter()
             turn, points, commands[k] = _orient(self.pred, self.loop, prep.points, self.o)
             prep.turn(np.asarray(turn["rotation"]))  # before the points move: their centroid
             prep.points = points
-            if prep.dense is not None:  # the same turn for the closed loop's target
-                prep.dense = rotate(prep.dense, np.asarray(turn["rotation"]))
+            prep.turn_dense(np.asarray(turn["rotation"]))  # the same turn for the loop's target
             b.times[k] += time.perf_counter() - t1
             turns.append(turn)
         return turns
@@ -327,32 +324,33 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
     unit frame (`ClosedLoop.run(scan_frame=True)`), or (against="prepared") the model's cloud."""
     scan = prep.dense is not None
     target = prep.dense if scan else prep.points
+    unit = prep.dense_frame if scan else None  # the frame of all the scan's points
     if o.method == "optimize":
         start = commands[b] if o.orient == "auto" else None
-        res, more = loop.run(target, start, scan_frame=scan), {}
+        res, more = loop.run(target, start, scan_frame=scan, unit=unit), {}
     else:
         starts = {s: (commands[b].copy() if s == "network" else None) for s in o.starts}
-        name, res, finals = loop.best_of(target, starts, scan_frame=scan)
+        name, res, finals = loop.best_of(target, starts, scan_frame=scan, unit=unit)
         more = {"start": name, "starts": finals}
     if o.effort == "thorough":  # smnet reach's descent from the loop's answer, kept if closer
-        more["thorough"] = _thorough(loop, target, res, scan)
+        more["thorough"] = _thorough(loop, loop.framed(target, scan, unit)[0], res)
     commands[b] = res.commands
     # the answer against leaving the device at rest, in the frame the loop matched in: the
     # figure a user compares with `smnet reach` (1.0: no closer than the rest shape)
-    rest = loop.rest_distance(target, scan_frame=scan)
+    rest = loop.rest_distance(target, scan_frame=scan, unit=unit)
     out = {**res.to_dict(), **more, "chamfer_rest": rest}
     out["rest_ratio"] = round(res.chamfer_after / rest, 6) if rest > 0 else None
     return {**out, "against": "scan" if scan else "prepared", "pose": str(o.pose)}
 
 
-def _thorough(loop, target: np.ndarray, res, scan: bool) -> dict:
+def _thorough(loop, framed: np.ndarray, res) -> dict:
     """`--effort thorough`: projected Adam on the loop's own figure through exact pairs
     (`solver.reach`, as `smnet reach` searches) from the loop's answer, settled by Gauss-Newton;
-    `res` takes its commands and distance where they are closer. The figure is the loop's: the
-    target in its unit frame, the forward shape in its own (the same as `UnitFigure`'s)."""
+    `res` takes its commands and distance where they are closer. The figure is the loop's:
+    `framed`, the target as the loop matched it (`ClosedLoop.framed`), against the forward
+    shape in its own unit frame (the same as `UnitFigure`'s)."""
     from smnet_cli.solver.reach import ReachSettings, reach
 
-    framed, _ = loop.framed(target, scan)
     t0 = time.perf_counter()
     # from the loop's answer alone: the loop already raced the zero start
     settings = ReachSettings(random_starts=0, zero_start=False)

@@ -47,6 +47,9 @@ class PreparedScan:
     warnings: list[str] = field(default_factory=list)
     # (D, 3) the scan at its own density in the same orientation: the closed loop's target
     dense: np.ndarray | None = None
+    # (centroid (3,), largest norm) of all the scan's points that `dense` was drawn from: the
+    # unit frame the loop matches `dense` in (`ClosedLoop.run(unit=...)`), the judge's
+    dense_frame: tuple[np.ndarray, float] | None = None
 
     def turn(self, rotation: np.ndarray) -> None:
         """Record a turn of the prepared cloud about its centroid (`solver.orient.rotate`)."""
@@ -54,6 +57,18 @@ class PreparedScan:
             "rotation": np.asarray(rotation, dtype=np.float64).tolist(),
             "centre": self.points.mean(axis=0).astype(np.float64).tolist(),
         }
+
+    def turn_dense(self, rotation: np.ndarray) -> None:
+        """Turn the closed loop's target and its unit frame's centre as `solver.orient.rotate`
+        turns the prepared cloud: about the target's centroid."""
+        if self.dense is None:
+            return
+        r = np.asarray(rotation, dtype=np.float64)
+        c = self.dense.mean(axis=0)
+        self.dense = (self.dense - c) @ r + c
+        if self.dense_frame is not None:
+            centre, scale = self.dense_frame
+            self.dense_frame = ((centre - c) @ r + c, scale)  # a turn keeps every norm
 
     def to_scan(self, cloud: np.ndarray) -> np.ndarray:
         """A cloud (K, 3) in this scan's prepared frame -> the scan's own coordinates (K, 3)
@@ -162,10 +177,11 @@ def prepare(
             "device size: the scan may not match the device"
         )
     dense_points = info.pop("dense_points", None)
+    dense_frame = info.pop("dense_frame", None)
     if strays:
         info["strays_removed"] = strays
     q = np.ascontiguousarray(q, dtype=np.float32)
-    return PreparedScan(name, q, n_read, info, warnings, dense_points)
+    return PreparedScan(name, q, n_read, info, warnings, dense_points, dense_frame)
 
 
 def _rest_size(meta: ModelMeta) -> float | None:

@@ -122,14 +122,21 @@ class ClosedLoop:
         self.pose, self.trim = pose, trim
         self._gram = None  # a linear model's normal-equation parts, built on first use
 
-    def framed(self, target: np.ndarray, scan_frame: bool) -> tuple[np.ndarray, FrameRule]:
+    def framed(
+        self, target: np.ndarray, scan_frame: bool, unit: tuple | None = None
+    ) -> tuple[np.ndarray, FrameRule]:
         """(the target as float64 (N, 3), the frame rule the forward shape is matched in): the
-        record's rule, or with `scan_frame` the target in its own unit frame and that rule."""
+        record's rule, or with `scan_frame` the target in its unit frame and that rule. `unit`:
+        (centroid (3,), largest norm) of the points the target was drawn from
+        (`PreparedScan.dense_frame`), the frame the judge puts all of them in; None: the
+        target's own. A draw's own centroid and largest norm are not all the points': matched
+        in its own frame, thermal on demo1_ionic (4,096 of 7,428 points) ended 7% above the
+        lowest the device was found to reach on all of them, 4% in theirs."""
         target = np.asarray(target, dtype=np.float64)
         if not scan_frame:
             return target, self.frame
-        mu, s = sphere_frame(target)
-        return (target - mu) / s, UNIT_FRAME
+        mu, s = sphere_frame(target) if unit is None else unit
+        return (target - np.asarray(mu, dtype=np.float64)) / float(s), UNIT_FRAME
 
     def run(
         self,
@@ -140,19 +147,21 @@ class ClosedLoop:
         rival: float | None = None,
         max_iter: int | None = None,
         first: tuple | None = None,
+        unit: tuple | None = None,
     ) -> RefineResult:
         """target: a prepared scan (N, 3) in the normalised frame, or with `scan_frame` the scan
         at its own density (D, 3) (`PreparedScan.dense`, any centre and scale); start: (A,) or
         None (zeros); rival: another start's distance to race (`refine(rival=...)`, not with a
         fitted pose); max_iter: at most this many iterations (None: the loop's own `max_iter`);
-        first: (this target's matcher, the start's match) when `best_of` has them.
+        first: (this target's matcher, the start's match) when `best_of` has them; unit: the
+        unit frame of the points the target was drawn from (`framed`).
 
         `scan_frame`: match the scan as `evaluation.targets` judges an answer, both clouds
         centred on their centroid and scaled to a largest norm of 1, not the model's prepared
         cloud (voxel means, the network's N points). The two optima differ: on sculpted targets
         the scan's frame ended 19% closer to the scan for the thermal cube, 3% for pneumatic,
         5% for ionic3d (CHANGELOG.md, 0.1.0)."""
-        target, frame = self.framed(target, scan_frame)
+        target, frame = self.framed(target, scan_frame, unit)
         max_iter = self.max_iter if max_iter is None else max_iter
         if self.pose != "frame":
             return refine_free_pose(
@@ -191,11 +200,13 @@ class ClosedLoop:
         mu, s = self.frame.value(y)
         return chamfer((y - mu) / s, np.asarray(target, dtype=np.float64))
 
-    def rest_distance(self, target: np.ndarray, scan_frame: bool = False) -> float:
+    def rest_distance(
+        self, target: np.ndarray, scan_frame: bool = False, unit: tuple | None = None
+    ) -> float:
         """The Chamfer distance of the device at rest (zero commands) to `target`, in the frame
-        `run` matches in: what an answer's distance is a fraction of (`invert --json`'s
-        rest_ratio)."""
-        target, frame = self.framed(target, scan_frame)
+        `run` matches in (`unit`: as there): what an answer's distance is a fraction of
+        (`invert --json`'s rest_ratio)."""
+        target, frame = self.framed(target, scan_frame, unit)
         y = self.fm.shape(np.zeros(self.fm.n_actuators)).astype(np.float64)  # (n, 3)
         mu, s = frame.value(y)
         return chamfer((y - mu) / s, target)
@@ -209,10 +220,11 @@ class ClosedLoop:
         race: bool = True,
         max_iter: int | None = None,
         polish_end: bool = True,
+        unit: tuple | None = None,
     ) -> tuple[str, RefineResult, dict[str, float]]:
         """Refine from every start (name -> commands, None for zeros) and keep the closest
         (`closest`: its name, its result, each start's final distance). `scan_frame`,
-        `max_iter`: as in `run`. `race`: every start after the first stops once its projected
+        `max_iter`, `unit`: as in `run`. `race`: every start after the first stops once its projected
         end is not below the closest end so far (`refine(rival=...)`); its distance is where it
         stopped, never the one kept.
 
@@ -227,7 +239,7 @@ class ClosedLoop:
         order = list(starts)
         firsts: dict[str, tuple] = {}
         if self.pose == "frame":
-            framed, frame = self.framed(target, scan_frame)
+            framed, frame = self.framed(target, scan_frame, unit)
             matcher = matcher_for(self.fm, framed, frame, self.gram())
             for name, c in starts.items():
                 firsts[name] = (matcher, matcher(start_commands(self.fm, c, self.bounds)))
@@ -238,7 +250,7 @@ class ClosedLoop:
             rival = min((r.chamfer_after for r in runs.values()), default=None) if race else None
             runs[name] = self.run(
                 target, starts[name], scan_frame=scan_frame, rival=rival, max_iter=max_iter,
-                first=firsts.get(name),
+                first=firsts.get(name), unit=unit,
             )  # fmt: skip
         name, best, finals = closest({name: runs[name] for name in starts})
         # the polish's iterations count against the run's: a loop asked for k stays within k
