@@ -35,3 +35,19 @@ def test_thorough_needs_the_closed_loop(cli, tmp_path):
         "-o", tmp_path / "c.csv",
     )  # fmt: skip
     assert code == 2 and "--effort thorough" in err and not (tmp_path / "c.csv").exists()
+
+
+def test_thorough_matches_every_point_of_a_scan_the_quick_loop_draws_from(cli, tmp_path):
+    """Above twice the model's N points the quick loop matches a draw of the scan; thorough, not
+    bound by time, matches up to 8,192 of them, as `smnet reach` searches."""
+    scan = REPO / "examples" / "scans" / "demo1_thermal.ply"  # 5,048 points; thermal's N 2,048
+    runs = []
+    for extra in ([], ["--effort", "thorough"]):
+        out = tmp_path / f"t{len(extra)}.csv"
+        code, stdout, stderr = cli("invert", scan, "--mech", "thermal", "-o", out, "--json", *extra)
+        assert code == 0, stderr
+        runs.append(json.loads(stdout)["scans"][0]["refine"])
+    quick, thorough = runs
+    assert quick["points_matched"] == 4096 and thorough["points_matched"] == 5048
+    assert thorough["thorough"]["chamfer_loop"] != quick["chamfer_after"]  # another target
+    assert thorough["chamfer_after"] <= thorough["thorough"]["chamfer_loop"]

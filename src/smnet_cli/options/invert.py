@@ -105,7 +105,7 @@ class Options:
         default=Effort.quick,
         metadata=flag(
             "--effort",
-            help="thorough: then descend from the loop's answer as smnet reach does (~3 s a scan).",
+            help="thorough: up to 8,192 scan points, then smnet reach's descent (~2-5 s a scan).",
             panel=LOOP,
         ),
     )

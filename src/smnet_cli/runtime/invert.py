@@ -151,9 +151,16 @@ class _Run:
         if o.plot is not None:
             run.pngs = plot_paths(o.plot, sources)
         # the closed loop's target: up to twice the model's points of the scan itself (2,048 of
-        # ~4,700 left pneumatic's sculpted targets 5% further than 4,096 did)
+        # ~4,700 left pneumatic's sculpted targets 5% further than 4,096 did); --effort thorough,
+        # where time is not the bound, as many as smnet reach searches (thermal on demo1_ionic,
+        # 7,428 points: 0.195 -> 0.187 of the rest shape's distance, the lowest found)
         n_model = int(pred.meta.preprocess.get("points") or 2048)
-        run.dense = 2 * n_model if o.closed_loop and o.against == "scan" else 0
+        cap = 2 * n_model
+        if o.effort == "thorough":
+            from smnet_cli.solver.reach import ReachSettings
+
+            cap = max(cap, ReachSettings().search_points)
+        run.dense = cap if o.closed_loop and o.against == "scan" else 0
         return run
 
     def batch(self, chunk: list[tuple[int, str]], writer: CommandWriter, advance) -> None:
@@ -338,7 +345,7 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
     # the answer against leaving the device at rest, in the frame the loop matched in: the
     # figure a user compares with `smnet reach` (1.0: no closer than the rest shape)
     rest = loop.rest_distance(target, scan_frame=scan, unit=unit)
-    out = {**res.to_dict(), **more, "chamfer_rest": rest}
+    out = {**res.to_dict(), **more, "chamfer_rest": rest, "points_matched": len(target)}
     out["rest_ratio"] = round(res.chamfer_after / rest, 6) if rest > 0 else None
     return {**out, "against": "scan" if scan else "prepared", "pose": str(o.pose)}
 
