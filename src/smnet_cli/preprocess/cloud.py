@@ -181,9 +181,9 @@ def prepare_scan(
     `remove_outliers`) as info["dense_points"] (D, 3): the closed loop's target, which it matches
     as `evaluation.targets` judges an answer (`ClosedLoop.run(scan_frame=True)`); and the unit
     frame of all those points, (centroid (3,), largest norm), as info["dense_frame"]: the judge's
-    frame, which a draw of them alone would miss (its own centroid and largest norm differ). Removing
-    outliers by default cost more than strays did: it takes the corners of a clean scan, whose
-    largest norm sets the frame's scale (the thermal example scan: 0.054 -> 0.155).
+    frame, which a draw of them alone would miss (its own centroid and largest norm differ).
+    Removing outliers by default cost more than strays did: it takes the corners of a clean scan,
+    whose largest norm sets the frame's scale (the thermal example scan: 0.054 -> 0.155).
     """
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:

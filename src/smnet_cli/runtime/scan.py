@@ -61,14 +61,16 @@ class PreparedScan:
     def turn_dense(self, rotation: np.ndarray) -> None:
         """Turn the closed loop's target and its unit frame's centre as `solver.orient.rotate`
         turns the prepared cloud: about the target's centroid."""
+        from smnet_cli.solver.orient import rotate
+
         if self.dense is None:
             return
         r = np.asarray(rotation, dtype=np.float64)
-        c = self.dense.mean(axis=0)
-        self.dense = (self.dense - c) @ r + c
-        if self.dense_frame is not None:
+        if self.dense_frame is not None:  # the centre moves as the points do; norms stay
+            c = self.dense.mean(axis=0)
             centre, scale = self.dense_frame
-            self.dense_frame = ((centre - c) @ r + c, scale)  # a turn keeps every norm
+            self.dense_frame = ((centre - c) @ r + c, scale)
+        self.dense = rotate(self.dense, r)
 
     def to_scan(self, cloud: np.ndarray) -> np.ndarray:
         """A cloud (K, 3) in this scan's prepared frame -> the scan's own coordinates (K, 3)

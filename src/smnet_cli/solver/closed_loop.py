@@ -224,9 +224,9 @@ class ClosedLoop:
     ) -> tuple[str, RefineResult, dict[str, float]]:
         """Refine from every start (name -> commands, None for zeros) and keep the closest
         (`closest`: its name, its result, each start's final distance). `scan_frame`,
-        `max_iter`, `unit`: as in `run`. `race`: every start after the first stops once its projected
-        end is not below the closest end so far (`refine(rival=...)`); its distance is where it
-        stopped, never the one kept.
+        `max_iter`, `unit`: as in `run`. `race`: every start after the first stops once its
+        projected end is not below the closest end so far (`refine(rival=...)`); its distance is
+        where it stopped, never the one kept.
 
         The starts run closest first (with the fitted frame: every start is matched once, the
         match handed to its run), so the one that began farther races the likelier winner:
