@@ -11,7 +11,8 @@ commands `smnet invert --refine` returns, then `smnet reach`'s search (`solver.r
 Adam, `--steps` at `--lr`, on the rest ratio that real_scans and fresh_shapes judge by, through
 the exact nearest-neighbour pairs of each step, each end settled by the closed loop's
 Gauss-Newton steps) from refine's answer, from zero commands and from `--random-starts` seeded
-uniform draws inside the range (`--start-seed`). Prints the ratio of each and the lowest found:
+uniform draws inside the range (`--start-seed`), then the lowest end's further descents while one
+gains 1% (`rounds`, `ReachSettings.min_gain`). Prints the ratio of each and the lowest found:
 a local optimum of the judged figure from each start, so an estimate of the device's reach from
 above, not a proof of it. numpy + scipy (the shipped forward models), no torch.
 
@@ -58,7 +59,7 @@ def main(argv=None) -> int:
     from smnet_cli.solver.reach import ReachSettings, reach
 
     head = f"{'case':24s} {'device':9s} {'refine':>7s} {'from refine':>11s} {'from zero':>9s}"
-    print(head + (f" {'random (best)':>13s}" if args.random_starts else ""))
+    print(head + (f" {'random (best)':>13s}" if args.random_starts else "") + f" {'rounds':>7s}")
     table: dict[str, list[dict[str, float]]] = {}
     judges: dict[str, harness.Judge] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -83,7 +84,8 @@ def main(argv=None) -> int:
             # seeded per case, so a case's draws do not depend on which cases ran before it
             seed = [args.start_seed, len(table.get(mech, []))]
             settings = ReachSettings(args.steps, args.lr, args.random_starts, seed)
-            got = reach(judge.fm, target, bounds, {"refine": c_ref}, settings).starts
+            found = reach(judge.fm, target, bounds, {"refine": c_ref}, settings)
+            got = found.starts  # each start's first descent
             row = {
                 "refine": judge.ratio(target, c_ref),
                 "from refine": got["refine"],
@@ -92,13 +94,15 @@ def main(argv=None) -> int:
             rand = [v for k, v in got.items() if k.startswith("random")]
             if rand:
                 row["best random start"] = min(rand)
+            row["rounds"] = found.ratio  # the lowest end, descended again while a descent gains 1%
             row["lowest found"] = min(row.values())
             table.setdefault(mech, []).append(row)
             print(
                 f"{label[:24]:24s} {mech:9s} {row['refine']:7.3f} {row['from refine']:11.3f} "
                 f"{row['from zero']:9.3f}"
                 + (f" {min(rand):13.3f}" if rand else "")
-                + f"   ({time.perf_counter() - t0:.0f} s)",
+                + f" {found.ratio:7.3f}"
+                + f"   ({time.perf_counter() - t0:.0f} s, rounds {len(found.gains)})",
                 flush=True,
             )
     for mech, rows in table.items():

@@ -47,7 +47,7 @@ def test_reach_of_a_made_shape_is_its_noise_floor(made):
     truth = rest_ratio(target, fm.shape(c), fm.rest)  # the noise's own figure
     res = reach(fm, target, (-1.0, 1.0), settings=ReachSettings(steps=150, random_starts=1))
     assert set(res.starts) == {"zero", "random 1"}
-    assert res.ratio == pytest.approx(min(res.starts.values()))
+    assert res.ratio <= min(res.starts.values())  # the rounds go on from the lowest start
     assert res.ratio <= 1.1 * truth and res.ratio < 0.05
     assert res.ratio == pytest.approx(rest_ratio(target, fm.shape(res.commands), fm.rest))
 
@@ -83,3 +83,63 @@ def test_a_surrogate_is_refused():
     )
     with pytest.raises(ValueError, match="linear"):
         UnitFigure(quad, fm.rest)
+
+
+class _Steps:
+    """A stand-in search: each descent moves the first command by one, the figure is a table of
+    it (1.0 at rest), and Gauss-Newton leaves the commands as they are."""
+
+    def __init__(self, monkeypatch, table):
+        import smnet_cli.solver.reach as mod
+
+        self.starts = []
+        test = self
+
+        class Figure:
+            def __init__(self, fm, target):
+                pass
+
+            def value(self, c):
+                return table[int(round(c[0]))]
+
+        class Loop:
+            def __init__(self, *args, **kwargs):
+                pass
+
+            def run(self, target, c, scan_frame):
+                return type("R", (), {"commands": c})()
+
+        def step(fig, c0, bounds, steps, lr):
+            test.starts.append(float(c0[0]))
+            return None, np.asarray(c0, dtype=np.float64) + np.r_[1.0, 0.0]
+
+        monkeypatch.setattr(mod, "UnitFigure", Figure)
+        monkeypatch.setattr(mod, "ClosedLoop", Loop)
+        monkeypatch.setattr(mod, "descend", step)
+
+
+def _reach_from_rest(settings):
+    fm = type("F", (), {"n_actuators": 2})()
+    only = ReachSettings(random_starts=0, zero_start=False, **settings)
+    return reach(fm, np.zeros((4, 3)), (-10.0, 10.0), {"given": np.zeros(2)}, only)
+
+
+def test_the_lowest_end_descends_again_while_a_descent_gains_a_percent(monkeypatch):
+    """Each round starts where the last one settled; the first that gains under 1% is the last,
+    and one that ends farther leaves the answer where it was."""
+    steps = _Steps(monkeypatch, {0: 1.0, 1: 0.97, 2: 0.95, 3: 0.96})
+    found = _reach_from_rest({})
+    assert steps.starts == [0.0, 1.0, 2.0]  # each round from the last one's end
+    assert found.gains == pytest.approx([0.03, 1 - 0.95 / 0.97, 0.0])
+    assert found.chamfer == found.ratio == 0.95 and found.commands[0] == 2.0
+    assert found.starts == {"given": 0.97}  # each start's first descent
+    assert found.to_dict()["rounds"] == 3
+
+
+def test_rounds_stop_at_their_cap(monkeypatch):
+    steps = _Steps(monkeypatch, {k: 0.5**k for k in range(10)})  # every descent halves it
+    found = _reach_from_rest({"max_rounds": 4})
+    assert len(steps.starts) == len(found.gains) == 4 and found.chamfer == 0.5**4
+    steps.starts.clear()
+    once = _reach_from_rest({"max_rounds": 1})
+    assert len(steps.starts) == 1 and once.chamfer == 0.5

@@ -27,7 +27,7 @@ class Orient(Choice):
 
 class Effort(Choice):
     quick = "quick"  # the closed loop alone (a fraction of a second per scan)
-    thorough = "thorough"  # then smnet reach's descent from its answer (seconds per scan)
+    thorough = "thorough"  # then rounds of smnet reach's descent from its answer (seconds a scan)
 
 
 class Pose(Choice):
@@ -105,7 +105,8 @@ class Options:
         default=Effort.quick,
         metadata=flag(
             "--effort",
-            help="thorough: up to 8,192 scan points, then smnet reach's descent (~2-5 s a scan).",
+            help="thorough: up to 8,192 scan points, then rounds of smnet reach's descent until one"
+            " gains <1% (2-17 s a scan).",
             panel=LOOP,
         ),
     )

@@ -351,11 +351,11 @@ def _close(loop, prep, commands: np.ndarray, b: int, o: Options) -> dict:
 
 
 def _thorough(loop, framed: np.ndarray, res) -> dict:
-    """`--effort thorough`: projected Adam on the loop's own figure through exact pairs
-    (`solver.reach`, as `smnet reach` searches) from the loop's answer, settled by Gauss-Newton;
-    `res` takes its commands and distance where they are closer. The figure is the loop's:
-    `framed`, the target as the loop matched it (`ClosedLoop.framed`), against the forward
-    shape in its own unit frame (the same as `UnitFigure`'s)."""
+    """`--effort thorough`: `smnet reach`'s search from the loop's answer alone (projected Adam
+    on the loop's own figure through exact pairs, settled by Gauss-Newton, again from each
+    settled end while a descent gains 1% or more); `res` takes its commands and distance where
+    they are closer. The figure is the loop's: `framed`, the target as the loop matched it
+    (`ClosedLoop.framed`), against the forward shape in its own unit frame (`UnitFigure`'s)."""
     from smnet_cli.solver.reach import ReachSettings, reach
 
     t0 = time.perf_counter()
@@ -367,7 +367,13 @@ def _thorough(loop, framed: np.ndarray, res) -> dict:
         res.commands, res.chamfer_after = found.commands, found.chamfer
     seconds = time.perf_counter() - t0
     res.seconds += seconds
-    return {"chamfer_loop": before, "seconds": round(seconds, 3)}
+    gains = [round(g, 6) for g in found.gains]
+    return {
+        "chamfer_loop": before,
+        "rounds": len(gains),
+        "gains": gains,
+        "seconds": round(seconds, 3),
+    }
 
 
 # a quick closed loop scores each turn when there is no network to answer it

@@ -39,7 +39,11 @@ class ReachSettings:
     """`steps` Adam steps per start at `lr` (half-widths of the range); `random_starts` seeded
     uniform draws (`seed`) beside the given starts and zero commands (`zero_start`); the search
     matches up to `search_points` of the target (a seeded subsample; the reported figure is
-    always over all of them)."""
+    always over all of them). The lowest end descends again from where it settled while the
+    last descent gained at least `min_gain` (the first: from its start), `max_rounds` descents
+    in all. Why: Adam's moments carry a descent along a long valley, and a fresh one from where
+    it settled sets off along the next; through the thermal cube, the lettered cubes' second
+    descents gained 1.6-5%, and 10 starts of one descent each ended 5-6% above the rounds."""
 
     steps: int = 300
     lr: float = 0.02
@@ -47,6 +51,8 @@ class ReachSettings:
     seed: int = 0
     search_points: int = 8192
     zero_start: bool = True
+    min_gain: float = 0.01
+    max_rounds: int = 5
 
 
 @dataclass
@@ -58,8 +64,9 @@ class Reach:
     chamfer: float  # in the unit frames, over every target point
     chamfer_rest: float
     start: str  # the start whose descent ended lowest
-    starts: dict[str, float] = field(default_factory=dict)  # each start's final ratio
+    starts: dict[str, float] = field(default_factory=dict)  # each start's ratio, first descent
     seconds: float = 0.0
+    gains: list[float] = field(default_factory=list)  # the lowest end's descents: each one's gain
 
     def to_dict(self) -> dict:
         return {
@@ -69,6 +76,8 @@ class Reach:
             "start": self.start,
             "starts": {k: round(v, 6) for k, v in self.starts.items()},
             "seconds": round(self.seconds, 3),
+            "rounds": len(self.gains),
+            "gains": [round(g, 6) for g in self.gains],
         }
 
 
@@ -161,16 +170,32 @@ def reach(
     runs.update({f"random {k + 1}": c for k, c in enumerate(draws)})
     rest = full.value(np.zeros(a))
     ends: dict[str, float] = {}
-    best: tuple[float, str, np.ndarray] | None = None
+    best: tuple[float, str, np.ndarray, float] | None = None
     polish = ClosedLoop(fm, {}, bounds, max_iter=POLISH_ITERATIONS)
-    for name, c0 in runs.items():
+
+    def settled(c0: np.ndarray) -> tuple[float, np.ndarray]:
         _, c = descend(fig, c0, bounds, settings.steps, settings.lr)
         # Adam's fixed step hovers about the optimum it found: Gauss-Newton on the pairs there
         # settles it (a shape made by commands: 0.031 -> 0.024, its noise floor; never worse)
         c = polish.run(search, c, scan_frame=True).commands
-        f = full.value(c)
+        return full.value(c), c
+
+    for name, c0 in runs.items():
+        f, c = settled(c0)
         ends[name] = f / max(rest, 1e-30)
         if best is None or f < best[0]:
-            best = (f, name, c)
-    f, name, c = best
-    return Reach(c, f / max(rest, 1e-30), f, rest, name, ends, time.perf_counter() - t0)
+            best = (f, name, c, full.value(np.clip(np.asarray(c0, dtype=np.float64), *bounds)))
+    f, name, c, f0 = best
+    gains = [_gain(f0, f)]
+    while gains[-1] >= settings.min_gain and len(gains) < settings.max_rounds:
+        f_next, c_next = settled(c)
+        gains.append(_gain(f, f_next))
+        if f_next < f:
+            f, c = f_next, c_next
+    seconds = time.perf_counter() - t0
+    return Reach(c, f / max(rest, 1e-30), f, rest, name, ends, seconds, gains)
+
+
+def _gain(before: float, after: float) -> float:
+    """The fraction of `before` a descent removed (0 for one that ended no lower)."""
+    return max(0.0, 1.0 - after / before) if before > 0 else 0.0
