@@ -33,6 +33,22 @@ def test_gradient_matches_finite_differences(made):
         assert g[i] == pytest.approx(fd, rel=1e-3, abs=1e-9)
 
 
+def test_bounded_searches_give_the_fresh_searches_answers(made):
+    """Each gradient's searches are bounded by the last one's pairs: along a descent's steps,
+    and from commands far from the last, the figure and gradient are a fresh figure's, bit for
+    bit."""
+    fm, c, target = made
+    fig = UnitFigure(fm, target)
+    rng = np.random.default_rng(5)
+    steps = [np.zeros(fm.n_actuators)]
+    steps += [steps[-1] + 0.01 * rng.standard_normal(fm.n_actuators) for _ in range(3)]
+    steps += [rng.uniform(-1.0, 1.0, fm.n_actuators)]  # a jump: the hints are far off
+    for cmd in steps:
+        f, g = fig.value_grad(cmd)
+        f0, g0 = UnitFigure(fm, target).value_grad(cmd)
+        assert f == f0 and np.array_equal(g, g0)
+
+
 def test_descent_never_ends_above_its_start(made):
     fm, _, target = made
     fig = UnitFigure(fm, target)
