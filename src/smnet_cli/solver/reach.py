@@ -43,8 +43,9 @@ class ReachSettings:
     always over all of them). The lowest end descends again from where it settled while the
     last descent gained at least `min_gain` (the first: from its start), `max_rounds` descents
     in all. Why: Adam's moments carry a descent along a long valley, and a fresh one from where
-    it settled sets off along the next; through the thermal cube, the lettered cubes' second
-    descents gained 1.6-5%, and 10 starts of one descent each ended 5-6% above the rounds."""
+    it settled sets off along the next; through the thermal cube, the lettered cubes' further
+    descents gained 1.6-3.5% each, and 10 starts of one descent each ended 5-6% above the
+    rounds."""
 
     steps: int = 300
     lr: float = 0.02
