@@ -27,8 +27,10 @@ def test_thorough_is_never_farther_than_quick(cli, tmp_path):
     assert thorough["rest_ratio"] == t["rest_ratio"] <= quick["rest_ratio"] < 1.0
     assert quick["rest_ratio"] == round(q["chamfer_after"] / q["chamfer_rest"], 6)
     assert t["seconds"] >= t["thorough"]["seconds"] > 0
-    rounds, gains = t["thorough"]["rounds"], t["thorough"]["gains"]
-    assert rounds == len(gains) >= 1 and (gains[-1] < 0.01 or rounds == 5)
+    from smnet_cli.solver.reach import ReachSettings
+
+    rounds, gains, cap = t["thorough"]["rounds"], t["thorough"]["gains"], ReachSettings()
+    assert rounds == len(gains) >= 1 and (gains[-1] < cap.min_gain or rounds == cap.max_rounds)
 
 
 def test_thorough_needs_the_closed_loop(cli, tmp_path):

@@ -109,7 +109,7 @@ class _Steps:
         import smnet_cli.solver.reach as mod
 
         self.starts = []
-        test = self
+        starts = self.starts
 
         class Figure:
             def __init__(self, fm, target):
@@ -126,7 +126,7 @@ class _Steps:
                 return type("R", (), {"commands": c})()
 
         def step(fig, c0, bounds, steps, lr):
-            test.starts.append(float(c0[0]))
+            starts.append(float(c0[0]))
             return None, np.asarray(c0, dtype=np.float64) + np.r_[1.0, 0.0]
 
         monkeypatch.setattr(mod, "UnitFigure", Figure)
