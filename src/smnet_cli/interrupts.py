@@ -53,7 +53,8 @@ class _State:
 STATE = _State()
 
 
-def _exception(signum: int) -> Interrupted:
+def exception(signum: int) -> Interrupted:
+    """The exception a stop signal raises (also for one that another exception wrapped)."""
     return Terminated(signum) if signum == signal.SIGTERM else Interrupted(signum)
 
 
@@ -61,7 +62,7 @@ def _handler(signum, frame) -> None:
     if STATE.pending is None:
         STATE.pending = signum
     if STATE.depth == 0:
-        raise _exception(STATE.pending)
+        raise exception(STATE.pending)
 
 
 def _unraisable(info) -> None:
@@ -110,7 +111,7 @@ def pending() -> int | None:
 def check() -> None:
     """Raise the recorded stop signal, if any (a safe point of a long loop)."""
     if STATE.pending is not None:
-        raise _exception(STATE.pending)
+        raise exception(STATE.pending)
 
 
 def hold() -> None:

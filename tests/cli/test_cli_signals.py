@@ -353,3 +353,48 @@ def _terminated(cmd, ready):
             proc.kill()
     assert proc.returncode == 143, rest
     return rest
+
+
+WRAPPED_STOP = """
+import os, signal, sys, time, types
+from smnet_cli import interrupts
+
+def wrapped_stop(*args, **kwargs):
+    # a stop whose raise lands in code that wraps it, as a dataclass's __set_name__ does
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1)
+    except interrupts.Terminated as e:
+        raise RuntimeError("Error calling __set_name__") from e
+
+class Importing(types.ModuleType):
+    def __getattr__(self, name):
+        wrapped_stop()
+
+if sys.argv[1] == "start-up":
+    sys.modules["smnet_cli.cli.app"] = Importing("smnet_cli.cli.app")
+    from smnet_cli.cli import main
+else:
+    import smnet_cli.cli.simulate
+    from smnet_cli.cli.app import main
+    smnet_cli.cli.simulate.info = wrapped_stop
+sys.argv = ["smnet", "simulate", "thermal", "-n", "5", "-o", sys.argv[2]]
+main()
+"""
+
+
+@pytest.mark.parametrize("moment", ["start-up", "command"])
+def test_a_stop_wrapped_in_another_exception_still_exits_143(tmp_path, moment):
+    """SIGTERM during the imports once landed in a dataclass's `__set_name__`, which re-raised
+    it as a RuntimeError: the run exited 1 with a traceback instead of 143."""
+    r = subprocess.run(
+        [sys.executable, "-c", WRAPPED_STOP, moment, str(tmp_path / "a.h5")],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 143, r.stderr
+    assert "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
+    assert "Terminated" in r.stderr or moment == "start-up", r.stderr
+    assert list(tmp_path.iterdir()) == []

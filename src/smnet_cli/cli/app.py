@@ -116,6 +116,10 @@ def main() -> None:
         code = exc.code
     except KeyboardInterrupt:  # during option parsing, before a command's own handling
         code = 130
+    except Exception:  # the stop's raise wrapped by the code it landed in (see cli.main)
+        if interrupts.pending() is None:
+            raise
+        code = 1
     interrupts.hold()
     signum = interrupts.pending()
     if signum is not None:

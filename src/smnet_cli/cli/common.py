@@ -197,6 +197,8 @@ def command(fn: Callable) -> Callable:
         except KeyboardInterrupt:  # raised by hand, or before the handlers were installed
             raise _stopped(interrupts.Interrupted()) from None
         except Exception as exc:  # a bug, not the user's fault: say so, keep it one line
+            if interrupts.pending() is not None:  # the stop, wrapped by the code it landed in
+                raise _stopped(interrupts.exception(interrupts.pending())) from None
             _internal(exc)
         finally:
             interrupts.restore(previous)
