@@ -10,7 +10,9 @@ device's forward model, its default), and its answer becomes the target's comman
 trained on simulated trials alone learns commands for shapes the device can take; on targets
 beyond its reach its answer correlated 0.1-0.4 with the closed loop's (ionic3d, shaped all over),
 and was further than the rest shape on some. Targets whose surface keeps fewer than `--points`
-after the training set's voxel averaging are left out (`smnet preprocess` would refuse them).
+after the training set's voxel averaging are left out (`smnet preprocess` would refuse them), and
+so are those invert refuses (a body pressed or bulged past the extents of the device's training
+data), named in the output's `refused_by_invert`.
 The output merges with simulated trials: `smnet ingest --merge sim.h5 labelled.h5 -o mix.h5`.
 """
 
@@ -62,10 +64,14 @@ def main(argv=None) -> int:
             np.save(clouds / f"{ids[i]}.npy", (rest + disp[i]).astype(np.float32))
         answers = tmp / "labels.csv"
         model = ["--mech", args.device] if args.model is None else ["--model", args.model]
-        smnet("invert", clouds, *model, "--wide", "-o", answers, "--force")
+        # --skip-bad: a target invert refuses (a body pressed or bulged past the extents of the
+        # device's training data) is left out, not the whole set
+        smnet("invert", clouds, *model, "--wide", "--skip-bad", "-o", answers, "--force")
         names = [a.name for a in get_device(args.device).actuators]
-        rows, cmds, _ = read_commands(answers, names)  # invert's CSV: one row per scan
+        rows, cmds, _ = read_commands(answers, names)  # invert's CSV: one row per scan answered
         by_scan = {Path(r).stem: c for r, c in zip(rows, cmds, strict=True)}
+        refused = [i for i in keep if ids[i] not in by_scan]
+        keep = np.array([i for i in keep if ids[i] in by_scan], dtype=int)
         commands = np.stack([by_scan[ids[i]] for i in keep]).astype(np.float32)  # (K', A)
 
     extra = {
@@ -74,14 +80,15 @@ def main(argv=None) -> int:
         "labelled": True,
         "labels": f"smnet invert {' '.join(map(str, model))} (default closed loop) on each "
         "target's surface nodes",
-        "dropped_below_points": int(len(ids) - len(keep)),
+        "dropped_below_points": int(len(ids) - len(keep) - len(refused)),
+        "refused_by_invert": [ids[i] for i in refused],
     }
     meta = dataclasses.replace(meta, extra=extra, command_line=" ".join(sys.argv))
     names = [f"{args.regime}-{args.seed}-{ids[i]}" for i in keep]  # unique beside sim trials
     with RawDatasetWriter(args.output, rest, inst, label, len(keep), meta) as w:
         w.write(0, disp[keep].astype(np.float32), commands, names)
     print(json.dumps({"output": str(args.output), "targets": int(len(ids)),
-                      "labelled": int(len(keep))}))  # fmt: skip
+                      "labelled": int(len(keep)), "refused": len(refused)}))  # fmt: skip
     return 0
 
 

@@ -112,3 +112,21 @@ def test_label_targets_writes_the_closed_loops_answers_as_commands(tmp_path):
         assert ds.n_trials == 7
     again = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=60)
     assert again.returncode != 0 and "exists" in again.stderr
+
+
+def test_label_targets_leaves_out_a_target_invert_refuses(tmp_path):
+    """The second all-over thermal target of seed 47 is pressed flatter than any of the thermal
+    cube's training shapes, so invert refuses it: it is left out and named, and the other two
+    are labelled (one refusal used to fail the whole set)."""
+    from smnet_cli.io.datasets.raw import RawDataset
+
+    out = tmp_path / "labelled.h5"
+    cmd = [sys.executable, str(EXAMPLES / "label_targets.py"), "thermal", "-n", "3"]
+    cmd += ["--seed", "47", "--regime", "all-over", "-o", str(out)]
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    with RawDataset(out) as ds:
+        ids, extra = ds.trial_ids, ds.meta.extra
+    assert extra["refused_by_invert"] == ["target_00002"]
+    assert ids == [f"all-over-47-target_0000{i}" for i in (1, 3)]
+    assert '"refused": 1' in r.stdout
